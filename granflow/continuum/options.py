@@ -1,0 +1,58 @@
+"""The ``[engine]`` options of the continuum solver."""
+
+from __future__ import annotations
+
+import attrs
+
+from granflow.errors import SceneError
+from granflow.laws.base import Law, positive
+
+
+def _cells(inst, attribute, value):
+    if isinstance(value, bool) or not isinstance(value, int) or value < 4:
+        raise ValueError(f"an integer number of cells >= 4|{value!r}")
+
+
+def _optional_positive(inst, attribute, value):
+    if value is not None:
+        positive(inst, attribute, value)
+
+
+@attrs.frozen
+class ContinuumOptions(Law):
+    """Numerical options of the continuum engine.
+
+    Parameters
+    ----------
+    cells : int
+        Finite volumes on the Lagrangian (particle-content) grid.
+    rtol, atol : float
+        Local error tolerances of the adaptive strain steps (``atol`` on ``1/phi`` and on
+        ``ln P``).
+    first_step : float
+        First strain step after the step in ``J_ext`` (and after every later jump).
+    max_step : float or None
+        Largest strain step (default: no bound beyond the record points).
+    fixed_step : float or None
+        Constant strain steps without error control (convergence studies).
+    max_newton : int
+        Newton iterations per step before the step is cut.
+    """
+
+    name = "continuum"
+
+    cells: int = attrs.field(default=200, validator=_cells)
+    rtol: float = attrs.field(default=1e-5, validator=positive)
+    atol: float = attrs.field(default=1e-7, validator=positive)
+    first_step: float = attrs.field(default=1e-6, validator=positive)
+    max_step: float | None = attrs.field(default=None, validator=_optional_positive)
+    fixed_step: float | None = attrs.field(default=None, validator=_optional_positive)
+    max_newton: int = attrs.field(default=8)
+
+    def validate(self):
+        if (
+            isinstance(self.max_newton, bool)
+            or not isinstance(self.max_newton, int)
+            or (self.max_newton < 2)
+        ):
+            raise SceneError("max_newton", "an integer >= 2", self.max_newton)

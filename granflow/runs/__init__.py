@@ -1,0 +1,1 @@
+"""Runs: the zarr run store, solver hooks, sweeps."""

@@ -1,0 +1,188 @@
+"""Hooks: what a solver calls at its record points.
+
+A solver knows nothing of files or progress bars. It calls, in order,
+
+- ``start(info)`` once, with a :class:`RunInfo`;
+- ``record(rec)`` at every series record (a dict of the ``series/`` names to floats);
+- ``profile(prof)`` at every requested profile strain (a :class:`ProfileRecord`);
+- ``checkpoint(state)`` where the engine supports resuming (a dict of numpy arrays);
+
+and the runner (:func:`granflow.run`) calls ``finish(status, message)`` once, also when the
+solver raised or was interrupted. Hooks must not raise on ``finish``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import Any
+
+import attrs
+import numpy as np
+
+#: the series every solver writes (DESIGN.md, schema granflow-run/1)
+SERIES = (
+    "strain",
+    "J_ext",
+    "H_over_a",
+    "phi_mean",
+    "Pp_bottom_over_Pext",
+    "Pp_mean_over_Pext",
+    "tau_mean_over_Pext",
+)
+
+#: units attribute of each series (dimensionless ones say so)
+SERIES_UNITS = {name: "dimensionless" for name in SERIES}
+
+
+@attrs.frozen
+class RunInfo:
+    """What a solver tells its hooks at the start of a run.
+
+    Attributes
+    ----------
+    solver : str
+        Registered name of the solver.
+    scene : dict
+        The resolved scene (plain TOML/JSON values, quantities as strings).
+    profile_length : int
+        Number of points of each profile row (longer rows are an error; shorter ones are
+        NaN-padded).
+    extra_series : tuple of str
+        Engine-specific series written beside :data:`SERIES` (e.g. ``"dt"``).
+    profile_strains : tuple of float
+        The strains at which profiles will be recorded.
+    """
+
+    solver: str
+    scene: dict
+    profile_length: int
+    extra_series: tuple[str, ...] = ()
+    profile_strains: tuple[float, ...] = ()
+    extra_units: dict = attrs.field(factory=dict)
+
+
+@attrs.frozen
+class ProfileRecord:
+    """Profiles at one strain: cell centres ``y/a``, ``phi`` and ``P_p/P_ext``."""
+
+    strain: float
+    y_over_a: np.ndarray
+    phi: np.ndarray
+    Pp_over_Pext: np.ndarray
+
+
+class Hook:
+    """Base hook: every method does nothing; override what you need."""
+
+    def start(self, info: RunInfo) -> None:
+        pass
+
+    def record(self, rec: dict[str, float]) -> None:
+        pass
+
+    def profile(self, prof: ProfileRecord) -> None:
+        pass
+
+    def checkpoint(self, state: dict[str, Any]) -> None:
+        pass
+
+    def finish(self, status: str, message: str = "") -> None:
+        pass
+
+
+class Hooks(Hook):
+    """Several hooks called in order, as one."""
+
+    def __init__(self, hooks: Iterable[Hook] = ()):
+        self.hooks = list(hooks)
+
+    def start(self, info):
+        for h in self.hooks:
+            h.start(info)
+
+    def record(self, rec):
+        for h in self.hooks:
+            h.record(rec)
+
+    def profile(self, prof):
+        for h in self.hooks:
+            h.profile(prof)
+
+    def checkpoint(self, state):
+        for h in self.hooks:
+            h.checkpoint(state)
+
+    def finish(self, status, message=""):
+        for h in self.hooks:
+            try:
+                h.finish(status, message)
+            except Exception:  # a failing hook must not hide the run's own outcome
+                pass
+
+
+class MemoryHook(Hook):
+    """Keeps everything in memory: ``series`` (dict of arrays) and ``profiles`` (list)."""
+
+    def __init__(self):
+        self.info: RunInfo | None = None
+        self._rows: list[dict[str, float]] = []
+        self.profiles: list[ProfileRecord] = []
+        self.checkpoints: list[dict[str, Any]] = []
+        self.status: str | None = None
+        self.message = ""
+
+    def start(self, info):
+        self.info = info
+
+    def record(self, rec):
+        self._rows.append(dict(rec))
+
+    def profile(self, prof):
+        self.profiles.append(prof)
+
+    def checkpoint(self, state):
+        self.checkpoints.append(state)
+
+    def finish(self, status, message=""):
+        self.status, self.message = status, message
+
+    @property
+    def series(self) -> dict[str, np.ndarray]:
+        if not self._rows:
+            return {}
+        keys = self._rows[0].keys()
+        return {k: np.array([r.get(k, np.nan) for r in self._rows]) for k in keys}
+
+
+class ProgressHook(Hook):
+    """A tqdm progress bar over strain, shown only for runs longer than ``delay`` seconds."""
+
+    def __init__(self, total_strain: float, delay: float = 2.0, desc: str = "granflow"):
+        self.total = float(total_strain)
+        self.delay = delay
+        self.desc = desc
+        self._bar = None
+        self._last = 0.0
+
+    def start(self, info):
+        from tqdm.auto import tqdm
+
+        self._bar = tqdm(
+            total=self.total,
+            delay=self.delay,
+            desc=self.desc,
+            unit="strain",
+            bar_format="{l_bar}{bar}| {n:.3g}/{total:.3g} strain [{elapsed}<{remaining}]",
+            leave=False,
+        )
+
+    def record(self, rec):
+        if self._bar is not None:
+            s = max(0.0, float(rec.get("strain", 0.0)))
+            self._bar.update(s - self._last)
+            self._last = s
+
+    def finish(self, status, message=""):
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None

@@ -1,0 +1,580 @@
+"""Scenes: the attrs tree of a run's configuration, loaded from TOML and checked for units.
+
+A scene comes from a TOML file or a built-in name (``granflow/scenes/NAME.toml``), with
+``--set section.key=value`` overrides. :func:`load_scene` checks every key (units with pint,
+ranges, unknown keys with a "did you mean"), fills defaults, builds the laws through the
+registry and returns a frozen :class:`Scene` in engine (dimensionless) units. Every error is a
+:class:`~granflow.errors.SceneError` naming the key, what was expected and what was given.
+
+:meth:`Scene.to_dict` gives the resolved scene (plain TOML/JSON values, quantities as strings);
+loading it again gives an equal scene.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Mapping, Sequence
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import attrs
+import pint
+import tomllib
+
+from granflow import registry, units
+from granflow.errors import GranflowError, SceneError, UnknownKeyError
+from granflow.laws.closures import Closure
+from granflow.laws.drags import Drag, bidisperse_radii
+from granflow.laws.rheology import SteadyRheology
+from granflow.laws.walls import Wall
+from granflow.protocol import Schedule
+
+SECTIONS = (
+    "title",
+    "dimension",
+    "suspension",
+    "rheology",
+    "closure",
+    "drag",
+    "walls",
+    "protocol",
+    "layer",
+    "particles",
+    "engine",
+)
+
+DEFAULT_LAWS = {
+    "rheology": {"law": "power-law"},
+    "closure": {"law": "darcy-reynolds"},
+    "drag": {"law": "stokes"},
+    "walls.top": {"law": "pressure"},
+    "walls.bottom": {"law": "fixed"},
+}
+
+DEFAULT_PROFILE_STRAINS = (0.0, 0.01, 0.1, 1.0, 10.0, 50.0)
+
+
+@attrs.frozen
+class Suspension:
+    """Fluid and particles. ``mean_radius`` is ``a``, the mean of the two radii."""
+
+    fluid_viscosity: pint.Quantity
+    mean_radius: pint.Quantity
+    size_ratio: float = 1.4
+
+    @property
+    def radii(self) -> tuple[float, float]:
+        """Small and large radii in units of ``a``."""
+        return bidisperse_radii(self.size_ratio)
+
+
+@attrs.frozen
+class Walls:
+    top: Wall
+    bottom: Wall
+
+
+@attrs.frozen
+class Protocol:
+    """The step in ``J_ext``: before it the steady state at ``J_initial``, after it
+    ``schedule`` (``J_ext(strain)``), run to ``strain``.
+
+    ``step_by`` says what changes at the steps: ``"pressure"`` (shear rate fixed) or
+    ``"shear_rate"`` (pressure fixed); it only matters for dimensional output.
+    """
+
+    shear_rate: pint.Quantity
+    schedule: Schedule
+    strain: float
+    record_profiles_at: tuple[float, ...]
+    records_per_decade: int = 25
+    first_record: float = 1e-4
+    step_by: str = "pressure"
+
+    @property
+    def J_initial(self) -> float:
+        return self.schedule.J_initial
+
+    @property
+    def J_final(self) -> float:
+        return self.schedule.J_final
+
+
+@attrs.frozen
+class Layer:
+    """Continuum geometry: the initial layer height ``H_i / a``."""
+
+    height_over_a: float
+
+
+@attrs.frozen
+class Engine:
+    """The solver (its registered name) and its options (the rest of ``[engine]``)."""
+
+    solver: str
+    options: Any
+
+
+@attrs.frozen
+class Scene:
+    """A resolved scene in engine units (see :mod:`granflow.units`)."""
+
+    dimension: int
+    suspension: Suspension
+    rheology: SteadyRheology
+    closure: Closure
+    drag: Drag
+    walls: Walls
+    protocol: Protocol
+    layer: Layer | None
+    particles: Any  # the particle engine's section object, or None
+    engine: Engine
+    title: str = ""
+    source: str = attrs.field(default="", eq=False)
+
+    @property
+    def scales(self) -> units.Scales:
+        return units.Scales(
+            length=self.suspension.mean_radius,
+            viscosity=self.suspension.fluid_viscosity,
+            shear_rate=self.protocol.shear_rate,
+            dimension=self.dimension,
+        )
+
+    @property
+    def phi_initial(self) -> float:
+        """Uniform area fraction of the initial steady state (``phi_c`` for a jammed start)."""
+        J = self.protocol.J_initial
+        return float(self.rheology.phi_c if J == 0 else self.rheology.phi_ss(J))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The resolved scene: plain values, quantities as strings, laws as tables."""
+        q = units.quantity_string
+        p = self.protocol
+        out: dict[str, Any] = {
+            "title": self.title,
+            "dimension": self.dimension,
+            "suspension": {
+                "fluid_viscosity": q(self.suspension.fluid_viscosity),
+                "mean_radius": q(self.suspension.mean_radius),
+                "size_ratio": self.suspension.size_ratio,
+            },
+            "rheology": self.rheology.to_table(),
+            "closure": self.closure.to_table(),
+            "drag": self.drag.to_table(),
+            "walls": {"top": self.walls.top.to_table(), "bottom": self.walls.bottom.to_table()},
+            "protocol": {
+                "shear_rate": q(p.shear_rate),
+                "J_initial": p.J_initial,
+                "schedule": p.schedule.to_table(),
+                "step_by": p.step_by,
+                "strain": p.strain,
+                "record_profiles_at": list(p.record_profiles_at),
+                "records_per_decade": p.records_per_decade,
+                "first_record": p.first_record,
+            },
+            "engine": {"solver": self.engine.solver, **_options_table(self.engine.options)},
+        }
+        if self.layer is not None:
+            out["layer"] = {"height_over_a": self.layer.height_over_a}
+        if self.particles is not None:
+            out["particles"] = _options_table(self.particles)
+        return out
+
+    def with_overrides(self, overrides: Mapping[str, Any] | Sequence[str]) -> Scene:
+        """A new scene with ``section.key`` overrides applied to the resolved scene."""
+        return load_scene(self.to_dict(), overrides, source_name=self.source)
+
+
+def _options_table(obj) -> dict[str, Any]:
+    if obj is None:
+        return {}
+    if hasattr(obj, "to_table"):
+        return {k: v for k, v in obj.to_table().items() if k != "law"}
+    return {f.alias: getattr(obj, f.name) for f in attrs.fields(type(obj)) if f.init}
+
+
+# ----------------------------------------------------------------------------- loading
+
+
+def builtin_scenes() -> dict[str, Path]:
+    """Names and paths of the built-in scenes."""
+    root = resources.files("granflow") / "scenes"
+    return {Path(p.name).stem: Path(str(p)) for p in root.iterdir() if p.name.endswith(".toml")}
+
+
+def read_scene_table(source: str | Path | Mapping) -> tuple[dict[str, Any], str]:
+    """The raw table of a scene given as a mapping, a TOML path or a built-in name."""
+    if isinstance(source, Mapping):
+        return copy.deepcopy(dict(source)), "<dict>"
+    text = str(source)
+    path = Path(text)
+    builtins = builtin_scenes()
+    if text in builtins and not path.exists():
+        path = builtins[text]
+    elif not path.exists():
+        import difflib
+
+        near = difflib.get_close_matches(text, list(builtins), n=1)
+        hint = f"; did you mean the built-in '{near[0]}'?" if near else ""
+        raise GranflowError(
+            f"scene {text!r} is neither a file nor a built-in scene "
+            f"(built-in: {', '.join(sorted(builtins))}){hint}"
+        )
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh), str(path)
+    except tomllib.TOMLDecodeError as exc:
+        raise GranflowError(f"scene file {path}: invalid TOML: {exc}") from None
+    except OSError as exc:
+        raise GranflowError(f"scene file {path}: cannot be read: {exc}") from None
+
+
+def parse_override(item: str) -> tuple[str, Any]:
+    """``"section.key=value"`` -> (``"section.key"``, value); TOML values, else a string."""
+    if "=" not in item:
+        raise GranflowError(f"--set {item!r}: expected section.key=value")
+    key, _, raw = item.partition("=")
+    key, raw = key.strip(), raw.strip()
+    if not key:
+        raise GranflowError(f"--set {item!r}: expected section.key=value")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key, value
+
+
+def apply_overrides(table: dict[str, Any], overrides) -> dict[str, Any]:
+    """Apply ``section.key`` overrides (a mapping or ``"k=v"`` strings) to a raw table."""
+    if overrides is None:
+        return table
+    items = overrides.items() if isinstance(overrides, Mapping) else map(parse_override, overrides)
+    for key, value in items:
+        parts = key.split(".")
+        node = table
+        for n, part in enumerate(parts[:-1]):
+            nxt = node.get(part)
+            if nxt is None:
+                nxt = node[part] = {}
+            if not isinstance(nxt, dict):
+                raise SceneError(".".join(parts[: n + 1]), "a table", nxt)
+            node = nxt
+        # changing a law resets its parameters unless they are given too
+        if parts[-1] == "law" and node.get("law") not in (None, value):
+            for k in list(node):
+                if k != "law":
+                    del node[k]
+        if parts[0] == "protocol" and len(parts) == 2:
+            for group in EXCLUSIVE_PROTOCOL_KEYS:
+                if parts[1] in group:
+                    for other in group:
+                        node.pop(other, None)
+        node[parts[-1]] = value
+    return table
+
+
+#: protocol keys of which a scene gives one; an override of one replaces the others
+EXCLUSIVE_PROTOCOL_KEYS = (
+    ("J_initial", "pressure_initial"),
+    ("J_final", "pressure_final", "shear_rate_final", "schedule"),
+)
+
+
+def load_scene(
+    source: str | Path | Mapping = "dilation", overrides=None, *, source_name: str | None = None
+) -> Scene:
+    """Load, check and resolve a scene.
+
+    Parameters
+    ----------
+    source : str, Path or mapping
+        A TOML file, a built-in scene name (``granflow scenes`` lists them) or a raw table.
+    overrides : mapping or sequence of str, optional
+        ``{"protocol.J_final": 0.05}`` or ``["protocol.J_final=0.05", ...]``.
+    """
+    raw, where = read_scene_table(source)
+    raw = apply_overrides(raw, overrides)
+    return build_scene(raw, source_name or where)
+
+
+def _take(table: dict, section: str, known: Sequence[str]) -> dict:
+    if table is None:
+        return {}
+    if not isinstance(table, dict):
+        raise SceneError(section, "a table", table)
+    for key in table:
+        if key not in known:
+            raise UnknownKeyError(f"{section}.{key}", list(known))
+    return dict(table)
+
+
+def _number(key, value, *, lo=None, hi=None, lo_open=False, integer=False, what=None):
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    ok = ok and math.isfinite(value) and (not integer or float(value).is_integer())
+    if ok and lo is not None:
+        ok = value > lo if lo_open else value >= lo
+    if ok and hi is not None:
+        ok = value <= hi
+    if not ok:
+        if what is None:
+            kind = "an integer" if integer else "a number"
+            rng = []
+            if lo is not None:
+                rng.append(f"{'>' if lo_open else '>='} {lo}")
+            if hi is not None:
+                rng.append(f"<= {hi}")
+            what = kind + (" " + " and ".join(rng) if rng else "")
+        raise SceneError(key, what, value)
+    return int(value) if integer else float(value)
+
+
+PROTOCOL_KEYS = (
+    "shear_rate",
+    "J_initial",
+    "pressure_initial",
+    "J_final",
+    "pressure_final",
+    "shear_rate_final",
+    "schedule",
+    "step_by",
+    "strain",
+    "record_profiles_at",
+    "records_per_decade",
+    "first_record",
+)
+
+
+def build_scene(raw: Mapping[str, Any], source: str = "") -> Scene:
+    """Check and resolve a raw scene table (see :func:`load_scene`)."""
+    raw = dict(raw)
+    for key in raw:
+        if key not in SECTIONS:
+            raise UnknownKeyError(key, list(SECTIONS))
+    title = raw.get("title", "")
+    if not isinstance(title, str):
+        raise SceneError("title", "a string", title)
+    dimension = raw.get("dimension", 2)
+    if dimension not in (2, 3) or isinstance(dimension, bool):
+        raise SceneError("dimension", "2 or 3", dimension)
+
+    # suspension
+    sus = _take(
+        raw.get("suspension"), "suspension", ("fluid_viscosity", "mean_radius", "size_ratio")
+    )
+    eta = units.parse_quantity(
+        "suspension.fluid_viscosity", sus.get("fluid_viscosity", "1 mPa*s"), units.VISCOSITY
+    )
+    radius = units.parse_quantity(
+        "suspension.mean_radius", sus.get("mean_radius", "50 um"), units.LENGTH
+    )
+    for key, q in (("suspension.fluid_viscosity", eta), ("suspension.mean_radius", radius)):
+        if not q.magnitude > 0:
+            raise SceneError(key, "a positive quantity", units.quantity_string(q))
+    ratio = _number(
+        "suspension.size_ratio",
+        sus.get("size_ratio", 1.4),
+        lo=1.0,
+        what="a size ratio a_large/a_small >= 1",
+    )
+    suspension = Suspension(eta, radius, ratio)
+
+    # laws
+    def law(kind, key, table):
+        return registry.build(kind, table if table is not None else DEFAULT_LAWS[key], key)
+
+    rheology = law("rheology", "rheology", raw.get("rheology"))
+    closure = law("closure", "closure", raw.get("closure"))
+    drag = law("drag", "drag", raw.get("drag")).resolve(ratio)
+    walls_raw = _take(raw.get("walls"), "walls", ("top", "bottom"))
+    top = law("wall", "walls.top", walls_raw.get("top"))
+    bottom = law("wall", "walls.bottom", walls_raw.get("bottom"))
+    for key, w, pos in (("walls.top", top, "top"), ("walls.bottom", bottom, "bottom")):
+        if getattr(w, "position", pos) not in ("", pos):
+            raise SceneError(f"{key}.law", f"a {pos} wall law", w.name)
+    walls = Walls(top, bottom)
+
+    protocol = _protocol(
+        _take(raw.get("protocol"), "protocol", PROTOCOL_KEYS), suspension, dimension, rheology
+    )
+    closure.check_initial_state(
+        float(rheology.phi_c if protocol.J_initial == 0 else rheology.phi_ss(protocol.J_initial)),
+        protocol.J_initial,
+        rheology,
+    )
+
+    # engine: the solver owns the rest of [engine] and its geometry section
+    eng = raw.get("engine") or {}
+    if not isinstance(eng, dict):
+        raise SceneError("engine", "a table", eng)
+    eng = dict(eng)
+    solver_name = eng.pop("solver", "continuum")
+    try:
+        solver_cls = registry.get("solver", solver_name)
+    except GranflowError as exc:
+        raise SceneError("engine.solver", "a registered solver", solver_name, str(exc)) from None
+    options_cls = getattr(solver_cls, "Options", None)
+    if options_cls is None:
+        if eng:
+            raise UnknownKeyError(f"engine.{next(iter(eng))}", ["solver"])
+        options = None
+    else:
+        options = options_cls.from_table(eng, "engine")
+
+    layer = None
+    if raw.get("layer") is not None and "layer" in getattr(solver_cls, "sections", ("layer",)):
+        lay = _take(raw["layer"], "layer", ("height_over_a",))
+        if "height_over_a" not in lay:
+            raise SceneError("layer.height_over_a", "the initial layer height H_i/a (> 0)", None)
+        layer = Layer(_number("layer.height_over_a", lay["height_over_a"], lo=0, lo_open=True))
+    particles = None
+    section_cls = getattr(solver_cls, "particle_section", None)
+    if section_cls is not None:
+        particles = section_cls.from_table(raw.get("particles") or {}, "particles")
+
+    scene = Scene(
+        dimension=dimension,
+        suspension=suspension,
+        rheology=rheology,
+        closure=closure,
+        drag=drag,
+        walls=walls,
+        protocol=protocol,
+        layer=layer,
+        particles=particles,
+        engine=Engine(solver_name, options),
+        title=title,
+        source=source,
+    )
+    check = getattr(solver_cls, "check_scene", None)
+    if check is not None:
+        check(scene)
+    return scene
+
+
+def _protocol(p: dict, suspension: Suspension, dimension: int, rheology) -> Protocol:
+    gd = units.parse_quantity("protocol.shear_rate", p.get("shear_rate", "10 1/s"), units.RATE)
+    if not gd.magnitude > 0:
+        raise SceneError("protocol.shear_rate", "a positive shear rate", units.quantity_string(gd))
+    scales = units.Scales(suspension.mean_radius, suspension.fluid_viscosity, gd, dimension)
+    pdim = units.pressure_dimension(dimension)
+    pname = "a force per length" if dimension == 2 else "a pressure"
+
+    # before the step
+    if "J_initial" in p and "pressure_initial" in p:
+        raise SceneError(
+            "protocol.pressure_initial", "either J_initial or pressure_initial", "both"
+        )
+    if "pressure_initial" in p:
+        Pi = units.parse_quantity("protocol.pressure_initial", p["pressure_initial"], pdim)
+        if not Pi.magnitude > 0:
+            raise SceneError("protocol.pressure_initial", f"{pname} > 0", units.quantity_string(Pi))
+        J_i = scales.viscous_number(Pi, gd)
+    elif "J_initial" in p:
+        J_i = _number(
+            "protocol.J_initial",
+            p["J_initial"],
+            lo=0.0,
+            what="a viscous number >= 0 (0: jammed start)",
+        )
+    else:
+        raise SceneError(
+            "protocol.J_initial", "the viscous number before the step (or pressure_initial)", None
+        )
+
+    # after the step
+    finals = [k for k in ("J_final", "pressure_final", "shear_rate_final", "schedule") if k in p]
+    if len(finals) > 1:
+        raise SceneError(f"protocol.{finals[1]}", f"only one of {', '.join(finals)}", "both")
+    if not finals:
+        raise SceneError(
+            "protocol.J_final",
+            "the viscous number after the step (or pressure_final, shear_rate_final, schedule)",
+            None,
+        )
+    step_by = p.get("step_by", "pressure")
+    if step_by not in ("pressure", "shear_rate"):
+        raise SceneError("protocol.step_by", "'pressure' or 'shear_rate'", step_by)
+    which = finals[0]
+    if which == "schedule":
+        schedule = Schedule.from_table(J_i, p["schedule"])
+    else:
+        if which == "J_final":
+            J_f = _number(
+                "protocol.J_final", p["J_final"], lo=0.0, lo_open=True, what="a viscous number > 0"
+            )
+        elif which == "pressure_final":
+            Pf = units.parse_quantity("protocol.pressure_final", p["pressure_final"], pdim)
+            if not Pf.magnitude > 0:
+                raise SceneError(
+                    "protocol.pressure_final", f"{pname} > 0", units.quantity_string(Pf)
+                )
+            J_f = scales.viscous_number(Pf, gd)
+            step_by = "pressure"
+        else:
+            gdf = units.parse_quantity(
+                "protocol.shear_rate_final", p["shear_rate_final"], units.RATE
+            )
+            if not gdf.magnitude > 0:
+                raise SceneError(
+                    "protocol.shear_rate_final", "a positive shear rate", units.quantity_string(gdf)
+                )
+            if J_i == 0:
+                raise SceneError(
+                    "protocol.shear_rate_final",
+                    "J_initial > 0 (a shear-rate step needs a finite initial pressure)",
+                    units.quantity_string(gdf),
+                )
+            J_f = J_i * float((gdf / gd).to("dimensionless").magnitude)
+            step_by = "shear_rate"
+        schedule = Schedule.single_step(J_i, J_f)
+
+    # every imposed J must have a positive steady fraction
+    Js = [J_i] + [g.J for g in schedule.segments]
+    for n, J in enumerate(Js):
+        key = (
+            "protocol.J_initial"
+            if n == 0
+            else ("protocol.J_final" if which != "schedule" else f"protocol.schedule[{n - 1}].J")
+        )
+        phi = float(rheology.phi_ss(J)) if J > 0 else rheology.phi_c
+        if not phi > 0:
+            raise SceneError(key, "a viscous number with phi_SS(J) > 0 for this rheology", J)
+
+    strain = _number(
+        "protocol.strain", p.get("strain", 50.0), lo=0.0, lo_open=True, what="a strain > 0"
+    )
+    if "record_profiles_at" in p:
+        rpa = p["record_profiles_at"]
+        if not isinstance(rpa, list):
+            raise SceneError("protocol.record_profiles_at", "a list of strains", rpa)
+        strains = []
+        for n, s in enumerate(rpa):
+            strains.append(
+                _number(
+                    f"protocol.record_profiles_at[{n}]",
+                    s,
+                    lo=0.0,
+                    hi=strain,
+                    what=f"a strain in [0, {strain:g}]",
+                )
+            )
+        rpa = tuple(sorted(set(strains)))
+    else:
+        rpa = tuple(s for s in DEFAULT_PROFILE_STRAINS if s <= strain)
+        if strain not in rpa:
+            rpa = (*rpa, strain)
+    rpd = _number(
+        "protocol.records_per_decade", p.get("records_per_decade", 25), lo=1, integer=True
+    )
+    first = _number(
+        "protocol.first_record",
+        p.get("first_record", 1e-4),
+        lo=0.0,
+        lo_open=True,
+        hi=strain,
+        what=f"a strain in (0, {strain:g}]",
+    )
+    return Protocol(gd, schedule, strain, rpa, rpd, first, step_by)
