@@ -1,0 +1,134 @@
+import pytest
+
+import granflow
+from granflow.errors import GranflowError, SceneError, UnknownKeyError
+from granflow.scene import builtin_scenes, load_scene, parse_override
+
+
+@pytest.mark.parametrize("name", ["dilation", "compaction", "jammed"])
+def test_builtin_continuum_scenes_load_and_round_trip_through_their_resolved_dict(name):
+    scene = load_scene(name)
+    again = load_scene(scene.to_dict())
+    assert again == scene
+
+
+def test_builtin_scenes_hold_the_paper_cases():
+    d, c, j = (load_scene(n) for n in ("dilation", "compaction", "jammed"))
+    assert (d.protocol.J_initial, d.protocol.J_final, d.closure.gamma0) == (1.6e-3, 0.1, 0.48)
+    assert d.layer.height_over_a == 33
+    assert (c.protocol.J_initial, c.protocol.J_final, c.closure.gamma0) == (1e-2, 1e-4, 0.28)
+    assert j.protocol.J_initial == 0 and j.phi_initial == j.rheology.phi_c
+    assert {"dilation", "compaction", "jammed"} <= set(builtin_scenes())
+
+
+def test_overrides_parse_toml_values_and_fall_back_to_strings():
+    assert parse_override("protocol.J_final=0.05") == ("protocol.J_final", 0.05)
+    assert parse_override("walls.top.kappa=auto") == ("walls.top.kappa", "auto")
+    assert parse_override("protocol.record_profiles_at=[0, 1]") == (
+        "protocol.record_profiles_at",
+        [0, 1],
+    )
+    scene = load_scene("dilation", ["walls.top.kappa=0", "engine.cells=50"])
+    assert scene.walls.top.kappa == 0 and scene.engine.options.cells == 50
+
+
+def test_changing_a_law_drops_the_old_laws_parameters():
+    scene = load_scene("dilation", ["closure.law=steady-state"])
+    assert scene.closure.name == "steady-state"
+
+
+def test_a_pressure_step_is_converted_to_J_with_eta_gammadot_a_over_P():
+    # 1 mPa s * 10/s * 50 um = 5e-7 N/m; P_f = 5e-5 N/m gives J_f = 1e-2
+    scene = load_scene("dilation", ["protocol.pressure_final=5e-5 N/m"])
+    assert scene.protocol.J_final == pytest.approx(1e-2)
+    assert scene.protocol.step_by == "pressure"
+
+
+def test_a_shear_rate_step_scales_J_with_the_shear_rate_at_fixed_pressure():
+    scene = load_scene("dilation", ["protocol.shear_rate_final=100 1/s"])
+    assert scene.protocol.J_final == pytest.approx(1.6e-2)
+    assert scene.protocol.step_by == "shear_rate"
+
+
+def test_initial_state_may_be_given_as_a_pressure():
+    scene = load_scene("dilation", ["protocol.pressure_initial=5e-4 N/m"])
+    assert scene.protocol.J_initial == pytest.approx(1e-3)
+
+
+def test_3d_pressures_are_pressures():
+    scene = load_scene("dilation", ["dimension=3", "protocol.pressure_final=1 Pa"])
+    assert scene.protocol.J_final == pytest.approx(1e-3 * 10 / 1)
+    with pytest.raises(SceneError, match="protocol.pressure_final"):
+        load_scene("dilation", ["dimension=3", "protocol.pressure_final=1 N/m"])
+
+
+@pytest.mark.parametrize(
+    ("overrides", "key", "cls"),
+    [
+        (["suspension.mean_radius=3 s"], "suspension.mean_radius", SceneError),
+        (["suspension.fluid_viscosity=2"], "suspension.fluid_viscosity", SceneError),
+        (["protocol.J_final=0"], "protocol.J_final", SceneError),
+        (["protocol.J_final=-1"], "protocol.J_final", SceneError),
+        (["protocol.J_final=5"], "protocol.J_final", SceneError),  # phi_SS(5) < 0
+        (["protocol.J_initial=-1e-3"], "protocol.J_initial", SceneError),
+        (["rheology.phi_c=1.5"], "rheology.phi_c", SceneError),
+        (["closure.gamma0=-1"], "closure.gamma0", SceneError),
+        (["closure.law=steady-state", "protocol.J_initial=0"], "protocol.J_initial", SceneError),
+        (["closure.gama0=1"], "closure.gama0", UnknownKeyError),
+        (["protocol.strian=3"], "protocol.strian", UnknownKeyError),
+        (["lyer.height_over_a=3"], "lyer", UnknownKeyError),
+        (["layer.height_over_a=-3"], "layer.height_over_a", SceneError),
+        (["engine.cells=2"], "engine.cells", SceneError),
+        (["engine.solver=contnuum"], "engine.solver", SceneError),
+        (["protocol.record_profiles_at=[0, 100]"], "protocol.record_profiles_at[1]", SceneError),
+        (["suspension.size_ratio=0"], "suspension.size_ratio", SceneError),
+        (["dimension=4"], "dimension", SceneError),
+        (["walls.top.law=fixed"], "walls.top.law", SceneError),
+    ],
+)
+def test_every_bad_input_names_its_key(overrides, key, cls):
+    with pytest.raises(cls) as info:
+        load_scene("dilation", overrides)
+    assert key in str(info.value)
+    assert "\n" not in str(info.value)
+
+
+def test_unknown_keys_suggest_the_nearest_known_key():
+    with pytest.raises(UnknownKeyError, match="did you mean 'gamma0'"):
+        load_scene("dilation", ["closure.gama0=1"])
+
+
+def test_jammed_start_with_the_steady_state_closure_says_why():
+    with pytest.raises(SceneError, match="undefined at phi_c"):
+        load_scene("jammed", ["closure.law=steady-state"])
+
+
+def test_a_missing_scene_file_is_a_clear_error():
+    with pytest.raises(GranflowError, match="neither a file nor a built-in"):
+        load_scene("no_such_scene.toml")
+
+
+def test_a_misspelt_builtin_suggests_the_builtin():
+    with pytest.raises(GranflowError, match="did you mean the built-in 'dilation'"):
+        load_scene("dilaton")
+
+
+def test_invalid_toml_is_a_clear_error(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[protocol\nJ_final = 1")
+    with pytest.raises(GranflowError, match="invalid TOML"):
+        load_scene(bad)
+
+
+def test_scene_file_from_disk_loads_like_the_builtin(tmp_path):
+    text = (builtin_scenes()["dilation"]).read_text()
+    path = tmp_path / "mine.toml"
+    path.write_text(text)
+    assert load_scene(path) == load_scene("dilation")
+    assert granflow.load_scene(path).source == str(path)
+
+
+def test_scales_follow_the_suspension_and_protocol():
+    s = load_scene("dilation").scales
+    assert s.length.to("um").magnitude == pytest.approx(50)
+    assert s.stress.to("N/m").magnitude == pytest.approx(1e-3 * 10 * 50e-6)
