@@ -1,0 +1,534 @@
+"""Closed forms of the Darcy–Reynolds model at strain 0+ (verified; corrected where the paper errs).
+
+Everything is in engine units (:mod:`granflow.units`): lengths in ``a``, stresses in
+``eta_f gammadot`` (times ``a`` in 2D), so ``J = 1/P`` and the imposed pressure is ``P_ext =
+1/J_f`` after the step. Just after a step of ``J_ext`` from ``J_i`` to ``J_f`` the area fraction
+is still uniform, ``phi = phi_i``, and the Darcy–Reynolds pressure solves the elliptic problem
+(paper eq. ``PP_ODE``, constant ``R``)::
+
+    d_y (R^-1 d_y P) + (phi_i - phi_SS(1/P)) / gamma0 = 0,      0 < y < H,
+    d_y P(0) = 0,      P(H) + kappa / (phi_i R) d_y P(H) = 1 / J_f,
+
+with ``phi_SS(J) = phi_c - K J^beta``. This module gives its closed forms:
+
+- small steps (linearised problem, any ``beta``): :func:`nonlocal_length`,
+  :func:`linear_initial_profile`, :func:`linear_bottom_pressure_ratio`,
+  :func:`linear_rescaled_bottom_pressure`;
+- a jammed start (``J_i = 0``, ``phi_i = phi_c``, ``beta = 1/2``): :func:`jammed_profile`,
+  :func:`jammed_depth`, :func:`jammed_bottom_pressure`, :func:`jammed_bottom_pressure_large_H`;
+- helpers: :func:`rescaled_bottom_pressure`, :func:`steady_state_bottom_pressure_ratio`,
+  :func:`diffusivity`, :func:`from_scene`.
+
+Every formula here is tested against an independent numerical solution of the elliptic problem
+(``tests/continuum/test_analytic.py``). This module depends on numpy and scipy only (and on
+:mod:`granflow.errors` for its error class); it never imports the solver.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+from scipy.optimize import brentq
+
+from granflow.errors import GranflowError
+
+__all__ = [
+    "AnalyticDomainError",
+    "SceneNumbers",
+    "diffusivity",
+    "from_scene",
+    "jammed_bottom_pressure",
+    "jammed_bottom_pressure_large_H",
+    "jammed_depth",
+    "jammed_profile",
+    "linear_bottom_pressure_ratio",
+    "linear_initial_profile",
+    "linear_rescaled_bottom_pressure",
+    "nonlocal_length",
+    "rescaled_bottom_pressure",
+    "steady_state_bottom_pressure_ratio",
+]
+
+
+class AnalyticDomainError(GranflowError, ValueError):
+    """Parameters outside the domain where a closed form exists (one line says which)."""
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def _check_positive(name: str, value) -> None:
+    v = np.asarray(value, dtype=float)
+    if not np.all(np.isfinite(v) & (v > 0)):
+        raise AnalyticDomainError(f"{name}: expected finite values > 0, got {value!r}")
+
+
+def _check_non_negative(name: str, value) -> None:
+    v = np.asarray(value, dtype=float)
+    if not np.all(np.isfinite(v) & (v >= 0)):
+        raise AnalyticDomainError(f"{name}: expected finite values >= 0, got {value!r}")
+
+
+def _scalar_or_array(out: np.ndarray):
+    return float(out) if out.ndim == 0 else out
+
+
+def _broadcast_loop(func, *args):
+    """Apply a scalar ``func`` over the broadcast of ``args``; float for scalar input."""
+    arrays = np.broadcast_arrays(*[np.asarray(a, dtype=float) for a in args])
+    out = np.empty(arrays[0].shape)
+    for idx in np.ndindex(out.shape):
+        out[idx] = func(*(float(a[idx]) for a in arrays))
+    return _scalar_or_array(out)
+
+
+def _inverse_Dn(x, k):
+    """``1/Dn = 1/(cosh x + k sinh x)`` without overflow for large ``x >= 0``."""
+    x = np.asarray(x, dtype=float)
+    k = np.asarray(k, dtype=float)
+    e = np.exp(-2.0 * x)
+    return 2.0 * np.exp(-x) / ((1.0 + k) + (1.0 - k) * e)
+
+
+# ----------------------------------------------------------------------------- linear theory
+
+
+def nonlocal_length(J_i, gamma0, K, beta, R):
+    """Non-local length of the Darcy–Reynolds model, paper eq. (``l``).
+
+    ``ell = sqrt(gamma0 / (K beta R J_i^(beta+1)))`` (the paper's formula is right; it equals
+    ``sqrt(-gamma0 / (R J_i^2 phi_SS'(J_i)))`` for ``phi_SS = phi_c - K J^beta``).
+
+    Parameters
+    ----------
+    J_i : float or array
+        Viscous number of the initial steady state (> 0; ``ell -> inf`` as ``J_i -> 0``).
+    gamma0 : float or array
+        Darcy–Reynolds relaxation strain.
+    K, beta : float or array
+        Steady law ``phi_SS(J) = phi_c - K J^beta``.
+    R : float or array
+        Drag resistance ``R(phi_i)`` (dimensionless; ``R/a`` in 2D, 6 for the paper).
+
+    Returns
+    -------
+    float or ndarray
+        ``ell / a``.
+    """
+    J_i = np.asarray(J_i, dtype=float)
+    _check_positive("J_i", J_i)
+    return _scalar_or_array(np.sqrt(gamma0 / (K * beta * R * np.power(J_i, beta + 1.0))))
+
+
+def _kappa_term(kappa, phi_i, R, ell):
+    return np.asarray(kappa, dtype=float) / (
+        np.asarray(phi_i, dtype=float) * np.asarray(R, dtype=float) * np.asarray(ell, dtype=float)
+    )
+
+
+def linear_initial_profile(y, J_i, J_f, H, ell, kappa, phi_i, R):
+    """Pressure profile at strain 0+ after a small step, paper eq. (``initial_stress_profile``).
+
+    ``P(y) = 1/J_i - (1/J_i - 1/J_f) cosh(y/ell) / Dn`` with
+    ``Dn = cosh(H/ell) + kappa/(phi_i R ell) sinh(H/ell)``.
+
+    It solves the linearised elliptic problem ``dP'' - dP/ell^2 = 0`` for
+    ``dP = P - 1/J_i``. The paper prints this equation (``PP_ODE_lin``) with a ``+`` sign, whose
+    solutions would be ``cos(y/ell)``; the sign is ``-`` (``phi_SS(1/P)`` increases with ``P``)
+    and the paper's profile, with ``cosh``, is the right one. An oracle for small steps only:
+    its error relative to the nonlinear problem is of order ``|J_f - J_i| / J_i``.
+
+    Parameters
+    ----------
+    y : float or array
+        Height above the bottom wall, ``0 <= y <= H`` (units of ``a``).
+    J_i, J_f : float
+        Viscous numbers before and after the step (> 0).
+    H : float
+        Layer height ``H_i / a`` at the step.
+    ell : float
+        Non-local length (:func:`nonlocal_length`).
+    kappa : float
+        Top-wall hydraulic resistance over ``eta_f`` (>= 0).
+    phi_i, R : float
+        Initial area fraction and drag resistance ``R(phi_i)``.
+
+    Returns
+    -------
+    float or ndarray
+        ``P(y)`` in units of ``eta_f gammadot`` (times ``a`` in 2D).
+    """
+    _check_positive("J_i", J_i)
+    _check_positive("J_f", J_f)
+    _check_positive("ell", ell)
+    _check_non_negative("kappa", kappa)
+    y = np.asarray(y, dtype=float)
+    x = np.asarray(H, dtype=float) / ell
+    k = _kappa_term(kappa, phi_i, R, ell)
+    # cosh(y/ell)/Dn = (e^{(y-H)/ell} + e^{-(y+H)/ell}) / ((1+k) + (1-k) e^{-2H/ell})
+    ratio = (np.exp((y - H) / ell) + np.exp(-(y + H) / ell)) / (
+        (1.0 + k) + (1.0 - k) * np.exp(-2.0 * x)
+    )
+    return _scalar_or_array(1.0 / J_i - (1.0 / J_i - 1.0 / J_f) * ratio)
+
+
+def linear_bottom_pressure_ratio(J_i, J_f, H, ell, kappa, phi_i, R):
+    """Bottom pressure over the imposed pressure at strain 0+, small steps, paper eq. (``Pbtr``).
+
+    ``P(0)/P_ext = J_f/J_i - (J_f/J_i - 1) / Dn``, ``Dn = cosh(H/ell) + kappa/(phi_i R ell)
+    sinh(H/ell)``, with ``P_ext = 1/J_f``.
+
+    The paper prints ``+ (J_f/J_i - 1)/Dn``, which is wrong: at ``H/ell -> 0`` the whole
+    layer feels the step at once, so ``P(0) -> P_ext`` (ratio 1), not ``2 J_f/J_i - 1``.
+    Same parameters as :func:`linear_initial_profile`. An oracle for small steps only.
+    """
+    _check_positive("J_i", J_i)
+    _check_positive("J_f", J_f)
+    _check_positive("ell", ell)
+    q = np.asarray(J_f, dtype=float) / np.asarray(J_i, dtype=float)
+    inv = _inverse_Dn(np.asarray(H, dtype=float) / ell, _kappa_term(kappa, phi_i, R, ell))
+    return _scalar_or_array(q - (q - 1.0) * inv)
+
+
+def rescaled_bottom_pressure(P0_over_Pext, J_i, J_f):
+    """Rescaled bottom pressure ``DeltaP = (P(0)/P_ext - 1) / (J_f/J_i - 1)``.
+
+    0 when the bottom pressure already equals the new imposed pressure (the whole layer felt
+    the step), 1 when it is still the initial pressure ``1/J_i`` (the steady-state model's
+    prediction at strain 0+). In ``[0, 1]`` for any solution of the elliptic problem, dilation
+    or compaction. The paper's printed definition is not bounded; this is the corrected one.
+
+    Parameters
+    ----------
+    P0_over_Pext : float or array
+        ``P(0) J_f``.
+    J_i, J_f : float or array
+        Viscous numbers before and after the step (> 0, different).
+    """
+    _check_positive("J_i", J_i)
+    _check_positive("J_f", J_f)
+    q = np.asarray(J_f, dtype=float) / np.asarray(J_i, dtype=float)
+    if np.any(q == 1.0):
+        raise AnalyticDomainError("rescaled_bottom_pressure: expected J_f != J_i, got J_f == J_i")
+    return _scalar_or_array((np.asarray(P0_over_Pext, dtype=float) - 1.0) / (q - 1.0))
+
+
+def linear_rescaled_bottom_pressure(H_over_ell, kappa_term=0.0):
+    """Linear theory of :func:`rescaled_bottom_pressure`: ``DeltaP = 1 - 1/Dn``.
+
+    ``Dn = cosh(H/ell) + kappa_term sinh(H/ell)``, ``kappa_term = kappa/(phi_i R ell)``.
+    Goes from 0 (``H/ell -> 0``) to 1 (``H/ell -> inf``); the collapse variable of the paper's
+    ``DeltaP`` against ``H/ell`` figure.
+
+    Parameters
+    ----------
+    H_over_ell : float or array
+        ``H_i / ell`` (>= 0).
+    kappa_term : float or array
+        ``kappa / (phi_i R ell)`` (>= 0).
+    """
+    _check_non_negative("H_over_ell", H_over_ell)
+    _check_non_negative("kappa_term", kappa_term)
+    return _scalar_or_array(1.0 - _inverse_Dn(H_over_ell, kappa_term))
+
+
+def steady_state_bottom_pressure_ratio(J_i, J_f):
+    """``P(0)/P_ext = J_f/J_i`` at strain 0+ in the steady-state model.
+
+    With ``phi = phi_SS(1/P)`` the pressure cannot change in the bulk at strain 0+, so the
+    bottom keeps ``1/J_i`` while the top wall carries ``1/J_f``.
+    """
+    _check_positive("J_i", J_i)
+    _check_positive("J_f", J_f)
+    return _scalar_or_array(np.asarray(J_f, dtype=float) / np.asarray(J_i, dtype=float))
+
+
+def diffusivity(phi, K, beta, R, phi_c):
+    """Diffusivity of the steady-state model, paper eq. (``SS_PDE``).
+
+    ``D(phi) = K^(1/beta) / (R beta (phi_c - phi)^(1 + 1/beta)) = 1/(R beta K J^(1+beta))``
+    at ``J = J_SS(phi)``. Linked to the non-local length by ``ell^2 / D = gamma0`` (the paper
+    writes ``D/ell^2 = gamma0``, which is inverted). Undefined at and above ``phi_c``.
+
+    Parameters
+    ----------
+    phi : float or array
+        Area fraction (< ``phi_c``).
+    K, beta, phi_c : float
+        Steady law ``phi_SS(J) = phi_c - K J^beta``.
+    R : float
+        Drag resistance.
+
+    Returns
+    -------
+    float or ndarray
+        ``D`` in units of ``a^2 gammadot``.
+    """
+    gap = phi_c - np.asarray(phi, dtype=float)
+    if np.any(gap <= 0):
+        raise AnalyticDomainError(
+            f"diffusivity: expected phi < phi_c = {phi_c}, got phi = {np.max(phi)!r}"
+        )
+    return _scalar_or_array(K ** (1.0 / beta) / (R * beta * np.power(gap, 1.0 + 1.0 / beta)))
+
+
+# ----------------------------------------------------------------------------- jammed start
+
+
+def _jammed_A(A):
+    _check_positive("A", A)
+    return float(A)
+
+
+def jammed_profile(y, r0, A):
+    """Pressure profile at strain 0+ after a step from a jammed state (paper appendix B.1).
+
+    ``J_i = 0``, ``phi_i = phi_c``, ``beta = 1/2``: the problem is ``P'' = -A / sqrt(P)`` with
+    ``A = R K / gamma0``. With ``r = sqrt(P)`` and ``r0 = r(0)``::
+
+        P(y) = r0^2 (2 cos(theta/3) - 1)^2,    cos(theta) = 1 - 9 A y^2 / (8 r0^3),
+
+    the positive root of the cubic ``(r0 - r)(2 r0 + r)^2 = 9 A y^2 / 4`` (equivalently
+    ``y(r) = (2/(3 sqrt A)) sqrt(r0 - r) (2 r0 + r)``, :func:`jammed_depth`). The paper's
+    cubic ``Q(r)`` (its eq. after ``first_order_intermediate``) lacks a factor ``A^2`` on its
+    ``y^2`` term, and so does the argument of its ``varphi`` in eq. ``stress_profile_phic``
+    (its ``P(0)`` is right); its bottom curvature ``-2/C`` should read ``-2 A^2/C = -A/r0``.
+    Evaluated as ``r = r0 (1 - 4 sin^2(theta/6))``, ``sin(theta/2) = sqrt(9 A y^2/(16 r0^3))``,
+    which keeps full precision near the bottom.
+
+    Parameters
+    ----------
+    y : float or array
+        Height above the bottom wall, ``0 <= y <= y_max = (4/3) r0^(3/2) / sqrt(A)`` (where
+        ``P`` reaches 0).
+    r0 : float
+        ``sqrt(P(0))``.
+    A : float
+        ``R(phi_c) K / gamma0``.
+
+    Returns
+    -------
+    float or ndarray
+        ``P(y)``.
+    """
+    A = _jammed_A(A)
+    _check_positive("r0", r0)
+    y = np.asarray(y, dtype=float)
+    s2 = 9.0 * A * y * y / (16.0 * r0**3)  # sin^2(theta/2)
+    if np.any(s2 > 1.0 + 1e-12) or np.any(y < 0):
+        raise AnalyticDomainError(
+            f"jammed_profile: expected 0 <= y <= {4.0 / 3.0 * r0**1.5 / math.sqrt(A)!r} "
+            f"(P reaches 0 there), got y up to {np.max(y)!r}"
+        )
+    theta = 2.0 * np.arcsin(np.sqrt(np.minimum(s2, 1.0)))
+    r = r0 * (1.0 - 4.0 * np.sin(theta / 6.0) ** 2)
+    return _scalar_or_array(r * r)
+
+
+def jammed_depth(P, r0, A):
+    """Inverse of :func:`jammed_profile`: ``y(P) = (2/(3 sqrt A)) sqrt(r0 - r) (2 r0 + r)``.
+
+    ``r = sqrt(P)``, ``0 <= r <= r0``; from the first integral ``(P')^2 = 4 A (r0 - r)``.
+    """
+    A = _jammed_A(A)
+    r = np.sqrt(np.asarray(P, dtype=float))
+    if np.any(r > r0 * (1 + 1e-14)):
+        raise AnalyticDomainError(f"jammed_depth: expected P <= P(0) = {r0 * r0!r}")
+    return _scalar_or_array(
+        2.0 / (3.0 * math.sqrt(A)) * np.sqrt(np.maximum(r0 - r, 0.0)) * (2.0 * r0 + r)
+    )
+
+
+def jammed_bottom_pressure(H, J_f, A, kappa=0.0, phi_c=0.80, R=6.0):
+    """Bottom pressure ``P(0)`` at strain 0+ after a step from a jammed state (``beta = 1/2``).
+
+    The top condition ``P(H) + kappa/(phi_c R) P'(H) = 1/J_f`` fixes ``r0 = sqrt(P(0))``.
+    With the first integral ``P'(y) = -2 sqrt(A (r0 - r))`` (dilation) it reads, with
+    ``w = r0 - r_H``::
+
+        r_H^2 - 2 kappa sqrt(A w) / (phi_c R) = 1/J_f,     w (3 r_H + 2 w)^2 = 9 A H^2 / 4,
+
+    the second being the profile's cubic at ``y = H``. For ``kappa = 0``, ``r_H = J_f^(-1/2)``
+    and ``(r0 - r_H)(2 r0 + r_H)^2 = 9 A H^2/4``. ``r_H`` is explicit in ``w`` and the cubic's
+    left side increases with ``w``; ``w`` is found by ``brentq`` in ``[0, (9 A H^2/16)^(1/3)]``.
+    No closed form exists (paper: "must be done numerically").
+
+    Parameters
+    ----------
+    H : float or array
+        Layer height ``H_i / a`` (>= 0).
+    J_f : float or array
+        Viscous number after the step (> 0); ``P_ext = 1/J_f``.
+    A : float
+        ``R(phi_c) K / gamma0``.
+    kappa : float
+        Top-wall hydraulic resistance over ``eta_f`` (>= 0).
+    phi_c, R : float
+        Only used with ``kappa > 0``.
+
+    Returns
+    -------
+    float or ndarray
+        ``P(0)`` (divide by ``1/J_f`` for ``P(0)/P_ext``).
+    """
+    A = _jammed_A(A)
+    _check_non_negative("H", H)
+    _check_positive("J_f", J_f)
+    _check_non_negative("kappa", kappa)
+    k2 = 2.0 * kappa * math.sqrt(A) / (phi_c * R)
+
+    def one(H, J_f):
+        if H == 0.0:
+            return 1.0 / J_f
+        target = 9.0 * A * H * H / 4.0
+
+        def r_top(w):
+            return math.sqrt(1.0 / J_f + k2 * math.sqrt(w))
+
+        def g(w):
+            return w * (3.0 * r_top(w) + 2.0 * w) ** 2 - target
+
+        w_hi = (target / 4.0) ** (1.0 / 3.0)
+        w = brentq(g, 0.0, w_hi, xtol=1e-300, rtol=4 * np.finfo(float).eps, maxiter=400)
+        return (r_top(w) + w) ** 2
+
+    return _broadcast_loop(one, H, J_f)
+
+
+def jammed_bottom_pressure_large_H(H, A):
+    """Large-``H`` limit of :func:`jammed_bottom_pressure`: ``P(0) -> (9 A H^2/16)^(2/3)``.
+
+    The ``H^(4/3)`` law of the paper's appendix B.1 (its ``P(0) = gamma0^2 C^2/(4 R^2 K^2)``
+    with ``C ~ H^(2/3)``); independent of ``J_f`` and ``kappa`` at leading order.
+    """
+    A = _jammed_A(A)
+    H = np.asarray(H, dtype=float)
+    return _scalar_or_array(np.power(9.0 * A * H * H / 16.0, 2.0 / 3.0))
+
+
+# ----------------------------------------------------------------------------- scenes
+
+
+@dataclasses.dataclass(frozen=True)
+class SceneNumbers:
+    """The dimensionless numbers of a scene's step at strain 0+ (see :func:`from_scene`).
+
+    Attributes
+    ----------
+    J_i, J_f : float
+        Viscous numbers before and after the step.
+    phi_i : float
+        Initial (uniform) area fraction.
+    K, beta, phi_c : float
+        Power-law steady rheology.
+    gamma0 : float
+        Darcy–Reynolds relaxation strain.
+    R : float
+        Drag resistance ``R(phi_i)``.
+    kappa : float
+        Top-wall hydraulic resistance over ``eta_f``.
+    H : float
+        Initial layer height ``H_i / a``.
+    ell : float
+        Non-local length (``inf`` for a jammed start).
+    """
+
+    J_i: float
+    J_f: float
+    phi_i: float
+    K: float
+    beta: float
+    phi_c: float
+    gamma0: float
+    R: float
+    kappa: float
+    H: float
+    ell: float
+
+    @property
+    def H_over_ell(self) -> float:
+        """``H_i / ell`` (0 for a jammed start)."""
+        return self.H / self.ell
+
+    @property
+    def kappa_term(self) -> float:
+        """``kappa / (phi_i R ell)``, the top wall's weight in ``Dn``."""
+        return self.kappa / (self.phi_i * self.R * self.ell)
+
+    @property
+    def A(self) -> float:
+        """``R K / gamma0``, the coefficient of the ``beta = 1/2`` closed forms."""
+        return self.R * self.K / self.gamma0
+
+    @property
+    def steady_state_bottom_pressure_ratio(self) -> float:
+        """``J_f / J_i``: the steady-state model at strain 0+ (``inf`` for a jammed start)."""
+        return math.inf if self.J_i == 0 else self.J_f / self.J_i
+
+    @property
+    def linear_bottom_pressure_ratio(self) -> float:
+        """``P(0)/P_ext`` of the linear theory (small steps; NaN for a jammed start)."""
+        if self.J_i == 0:
+            return math.nan
+        return linear_bottom_pressure_ratio(
+            self.J_i, self.J_f, self.H, self.ell, self.kappa, self.phi_i, self.R
+        )
+
+    @property
+    def linear_rescaled_bottom_pressure(self) -> float:
+        """``DeltaP = 1 - 1/Dn`` of the linear theory (NaN for a jammed start)."""
+        if self.J_i == 0:
+            return math.nan
+        return linear_rescaled_bottom_pressure(self.H_over_ell, self.kappa_term)
+
+
+def from_scene(scene) -> SceneNumbers:
+    """The numbers of the closed forms for a granflow scene.
+
+    Reads ``scene.rheology`` (``K``, ``beta``, ``phi_c``: a power-law rheology),
+    ``scene.closure.gamma0`` (a Darcy–Reynolds-type closure), ``scene.drag.resistance``,
+    ``scene.walls.top`` (``kappa``; ``"auto"`` resolved for one touching layer of wall
+    particles, ``N_wall a / l_x = 1/2``, i.e. ``3 pi``), ``scene.layer.height_over_a`` and the
+    protocol's ``J_initial`` / ``J_final``.
+
+    Raises
+    ------
+    AnalyticDomainError
+        If the scene has no power-law rheology, no ``gamma0`` or no continuum layer.
+    """
+    rh = scene.rheology
+    for key in ("K", "beta", "phi_c"):
+        if not hasattr(rh, key):
+            raise AnalyticDomainError(
+                f"from_scene: expected a power-law rheology with {key}, got '{rh.name}'"
+            )
+    gamma0 = getattr(scene.closure, "gamma0", None)
+    if gamma0 is None:
+        raise AnalyticDomainError(
+            f"from_scene: expected a closure with gamma0, got '{scene.closure.name}'"
+        )
+    if scene.layer is None:
+        raise AnalyticDomainError("from_scene: expected a scene with a [layer] section")
+    J_i = float(scene.protocol.J_initial)
+    J_f = float(scene.protocol.J_final)
+    phi_i = float(scene.phi_initial)
+    R = float(np.asarray(scene.drag.resistance(phi_i)))
+    top = scene.walls.top.resolve(0.5)
+    kappa = float(top.kappa_value) if hasattr(top, "kappa_value") else 0.0
+    K, beta = float(rh.K), float(rh.beta)
+    ell = math.inf if J_i == 0 else nonlocal_length(J_i, gamma0, K, beta, R)
+    return SceneNumbers(
+        J_i=J_i,
+        J_f=J_f,
+        phi_i=phi_i,
+        K=K,
+        beta=beta,
+        phi_c=float(rh.phi_c),
+        gamma0=float(gamma0),
+        R=R,
+        kappa=kappa,
+        H=float(scene.layer.height_over_a),
+        ell=ell,
+    )

@@ -1,0 +1,278 @@
+"""The closed forms of granflow.continuum.analytic against independent numerical solutions.
+
+The reference is scipy's ``solve_bvp`` on the elliptic problem of the Darcy–Reynolds model at
+strain 0+ (paper eq. PP_ODE, constant R), written for ``(ln P, P')`` so that P stays positive::
+
+    P'' = -R (phi_i - phi_c + K P^-beta) / gamma0,   P'(0) = 0,
+    P(H) + kappa/(phi_i R) P'(H) = 1/J_f.
+
+It shares no code with the module under test.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.integrate import solve_bvp
+
+from granflow.continuum import analytic as an
+from granflow.laws.rheology import PowerLaw
+
+PHI_C = 0.80
+K = 0.67
+R = 6.0
+
+
+def solve_elliptic(H, J_f, phi_i, gamma0, beta, kappa=0.0, P_guess=None, n=200, tol=1e-10):
+    """solve_bvp reference: returns a callable ``P(y)`` and the bottom pressure."""
+    k_top = kappa / (phi_i * R)
+
+    def rhs(y, Y):
+        P = np.exp(Y[0])
+        return np.vstack([Y[1] / P, -R * (phi_i - PHI_C + K * P**-beta) / gamma0])
+
+    def bc(Ya, Yb):
+        return np.array([Ya[1] * J_f, (np.exp(Yb[0]) + k_top * Yb[1]) * J_f - 1.0])
+
+    y = np.linspace(0.0, H, n)
+    P0 = np.full_like(y, 1.0 / J_f) if P_guess is None else np.asarray(P_guess(y), dtype=float)
+    Y0 = np.vstack([np.log(P0), np.gradient(P0, y)])
+    sol = solve_bvp(rhs, bc, y, Y0, tol=tol, bc_tol=1e-12, max_nodes=200_000)
+    assert sol.success, sol.message
+
+    def P(yy):
+        return np.exp(sol.sol(np.asarray(yy, dtype=float))[0])
+
+    return P, float(P(0.0))
+
+
+def phi_ss(J, beta):
+    return PHI_C - K * J**beta
+
+
+def linear_case(J_i, J_f, H_over_ell, gamma0=0.48, beta=0.44, kappa=0.0):
+    """Parameters of a step with a given H/ell and the BVP's and linear theory's profiles."""
+    ell = an.nonlocal_length(J_i, gamma0, K, beta, R)
+    H = H_over_ell * ell
+    phi_i = phi_ss(J_i, beta)
+    guess = lambda y: np.full_like(y, 1.0 / J_i)  # noqa: E731 the initial state
+    P_bvp, _ = solve_elliptic(H, J_f, phi_i, gamma0, beta, kappa, P_guess=guess)
+    y = np.linspace(0.0, H, 201)
+    P_lin = an.linear_initial_profile(y, J_i, J_f, H, ell, kappa, phi_i, R)
+    return y, P_bvp(y), P_lin, ell, H, phi_i
+
+
+# ----------------------------------------------------------------------------- linear theory
+
+
+def test_nonlocal_length_is_the_linearised_phi_ss_slope():
+    law = PowerLaw(phi_c=PHI_C, K=K, beta=0.44)
+    J = np.array([1e-4, 1.6e-3, 1e-2, 1e-1])
+    slope = law.dphi_ss_dJ(J)
+    expected = np.sqrt(-0.48 / (R * J**2 * slope))
+    np.testing.assert_allclose(an.nonlocal_length(J, 0.48, K, 0.44, R), expected, rtol=1e-13)
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    phi_gap=st.floats(1e-4, 0.3),
+    beta=st.floats(0.2, 1.5),
+    gamma0=st.floats(0.05, 2.0),
+    Kx=st.floats(0.1, 2.0),
+)
+def test_ell_squared_over_diffusivity_is_gamma0(phi_gap, beta, gamma0, Kx):
+    phi = PHI_C - phi_gap
+    J = (phi_gap / Kx) ** (1.0 / beta)
+    ell = an.nonlocal_length(J, gamma0, Kx, beta, R)
+    D = an.diffusivity(phi, Kx, beta, R, PHI_C)
+    assert ell**2 / D == pytest.approx(gamma0, rel=1e-10)
+
+
+@pytest.mark.parametrize("direction", [+1, -1], ids=["dilation", "compaction"])
+@pytest.mark.parametrize("kappa", [0.0, 3 * math.pi])
+def test_linear_profile_error_is_first_order_in_step_size(direction, kappa):
+    J_i = 1e-2
+    errors = []
+    for eps in (1e-3, 1e-2):
+        J_f = J_i * (1.0 + direction * eps)
+        _y, P_bvp, P_lin, *_ = linear_case(J_i, J_f, 1.5, kappa=kappa)
+        errors.append(np.max(np.abs(P_lin - P_bvp)) / abs(1 / J_i - 1 / J_f))
+    assert errors[0] < 2e-3
+    assert 5.0 < errors[1] / errors[0] < 20.0  # O(step size)
+
+
+@pytest.mark.parametrize("J_f", [0.3, 1e-4], ids=["dilation", "compaction"])
+def test_linear_profile_is_no_oracle_for_large_steps(J_f):
+    J_i = 1e-2
+    _y, P_bvp, P_lin, *_ = linear_case(J_i, J_f, 1.5)
+    assert np.max(np.abs(P_lin - P_bvp)) / abs(1 / J_i - 1 / J_f) > 0.05
+
+
+def test_small_step_profile_is_cosh_and_the_paper_printed_sign_is_not():
+    J_i, J_f, kappa = 1e-2, 1.001e-2, 3 * math.pi
+    y, P_bvp, P_lin, ell, H, phi_i = linear_case(J_i, J_f, 1.2, kappa=kappa)
+    dP = 1 / J_i - 1 / J_f
+    k = kappa / (phi_i * R * ell)
+    # the paper's eq. PP_ODE_lin (dP'' + dP/ell^2 = 0) with the same boundary conditions
+    P_cos = 1 / J_i - dP * np.cos(y / ell) / (np.cos(H / ell) - k * np.sin(H / ell))
+    scale = abs(dP)
+    assert np.max(np.abs(P_lin - P_bvp)) / scale < 2e-3
+    assert np.max(np.abs(P_cos - P_bvp)) / scale > 0.3
+
+
+@pytest.mark.parametrize("J_f", [1.001e-2, 0.999e-2], ids=["dilation", "compaction"])
+def test_bottom_pressure_ratio_sign_matches_bvp_and_paper_sign_does_not(J_f):
+    J_i, kappa = 1e-2, 2.0
+    _, P_bvp, _, ell, H, phi_i = linear_case(J_i, J_f, 0.8, kappa=kappa)
+    measured = P_bvp[0] * J_f
+    ours = an.linear_bottom_pressure_ratio(J_i, J_f, H, ell, kappa, phi_i, R)
+    Dn = np.cosh(H / ell) + kappa / (phi_i * R * ell) * np.sinh(H / ell)
+    paper = J_f / J_i + (J_f / J_i - 1) / Dn
+    step = abs(J_f / J_i - 1)
+    assert abs(ours - measured) < 2e-3 * step
+    assert abs(paper - measured) > 0.5 * step
+
+
+@settings(max_examples=200, deadline=None)
+@given(x=st.floats(0.0, 1e3), k=st.floats(0.0, 1e3))
+def test_linear_rescaled_bottom_pressure_lies_in_unit_interval(x, k):
+    d = an.linear_rescaled_bottom_pressure(x, k)
+    assert 0.0 <= d <= 1.0
+
+
+@settings(max_examples=50, deadline=None)
+@given(k=st.floats(0.0, 1e2))
+def test_linear_rescaled_bottom_pressure_limits_zero_and_one(k):
+    assert an.linear_rescaled_bottom_pressure(1e-9, k) < 1e-7 * (1 + k)
+    assert an.linear_rescaled_bottom_pressure(60.0, k) == pytest.approx(1.0, abs=1e-20)
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    J_i=st.floats(1e-4, 1e-1),
+    q=st.floats(0.01, 100.0).filter(lambda q: abs(q - 1) > 1e-3),
+    x=st.floats(0.0, 50.0),
+    kappa=st.floats(0.0, 100.0),
+)
+def test_rescaled_bottom_pressure_of_linear_ratio_is_one_minus_inverse_Dn(J_i, q, x, kappa):
+    J_f = q * J_i
+    ell = an.nonlocal_length(J_i, 0.48, K, 0.44, R)
+    phi_i = phi_ss(J_i, 0.44)
+    ratio = an.linear_bottom_pressure_ratio(J_i, J_f, x * ell, ell, kappa, phi_i, R)
+    d = an.rescaled_bottom_pressure(ratio, J_i, J_f)
+    expected = an.linear_rescaled_bottom_pressure(x, kappa / (phi_i * R * ell))
+    assert d == pytest.approx(expected, abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("J_i", "J_f", "H_over_ell", "kappa"),
+    [(1e-2, 1e-1, 0.3, 0.0), (1e-3, 1e-1, 3.0, 10.0), (1e-2, 1e-4, 1.0, 3 * math.pi)],
+)
+def test_nonlinear_rescaled_bottom_pressure_lies_in_unit_interval(J_i, J_f, H_over_ell, kappa):
+    _, P_bvp, *_ = linear_case(J_i, J_f, H_over_ell, kappa=kappa)
+    d = an.rescaled_bottom_pressure(P_bvp[0] * J_f, J_i, J_f)
+    assert 0.0 < d < 1.0
+
+
+def test_linear_bottom_ratio_tends_to_steady_state_model_for_thick_layers():
+    J_i, J_f = 1e-2, 2e-2
+    ell = an.nonlocal_length(J_i, 0.48, K, 0.44, R)
+    ratio = an.linear_bottom_pressure_ratio(J_i, J_f, 40 * ell, ell, 3.0, 0.7, R)
+    assert ratio == pytest.approx(an.steady_state_bottom_pressure_ratio(J_i, J_f), rel=1e-15)
+    thin = an.linear_bottom_pressure_ratio(J_i, J_f, 1e-6 * ell, ell, 0.0, 0.7, R)
+    assert thin == pytest.approx(1.0, abs=1e-10)
+
+
+# ----------------------------------------------------------------------------- jammed start
+
+GAMMA0_J = 0.48
+A_J = R * K / GAMMA0_J  # 8.375: far from 1, so a missing factor A^2 shows
+
+
+@pytest.mark.parametrize("H", [10.0, 33.0, 140.0])
+def test_jammed_profile_satisfies_ode_by_finite_differences(H):
+    P0 = an.jammed_bottom_pressure(H, 1e-2, A_J)
+    r0 = math.sqrt(P0)
+    h = 1e-2
+    y = np.linspace(h, H - h, 101)
+    P = lambda y: an.jammed_profile(y, r0, A_J)  # noqa: E731
+    d2 = (P(y + h) - 2 * P(y) + P(y - h)) / h**2
+    np.testing.assert_allclose(d2, -A_J / np.sqrt(P(y)), rtol=1e-5)
+
+
+def test_jammed_profile_is_flat_at_bottom_with_curvature_minus_A_over_r0():
+    r0, h = 30.0, 1e-3
+    P = lambda y: an.jammed_profile(y, r0, A_J)  # noqa: E731
+    assert P(0.0) == pytest.approx(r0**2, rel=1e-15)
+    # P is even in y: the one-sided difference (P(h) - P(0))/h is O(h) and -> 0
+    assert abs(P(h) - P(0.0)) / h < 1e-2
+    curvature = 2 * (P(h) - P(0.0)) / h**2
+    assert curvature == pytest.approx(-A_J / r0, rel=1e-5)
+
+
+def test_jammed_depth_inverts_profile():
+    r0 = 12.0
+    y_max = 4.0 / 3.0 * r0**1.5 / math.sqrt(A_J)
+    y = np.linspace(0, y_max, 57)
+    np.testing.assert_allclose(
+        an.jammed_depth(an.jammed_profile(y, r0, A_J), r0, A_J), y, rtol=1e-9, atol=1e-9
+    )
+
+
+@pytest.mark.parametrize("kappa", [0.0, 3 * math.pi, 300.0])
+@pytest.mark.parametrize("H", [5.0, 68.0])
+def test_jammed_bottom_pressure_satisfies_top_condition(H, kappa):
+    J_f = 1e-2
+    P0 = an.jammed_bottom_pressure(H, J_f, A_J, kappa=kappa, phi_c=PHI_C, R=R)
+    r0 = math.sqrt(P0)
+    h = 1e-4
+    P_H = an.jammed_profile(H, r0, A_J)
+    dP_H = (an.jammed_profile(H + h, r0, A_J) - an.jammed_profile(H - h, r0, A_J)) / (2 * h)
+    top = P_H + kappa / (PHI_C * R) * dP_H
+    assert top * J_f == pytest.approx(1.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("kappa", [0.0, 3 * math.pi, 1e3])
+@pytest.mark.parametrize(("H", "J_f"), [(10.0, 1e-2), (33.0, 1e-1), (140.0, 1e-3)])
+def test_jammed_closed_form_matches_solve_bvp(H, J_f, kappa):
+    P_bvp, P0_bvp = solve_elliptic(H, J_f, PHI_C, GAMMA0_J, 0.5, kappa)
+    P0 = an.jammed_bottom_pressure(H, J_f, A_J, kappa=kappa, phi_c=PHI_C, R=R)
+    assert P0 == pytest.approx(P0_bvp, rel=1e-6)
+    y = np.linspace(0, H, 41)
+    np.testing.assert_allclose(an.jammed_profile(y, math.sqrt(P0), A_J), P_bvp(y), rtol=1e-6)
+
+
+def test_jammed_bottom_pressure_follows_the_H_four_thirds_law():
+    H = np.array([1e2, 1e3, 1e4, 1e5])
+    P0 = an.jammed_bottom_pressure(H, 1e-2, A_J)
+    ratio = P0 / an.jammed_bottom_pressure_large_H(H, A_J)
+    assert np.all(np.diff(np.abs(ratio - 1)) < 0)  # approaches the law
+    assert abs(ratio[-1] - 1) < 1e-2
+    slope = np.diff(np.log(P0)) / np.diff(np.log(H))
+    assert abs(slope[-1] - 4 / 3) < 1e-2
+    assert abs(slope[0] - 4 / 3) > abs(slope[-1] - 4 / 3)
+
+
+def test_paper_cubic_without_A_squared_does_not_solve_the_ode():
+    r0 = math.sqrt(an.jammed_bottom_pressure(33.0, 1e-2, A_J))
+    y = np.linspace(1.0, 20.0, 20)
+    h = 1e-2
+
+    def paper_P(y):
+        # paper's Q(r) = 0 with C = 2 A r0: r^3 + 3 r0 r^2 - 4 r0^3 + 9 y^2 / (4 A) = 0
+        out = []
+        for yy in np.atleast_1d(y):
+            roots = np.roots([1.0, 3 * r0, 0.0, -4 * r0**3 + 9 * yy**2 / (4 * A_J)])
+            out.append(max(r.real for r in roots if abs(r.imag) < 1e-9) ** 2)
+        return np.array(out)
+
+    def residual(P):
+        d2 = (P(y + h) - 2 * P(y) + P(y - h)) / h**2
+        return np.max(np.abs(d2 / (-A_J / np.sqrt(P(y))) - 1))
+
+    assert residual(paper_P) > 0.5
+    assert residual(lambda y: an.jammed_profile(y, r0, A_J)) < 1e-5
