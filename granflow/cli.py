@@ -1,0 +1,272 @@
+"""The ``granflow`` command line: ``run``, ``plot``, ``scenes``, ``show``, ``plugins``.
+
+Every :class:`~granflow.errors.GranflowError` (bad scene, unknown key, wrong units, missing
+file, solver failure) prints one line ``granflow: error: <message>`` on stderr and exits with
+its ``exit_code`` (2 for input errors, 3 for solver failures); Ctrl-C exits with 130 and leaves
+the run store ``interrupted``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from granflow.errors import GranflowError
+
+DEMO_SCENE = "dilation"
+DEMO_CLOSURES = ("darcy-reynolds", "steady-state")
+DEMO_OUT = "granflow-demo"
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="granflow",
+        description="Transient flows of dense granular suspensions (continuum and particles).",
+    )
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    def add_set(sp):
+        sp.add_argument(
+            "--set",
+            dest="overrides",
+            action="append",
+            default=[],
+            metavar="SECTION.KEY=VALUE",
+            help="override a scene key (repeatable), e.g. --set protocol.J_final=0.05",
+        )
+
+    r = sub.add_parser(
+        "run",
+        help="run a scene (no scene: the demo, both closures side by side)",
+        description=(
+            "Run SCENE (a TOML file or a built-in name) into one run store. Without SCENE, "
+            f"the demo: the '{DEMO_SCENE}' scene once per closure ({', '.join(DEMO_CLOSURES)}), "
+            f"two run stores and a comparison figure in one folder (default {DEMO_OUT}/)."
+        ),
+    )
+    r.add_argument("scene", nargs="?", help="scene file or built-in name (granflow scenes)")
+    r.add_argument(
+        "-o",
+        "--out",
+        help="run store to write (default <scene-name>.zarr; for the demo: its folder)",
+    )
+    add_set(r)
+    r.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    r.add_argument("--overwrite", action="store_true", help="replace existing run stores")
+    r.add_argument(
+        "--resume", metavar="OUT.zarr", help="continue a killed run from its last checkpoint"
+    )
+    r.add_argument("--quick", action="store_true", help="a reduced size (engines that have one)")
+
+    pl = sub.add_parser("plot", help="figures from one or several run stores")
+    pl.add_argument("runs", nargs="+", metavar="RUN.zarr")
+    pl.add_argument("-o", "--out", metavar="FIG.png", help="figure file (default RUN.png)")
+
+    sub.add_parser("scenes", help="list the built-in scenes")
+
+    sh = sub.add_parser("show", help="print a resolved scene as TOML (loadable again)")
+    sh.add_argument("scene", help="scene file or built-in name")
+    add_set(sh)
+
+    sub.add_parser("plugins", help="list the registered laws and solvers")
+    return p
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def _table(rows: list[list[str]], header: list[str]) -> str:
+    widths = [max(len(str(x)) for x in col) for col in zip(header, *rows)]
+    lines = ["  ".join(str(h).ljust(w) for h, w in zip(header, widths))]
+    lines.append("  ".join("-" * w for w in widths))
+    for row in rows:
+        lines.append("  ".join(str(x).ljust(w) for x, w in zip(row, widths)))
+    return "\n".join(lines)
+
+
+def _fmt(x: float, spec: str = ".4g") -> str:
+    return "-" if x is None or not math.isfinite(x) else format(x, spec)
+
+
+def summary(runs) -> str:
+    """The summary table of runs: H_i, H_f, P_p(0)/P_ext at strain 0 and 0.01, the largest
+    Pp_mean/P_ext and the solver time."""
+    import numpy as np
+
+    header = [
+        "run",
+        "status",
+        "H_i/a",
+        "H_f/a",
+        "Pp(0)/Pext@0",
+        "Pp(0)/Pext@0.01",
+        "max Pp_mean/Pext",
+        "solver s",
+    ]
+    rows = []
+    for run in runs:
+        s = run.series
+        H = s.get("H_over_a", np.array([]))
+        pm = s.get("Pp_mean_over_Pext", np.array([]))
+        finite = pm[np.isfinite(pm)] if pm.size else pm
+        rows.append(
+            [
+                run.label,
+                run.status,
+                _fmt(float(H[0]) if H.size else math.nan),
+                _fmt(float(H[-1]) if H.size else math.nan),
+                _fmt(run.at_strain("Pp_bottom_over_Pext", 0.0)),
+                _fmt(run.at_strain("Pp_bottom_over_Pext", 0.01)),
+                _fmt(float(finite.max()) if finite.size else math.nan),
+                _fmt(float(run.attrs.get("solver_seconds", math.nan)), ".3f"),
+            ]
+        )
+    return _table(rows, header)
+
+
+def _scene_name(scene: str) -> str:
+    return Path(scene).stem if scene.endswith(".toml") else Path(scene).name
+
+
+# ----------------------------------------------------------------------------- commands
+
+
+def cmd_run(args) -> int:
+    from granflow.runs.run import run
+    from granflow.scene import load_scene
+
+    progress = not args.quiet
+    if args.resume:
+        if args.overrides:
+            raise GranflowError("--set cannot change a resumed run (its scene is in the store)")
+        result = run(None, args.resume, resume=True, quick=args.quick, progress=progress)
+        if not args.quiet:
+            print(summary([result]))
+            print(f"granflow: resumed and wrote {args.resume}")
+        return 0
+    if args.scene is None:
+        return _demo(args)
+    scene = load_scene(args.scene, args.overrides)
+    out = Path(args.out) if args.out else Path(f"{_scene_name(args.scene)}.zarr")
+    result = run(scene, out, overwrite=args.overwrite, quick=args.quick, progress=progress)
+    if not args.quiet:
+        print(summary([result]))
+        print(f"granflow: wrote {out}")
+    return 0
+
+
+def _demo(args) -> int:
+    from granflow.plot import plot_runs
+    from granflow.runs.run import run
+    from granflow.scene import load_scene
+
+    folder = Path(args.out) if args.out else Path(DEMO_OUT)
+    if folder.exists() and not folder.is_dir():
+        raise GranflowError(f"demo output {str(folder)!r} exists and is not a folder")
+    stores = [folder / f"{DEMO_SCENE}-{law}.zarr" for law in DEMO_CLOSURES]
+    if not args.overwrite:
+        for store in stores:
+            if store.exists():
+                raise GranflowError(
+                    f"run store {str(store)!r} already exists (use --overwrite or another -o)"
+                )
+    scenes = [
+        load_scene(DEMO_SCENE, [*args.overrides, f"closure.law={law}"])
+        if law != "darcy-reynolds"
+        else load_scene(DEMO_SCENE, args.overrides)
+        for law in DEMO_CLOSURES
+    ]
+    folder.mkdir(parents=True, exist_ok=True)
+    runs = []
+    for scene, store in zip(scenes, stores):
+        if not args.quiet:
+            print(f"granflow: running {DEMO_SCENE} with the {scene.closure.name} closure")
+        runs.append(
+            run(scene, store, overwrite=args.overwrite, quick=args.quick, progress=not args.quiet)
+        )
+    fig_path = folder / f"{DEMO_SCENE}.png"
+    plot_runs(runs, fig_path)
+    if not args.quiet:
+        print(summary(runs))
+        print(f"granflow: wrote {', '.join(str(s) for s in stores)} and {fig_path}")
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from granflow.plot import plot_runs
+    from granflow.runs.store import open_run
+
+    runs = [open_run(p) for p in args.runs]
+    out = Path(args.out) if args.out else Path(args.runs[0].rstrip("/")).with_suffix(".png")
+    plot_runs(runs, out)
+    print(f"granflow: wrote {out}")
+    return 0
+
+
+def cmd_scenes(args) -> int:
+    from granflow.scene import builtin_scenes, read_scene_table
+
+    rows = []
+    for name in sorted(builtin_scenes()):
+        table, _ = read_scene_table(name)
+        rows.append([name, str(table.get("title", ""))])
+    print(_table(rows, ["scene", "title"]))
+    return 0
+
+
+def cmd_show(args) -> int:
+    from granflow.scene import load_scene
+    from granflow.tomlwrite import dumps
+
+    scene = load_scene(args.scene, args.overrides)
+    sys.stdout.write(dumps(scene.to_dict()))
+    return 0
+
+
+def cmd_plugins(args) -> int:
+    from granflow import registry
+
+    rows = []
+    for kind, group in registry.GROUPS.items():
+        for name, entry in sorted(registry.available(kind).items()):
+            try:
+                entry.load()
+                state = "ok"
+            except Exception as exc:
+                state = f"broken: {type(exc).__name__}: {exc}"
+            rows.append([group, name, entry.distribution, entry.version, state])
+    print(_table(rows, ["group", "name", "distribution", "version", "status"]))
+    return 0
+
+
+COMMANDS = {
+    "run": cmd_run,
+    "plot": cmd_plot,
+    "scenes": cmd_scenes,
+    "show": cmd_show,
+    "plugins": cmd_plugins,
+}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``granflow`` console script; returns the exit status."""
+    args = _parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except GranflowError as exc:
+        msg = " ".join(str(exc).split())  # one line
+        print(f"granflow: error: {msg}", file=sys.stderr)
+        return int(getattr(exc, "exit_code", 2) or 2)
+    except KeyboardInterrupt:
+        print("granflow: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # `granflow show ... | head`
+        return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,173 @@
+"""Figures of the paper's kinds from run stores (matplotlib, Agg backend: no screen needed).
+
+:func:`plot_runs` draws, for one or several runs (continuum or particle, it does not matter:
+both write the same store schema),
+
+- versus strain since the step (log axis, strain > 0): ``J_ext``, ``H/a``,
+  ``Pp_mean/P_ext`` and ``tau_mean/P_ext`` (the paper's Fig. 3 kind), with the standard error
+  as a band for a realisations store;
+- profiles ``P_p(y)/P_ext`` and ``phi(y)`` at the recorded strains (the paper's Fig. 4 kind),
+  coloured by strain, one line style per run.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+LINESTYLES = ("-", "--", ":", "-.", (0, (5, 1, 1, 1)), (0, (1, 1)))
+
+SERIES_PANELS = (
+    ("J_ext", r"$J_\mathrm{ext}$", "log"),
+    ("H_over_a", r"$H/a$", "linear"),
+    ("Pp_mean_over_Pext", r"$\bar P_\mathrm{p}/P_\mathrm{ext}$", "auto"),
+    ("tau_mean_over_Pext", r"$\bar\tau/P_\mathrm{ext}$", "auto"),
+)
+
+
+def _as_runs(runs):
+    from granflow.runs.store import Run, open_run
+
+    if isinstance(runs, (str, Path, Run)):
+        runs = [runs]
+    return [r if isinstance(r, Run) else open_run(r) for r in runs]
+
+
+def _labels(runs) -> list[str]:
+    labels = [r.label for r in runs]
+    for i, lab in enumerate(labels):
+        if labels.count(lab) > 1:
+            name = runs[i].path.name if runs[i].path is not None else f"#{i + 1}"
+            labels[i] = f"{lab} [{name}]"
+    return labels
+
+
+def _scale(ax, values: list[np.ndarray], mode: str) -> None:
+    if mode == "log":
+        ax.set_yscale("log")
+        return
+    if mode != "auto":
+        return
+    v = np.concatenate([x[np.isfinite(x)] for x in values]) if values else np.array([])
+    if v.size and v.min() > 0 and v.max() / v.min() > 20:
+        ax.set_yscale("log")
+
+
+def plot_runs(runs, out=None, *, title: str | None = None):
+    """Draw the series and profiles of one or several runs.
+
+    Parameters
+    ----------
+    runs : Run, path, or a sequence of them
+        Run stores (paths) or :class:`~granflow.runs.store.Run` objects.
+    out : str or Path, optional
+        Write the figure there (PNG, PDF, SVG ... by its suffix).
+    title : str, optional
+        Figure title (default: the first run's scene title).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+
+    runs = _as_runs(runs)
+    if not runs:
+        raise ValueError("plot_runs needs at least one run")
+    labels = _labels(runs)
+    colors = [f"C{i % 10}" for i in range(len(runs))]
+
+    fig = Figure(figsize=(15, 9), layout="constrained")
+    axes = fig.subplots(2, 3)
+    series_axes = [axes[0, 0], axes[0, 1], axes[1, 0], axes[1, 1]]
+    ax_pp, ax_phi = axes[0, 2], axes[1, 2]
+
+    for (name, ylabel, mode), ax in zip(SERIES_PANELS, series_axes):
+        drawn = []
+        for run, label, color in zip(runs, labels, colors):
+            s = run.series.get("strain")
+            v = run.series.get(name)
+            if s is None or v is None:
+                continue
+            keep = (s > 0) & np.isfinite(v)
+            if not keep.any():
+                continue
+            ax.plot(s[keep], v[keep], color=color, lw=1.8, label=label)
+            err = run.series_stderr.get(name)
+            if err is not None and err.shape == v.shape:
+                e = np.where(np.isfinite(err), err, 0.0)[keep]
+                ax.fill_between(s[keep], v[keep] - e, v[keep] + e, color=color, alpha=0.25, lw=0)
+            drawn.append(v[keep])
+        ax.set_xscale("log")
+        _scale(ax, drawn, mode)
+        ax.set_xlabel(r"strain since the step $\gamma$")
+        ax.set_ylabel(ylabel)
+        ax.grid(True, which="major", alpha=0.3)
+    series_axes[0].legend(loc="best", fontsize=9)
+    series_axes[0].set_title("imposed viscous number")
+    series_axes[1].set_title("layer height")
+    series_axes[2].set_title("mean particle pressure")
+    series_axes[3].set_title("mean shear stress")
+
+    # profiles: colour = strain, line style = run
+    strains = sorted({float(x) for r in runs for x in np.atleast_1d(r.profiles.get("strain", []))})
+    import matplotlib.cm as cm
+
+    cmap = cm.get_cmap("viridis") if hasattr(cm, "get_cmap") else matplotlib.colormaps["viridis"]
+    scol = {s: cmap(i / max(len(strains) - 1, 1) * 0.9) for i, s in enumerate(strains)}
+    pp_values = []
+    for r_i, run in enumerate(runs):
+        prof = run.profiles
+        if not prof or prof.get("strain") is None or prof["strain"].size == 0:
+            continue
+        ls = LINESTYLES[r_i % len(LINESTYLES)]
+        for k, s in enumerate(prof["strain"]):
+            y = prof["y_over_a"][k]
+            ok = np.isfinite(y)
+            c = scol[float(s)]
+            pp = prof["Pp_over_Pext"][k][ok]
+            ax_pp.plot(pp, y[ok], color=c, ls=ls, lw=1.6)
+            ax_phi.plot(prof["phi"][k][ok], y[ok], color=c, ls=ls, lw=1.6)
+            pp_values.append(pp)
+    _scale_x(ax_pp, pp_values)
+    for ax, xlabel, t in (
+        (ax_pp, r"$P_\mathrm{p}(y)/P_\mathrm{ext}$", "particle pressure profiles"),
+        (ax_phi, r"$\phi(y)$", "area fraction profiles"),
+    ):
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(r"$y/a$")
+        ax.set_title(t)
+        ax.grid(True, alpha=0.3)
+    if strains:
+        handles = [
+            Line2D([], [], color=scol[s], lw=2, label=("0+" if s == 0 else f"{s:g}"))
+            for s in strains
+        ]
+        ax_pp.legend(handles=handles, title=r"strain $\gamma$", fontsize=8, loc="best")
+    if len(runs) > 1:
+        handles = [
+            Line2D([], [], color="0.3", ls=LINESTYLES[i % len(LINESTYLES)], lw=1.6, label=lab)
+            for i, lab in enumerate(labels)
+        ]
+        ax_phi.legend(handles=handles, fontsize=8, loc="best")
+
+    if title is None:
+        title = str(runs[0].scene.get("title", "")) or labels[0]
+    fig.suptitle(title, fontsize=12)
+    if out is not None:
+        out = Path(out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(out, dpi=110)
+    return fig
+
+
+def _scale_x(ax, values: Sequence[np.ndarray]) -> None:
+    v = np.concatenate([x[np.isfinite(x)] for x in values]) if values else np.array([])
+    if v.size and v.min() > 0 and v.max() / v.min() > 20:
+        ax.set_xscale("log")

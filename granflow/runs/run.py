@@ -1,0 +1,205 @@
+"""The runner: build the solver of a scene, attach the hooks, run it, always record the outcome.
+
+:func:`run` is ``granflow.run``. It builds the solver named by ``engine.solver`` through the
+registry, opens the run store (:class:`~granflow.runs.store.StoreWriter`) when ``out`` is
+given, adds a progress bar for runs longer than about two seconds, calls
+``solver.run(scene, hooks)`` and then ``finish(status, message)`` on every hook: ``complete``,
+``interrupted`` on Ctrl-C (re-raised), ``failed`` with the message on any other exception
+(re-raised). The wall time of the solver itself, without the time its hooks took, is stored
+as the ``solver_seconds`` attribute.
+"""
+
+from __future__ import annotations
+
+import inspect
+import time
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+from granflow import registry
+from granflow.errors import GranflowError
+from granflow.runs.hooks import Hook, Hooks, MemoryHook, ProgressHook
+from granflow.runs.store import Run, StoreError, StoreWriter, open_run
+
+
+class _TimedHooks(Hooks):
+    """Hooks called in order, with the wall time spent inside them summed in ``seconds``."""
+
+    def __init__(self, hooks: Iterable[Hook] = ()):
+        super().__init__(hooks)
+        self.seconds = 0.0
+
+    def _call(self, method: str, *args) -> None:
+        t0 = time.perf_counter()
+        try:
+            for h in self.hooks:
+                getattr(h, method)(*args)
+        finally:
+            self.seconds += time.perf_counter() - t0
+
+    def start(self, info):
+        self._call("start", info)
+
+    def record(self, rec):
+        self._call("record", rec)
+
+    def profile(self, prof):
+        self._call("profile", prof)
+
+    def checkpoint(self, state):
+        self._call("checkpoint", state)
+
+    def __iter__(self):  # a solver may treat its hooks as a sequence
+        return iter([self])
+
+    def __len__(self):
+        return 1
+
+
+def _solver_options(solver, options: dict[str, Any]) -> dict[str, Any]:
+    """The options (``resume``, ``quick`` ...) to pass to ``solver.run``; a clear error when
+    the solver does not take one of them."""
+    given = {k: v for k, v in options.items() if v not in (None, False)}
+    if not given:
+        return {}
+    params = inspect.signature(solver.run).parameters
+    takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+    name = getattr(solver, "name", "") or type(solver).__name__
+    for key in given:
+        if not takes_any and key not in params:
+            flag = "--" + key.replace("_", "-")
+            raise GranflowError(f"solver {name!r} does not support {key} ({flag})")
+    return given
+
+
+def run(
+    scene=None,
+    out=None,
+    *,
+    hooks: Sequence[Hook] = (),
+    progress: bool = True,
+    solver=None,
+    overwrite: bool = False,
+    resume: bool = False,
+    quick: bool = False,
+    **options: Any,
+) -> Run:
+    """Run a scene and return the run.
+
+    Parameters
+    ----------
+    scene : Scene, str or Path
+        A loaded scene, or what :func:`granflow.load_scene` takes (a TOML file or a built-in
+        name). With ``resume=True`` it may be None: the store's own scene is used.
+    out : str or Path, optional
+        The run store to write (``*.zarr``). Without it the run is kept in memory.
+    hooks : sequence of Hook
+        More hooks, called after the store writer and the progress bar.
+    progress : bool
+        Show a progress bar (only for runs longer than about 2 s).
+    solver : Solver, optional
+        A solver instance to use instead of the one ``engine.solver`` names.
+    overwrite : bool
+        Replace an existing store at ``out`` (otherwise an existing store is an error).
+    resume : bool
+        Continue the run stored at ``out`` from its last checkpoint; the solver gets the
+        checkpoint as ``resume=<dict>`` (a solver that cannot resume is a clear error).
+    quick : bool
+        Passed to the solver as ``quick=True`` (a reduced size, for tests and demos).
+    **options
+        Further keyword options passed to ``solver.run``.
+
+    Returns
+    -------
+    Run
+        The store read back (:func:`granflow.open_run`) or, without ``out``, the run in memory.
+    """
+    from granflow.scene import Scene, load_scene
+
+    checkpoint = None
+    if resume:
+        if out is None:
+            raise GranflowError("resume needs the run store to continue (-o/--resume OUT.zarr)")
+        stored = open_run(out)
+        checkpoint = stored.checkpoint()
+        if checkpoint is None:
+            raise StoreError(f"run store {str(out)!r} has no checkpoint to resume from")
+        if scene is None:
+            scene = load_scene(stored.scene, source_name=str(out))
+    if scene is None:
+        raise GranflowError("no scene given")
+    if not isinstance(scene, Scene):
+        scene = load_scene(scene)
+    if solver is None:
+        solver = registry.get("solver", scene.engine.solver)()
+    opts = _solver_options(solver, {"resume": checkpoint, "quick": quick, **options})
+
+    writer = memory = None
+    all_hooks: list[Hook] = []
+    if out is not None:
+        writer = StoreWriter(Path(out), overwrite=overwrite, resume=resume)
+        all_hooks.append(writer)
+    else:
+        memory = MemoryHook()
+        all_hooks.append(memory)
+    if progress:
+        desc = f"{scene.engine.solver}, {scene.closure.name}"
+        all_hooks.append(ProgressHook(scene.protocol.strain, delay=2.0, desc=desc))
+    all_hooks.extend(hooks)
+    timed = _TimedHooks(all_hooks)
+
+    t0 = time.perf_counter()
+    status, message = "complete", ""
+    try:
+        solver.run(scene, timed, **opts)
+    except KeyboardInterrupt:
+        status, message = "interrupted", "interrupted by the user (KeyboardInterrupt)"
+        raise
+    except GranflowError as exc:
+        status, message = "failed", str(exc)
+        raise
+    except BaseException as exc:
+        status, message = "failed", f"{type(exc).__name__}: {exc}"
+        raise
+    finally:
+        wall = time.perf_counter() - t0
+        extra = {
+            "solver_seconds": max(wall - timed.seconds, 0.0),
+            "run_seconds": wall,
+            "hook_seconds": timed.seconds,
+        }
+        if writer is not None:
+            writer.extra_attrs.update(extra)
+        timed.finish(status, message)
+    if writer is not None:
+        return open_run(out)
+    info = memory.info
+    attrs = {
+        "schema": "granflow-run/1",
+        "solver": info.solver if info else scene.engine.solver,
+        "scene": info.scene if info else scene.to_dict(),
+        "status": status,
+        "message": message,
+        **extra,
+    }
+    series = memory.series
+    if "J_ext" in series:
+        from granflow.runs.store import external_pressure
+
+        series["P_ext"] = external_pressure(attrs["scene"], series["J_ext"])
+    profiles = {}
+    if memory.profiles:
+        import numpy as np
+
+        n = max(p.y_over_a.size for p in memory.profiles)
+
+        def pad(a):
+            row = np.full(n, np.nan)
+            row[: np.size(a)] = np.ravel(a)
+            return row
+
+        profiles = {"strain": np.array([p.strain for p in memory.profiles])}
+        for field in ("y_over_a", "phi", "Pp_over_Pext"):
+            profiles[field] = np.vstack([pad(getattr(p, field)) for p in memory.profiles])
+    return Run(attrs, series, profiles)

@@ -1,0 +1,188 @@
+"""Small fake solvers for the run store, runner and CLI tests.
+
+They emit records through the hooks as a real engine does, with a simple exponential
+relaxation from the initial to the final steady state (H, phi) on a strain scale ``gamma0``,
+so the stored numbers are physically shaped but cheap. Used in-process (``register`` patches
+the registry) and as a script for the subprocess tests::
+
+    python fake_solvers.py run SCENE_OVERRIDES... OUT.zarr      # the runner, fake-slow solver
+    python fake_solvers.py cli ARGV...                          # granflow.cli.main(ARGV)
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numpy as np
+
+from granflow import registry
+from granflow.continuum.options import ContinuumOptions
+from granflow.errors import SolverError
+from granflow.runs.hooks import Hooks, ProfileRecord, RunInfo
+from granflow.solvers import Solver
+
+
+def record_strains(scene) -> list[float]:
+    """Strain 0, then log-spaced records from ``first_record`` to ``strain``, plus the
+    profile strains."""
+    p = scene.protocol
+    decades = math.log10(p.strain / p.first_record)
+    n = max(2, round(decades * 8) + 1)
+    s = set(np.geomspace(p.first_record, p.strain, n).tolist())
+    s |= set(p.record_profiles_at) | {0.0}
+    return sorted(s)
+
+
+class FakeSolver(Solver):
+    """Relaxes H and phi exponentially to the final steady state; no real physics."""
+
+    name = "fake"
+    Options = ContinuumOptions
+    sections = ("layer",)
+    cells = 8
+    sleep = 0.0  # wall seconds per record
+    stop_after: int | None = None  # raise after this many records
+    stop_with: type[BaseException] = KeyboardInterrupt
+    checkpoint_every: int | None = None
+
+    def info(self, scene) -> RunInfo:
+        return RunInfo(
+            solver=self.name,
+            scene=scene.to_dict(),
+            profile_length=self.cells,
+            extra_series=("dt",),
+            profile_strains=tuple(scene.protocol.record_profiles_at),
+            extra_units={"dt": "dimensionless"},
+        )
+
+    def state(self, scene, s: float) -> dict[str, float]:
+        J_i, J_f = scene.protocol.J_initial, scene.protocol.J_final
+        phi_i = scene.phi_initial
+        phi_f = float(scene.rheology.phi_ss(J_f))
+        H_i = scene.layer.height_over_a
+        g0 = getattr(scene.closure, "gamma0", 0.5)
+        w = math.exp(-s / max(g0, 1e-3))
+        phi = phi_f + (phi_i - phi_f) * w
+        ratio = J_f / J_i if J_i > 0 else 10.0
+        Pp = 1.0 + (ratio - 1.0) * w
+        return {
+            "strain": s,
+            "J_ext": scene.protocol.schedule(s),
+            "H_over_a": phi_i * H_i / phi,
+            "phi_mean": phi,
+            "Pp_bottom_over_Pext": 1.0 + (ratio - 1.0) * w * 0.5,
+            "Pp_mean_over_Pext": Pp,
+            "tau_mean_over_Pext": 0.3 * Pp,
+            "dt": s * 0.1,
+        }
+
+    def profile(self, scene, s: float) -> ProfileRecord:
+        rec = self.state(scene, s)
+        H = rec["H_over_a"]
+        y = (np.arange(self.cells) + 0.5) * H / self.cells
+        Pp = rec["Pp_mean_over_Pext"] + (1.0 - y / H) * (rec["Pp_bottom_over_Pext"] - 1.0)
+        return ProfileRecord(s, y, np.full(self.cells, rec["phi_mean"]), Pp)
+
+    def run(self, scene, hooks=(), resume=None):
+        hooks = Hooks(hooks)
+        hooks.start(self.info(scene))
+        profile_at = set(scene.protocol.record_profiles_at)
+        strains = record_strains(scene)
+        first = 0 if resume is None else int(resume["next_record"])
+        for n, s in enumerate(strains[first:], start=first):
+            if self.stop_after is not None and n == self.stop_after:
+                if self.stop_with is SolverError:
+                    raise SolverError(f"Newton did not converge at strain {s:.3g}")
+                raise self.stop_with("stopped by the test")
+            if self.sleep:
+                time.sleep(self.sleep)
+            hooks.record(self.state(scene, s))
+            if s in profile_at:
+                hooks.profile(self.profile(scene, s))
+            if self.checkpoint_every and (n + 1) % self.checkpoint_every == 0:
+                hooks.checkpoint(
+                    {
+                        "next_record": n + 1,
+                        "strain": np.float64(s),
+                        "positions": np.linspace(0.0, s, 5),
+                    }
+                )
+
+
+class InterruptedSolver(FakeSolver):
+    name = "fake-interrupted"
+    stop_after = 12
+
+
+class FailingSolver(FakeSolver):
+    name = "fake-failing"
+    stop_after = 12
+    stop_with = SolverError
+
+
+class CrashingSolver(FakeSolver):
+    name = "fake-crashing"
+    stop_after = 12
+    stop_with = ZeroDivisionError
+
+
+class SlowSolver(FakeSolver):
+    """About 0.05 s per record and a checkpoint every 10 records (kill and resume tests)."""
+
+    name = "fake-slow"
+    sleep = 0.05
+    checkpoint_every = 10
+
+
+class NoResumeSolver(FakeSolver):
+    name = "fake-noresume"
+
+    def run(self, scene, hooks=()):
+        super().run(scene, hooks)
+
+
+FAKES = {
+    cls.name: cls
+    for cls in (
+        FakeSolver,
+        InterruptedSolver,
+        FailingSolver,
+        CrashingSolver,
+        SlowSolver,
+        NoResumeSolver,
+    )
+}
+
+
+def register(monkeypatch=None):
+    """Make the fake solvers visible to ``registry.get("solver", name)``."""
+    original = registry.get
+
+    def get(kind, name):
+        if kind in ("solver", "granflow.solvers") and name in FAKES:
+            return FAKES[name]
+        return original(kind, name)
+
+    if monkeypatch is not None:
+        monkeypatch.setattr(registry, "get", get)
+    else:
+        registry.get = get
+    return get
+
+
+if __name__ == "__main__":
+    register()
+    what, *args = sys.argv[1:]
+    if what == "cli":
+        from granflow.cli import main
+
+        sys.exit(main(args))
+    else:  # run OVERRIDES... OUT
+        from granflow import load_scene
+        from granflow.runs.run import run
+
+        *overrides, out = args
+        scene = load_scene("dilation", ["engine.solver=fake-slow", *overrides])
+        run(scene, out, progress=False)
