@@ -37,6 +37,10 @@ class ContinuumOptions(Law):
         Constant strain steps without error control (convergence studies).
     max_newton : int
         Newton iterations per step before the step is cut.
+    newton_tol : float
+        Newton stops when its update, in the weighted RMS norm of the error control
+        (``atol + rtol |y|``), is below this (exact Jacobian: the remaining error is about its
+        square).
     """
 
     name = "continuum"
@@ -48,6 +52,7 @@ class ContinuumOptions(Law):
     max_step: float | None = attrs.field(default=None, validator=_optional_positive)
     fixed_step: float | None = attrs.field(default=None, validator=_optional_positive)
     max_newton: int = attrs.field(default=8)
+    newton_tol: float = attrs.field(default=1e-2, validator=positive)
 
     def validate(self):
         if (

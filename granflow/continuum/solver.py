@@ -1,13 +1,593 @@
-"""Placeholder module; the continuum solver is being written (see issue 2)."""
+"""The continuum solver: a semi-explicit index-1 DAE on the Lagrangian grid, variable-step BDF2.
+
+Model (engine units, physics.md). On the particle-content grid of
+:mod:`granflow.continuum.grid` the unknowns per cell are ``v_i = 1/phi_i`` and ``q_i = ln P_i``
+(``P`` spans 1 to 1e6 and more; ``q`` keeps it positive and makes Newton steps relative). The
+particle mass balance is ``dv_i/dstrain = f_i(v, q) = (u_{i+1/2} - u_{i-1/2})/dz`` with Darcy
+face velocities (:mod:`granflow.continuum.kernels`), and the closure of the scene, any
+registered :class:`~granflow.laws.closures.Closure`, is used through its implicit residual only:
+``F(phi_i, phidot_i, P_i) = 0`` with the material rate ``phidot_i = -phi_i^2 f_i(v, q)``
+substituted. That makes the system a semi-explicit index-1 DAE ``v' = f(v, q)``,
+``0 = G(v, q)``: for a rate closure (Darcy–Reynolds) ``G = 0`` is, at fixed ``v``, the
+instantaneous elliptic problem for the pressure, for the algebraic steady-state closure it is
+local and the model reduces to a nonlinear diffusion of ``phi``. A plugin closure (say a
+``gamma0(phi)``) needs no change here.
+
+Time integration: variable-step BDF2 (backward Euler for the first step after the start and
+after every jump of ``J_ext``). Why BDF2: it is L-stable-ish (A-stable with stiff decay),
+which the stiff diffusion of the steady-state model and the algebraic constraint need; it treats
+the constraint exactly like the ODE part (``G = 0`` is imposed at every step, so the state stays
+consistent); and it costs one Newton solve per step, where an ESDIRK or Radau method of the same
+order would cost two to three. Its drawbacks are handled explicitly: the step ratio is bounded
+by 2 (zero-stable below 1 + sqrt 2), steps approaching a landing strain are shortened by at most
+a factor 2 in one go, and the method restarts at every jump. The local error is estimated by the
+difference between the corrector and a quadratic predictor through the last three points,
+``LTE ~ gamma h / (h + h_1 + h_2) (y - y_pred)`` (constant steps: ``2/9 (y - y_pred)``, the
+classical BDF2 constant), on ``v`` and on ``q`` (an absolute error in ``q`` is a relative error
+in ``P``), in a weighted RMS norm with ``rtol`` and ``atol``.
+
+Newton: exact Jacobian from the kernels' analytic flux derivatives and the closure's
+``partials``, 2x2 block tridiagonal (interleaved ``(v_i, q_i)``; a banded matrix with bandwidth
+3), solved by a numba block-Thomas algorithm (falling back to LAPACK's pivoting
+``solve_banded`` if a pivot block is singular). The update is damped so that ``|dq| <= 2`` and
+``v`` stays positive; a step whose Newton iteration does not converge in ``max_newton``
+iterations, diverges or leaves the admissible states is cut by 4. After convergence ``v`` is set
+to ``psi + gamma h f(v, q)`` exactly, so that ``H = sum v dz`` follows the same BDF formula as
+the integrated top-wall velocity to round-off.
+
+Consistent initialisation (strain 0+ and after every jump): ``v`` is continuous, ``q`` solves
+``G(v, q) = 0`` by Newton with a backtracking line search on ``|G|`` from the linearised (cosh)
+profile, or for a jammed start from a parabolic profile; if that fails, by continuation in the
+particle content (``Z s``, ``s`` from 1e-4 up to 1, where a uniform ``P = P_ext`` is exact at
+``s -> 0``).
+"""
 
 from __future__ import annotations
 
+import math
+import time
+from collections.abc import Sequence
+
+import numpy as np
+import scipy.linalg
+
+from granflow.continuum import kernels
+from granflow.continuum.grid import LagrangianGrid
 from granflow.continuum.options import ContinuumOptions
-from granflow.errors import SceneError
+from granflow.errors import SceneError, SolverError
+from granflow.runs.hooks import SERIES, Hook, Hooks, ProfileRecord, RunInfo
 from granflow.solvers import Solver
+
+#: engine-specific series written beside :data:`granflow.runs.hooks.SERIES`
+EXTRA_SERIES = (
+    "step",
+    "steps",
+    "rejected_steps",
+    "newton_iterations",
+    "H_wall_over_a",
+    "solver_seconds",
+)
+EXTRA_UNITS = {
+    "step": "dimensionless",
+    "steps": "1",
+    "rejected_steps": "1",
+    "newton_iterations": "1",
+    "H_wall_over_a": "dimensionless",
+    "solver_seconds": "s",
+}
+
+#: one touching layer of mean-size wall disks per unit length (``kappa = "auto"`` -> 3 pi)
+WALL_PARTICLES_PER_LENGTH = 0.5
+
+
+class _NewtonFailure(Exception):
+    pass
+
+
+class ContinuumEngine:
+    """The state and the numerical machinery of one continuum run (the object layer around
+    :mod:`granflow.continuum.kernels`).
+
+    Parameters
+    ----------
+    scene : Scene
+        A resolved scene with a ``[layer]`` section.
+    cells : int, optional
+        Overrides ``engine.cells``.
+    options : ContinuumOptions, optional
+        Overrides the scene's ``[engine]`` options.
+    """
+
+    def __init__(self, scene, cells: int | None = None, options: ContinuumOptions | None = None):
+        ContinuumSolver.check_scene(scene)
+        opts = options if options is not None else scene.engine.options
+        if not isinstance(opts, ContinuumOptions):
+            opts = ContinuumOptions()
+        self.options = opts
+        self.scene = scene
+        self.closure = scene.closure
+        self.rheology = scene.rheology
+        self.drag = scene.drag
+        self.kappa = float(scene.walls.top.resolve(WALL_PARTICLES_PER_LENGTH).kappa_value)
+        self.schedule = scene.protocol.schedule
+        self.phi_i = float(scene.phi_initial)
+        n = int(cells if cells is not None else opts.cells)
+        if n < 4:
+            raise SceneError("engine.cells", "an integer number of cells >= 4", n)
+        self.grid = LagrangianGrid.from_layer(self.phi_i, scene.layer.height_over_a, n)
+        self.n = n
+        self.dz = self.grid.dz
+        self.z = self.grid.z_centres
+        # work arrays of the kernels
+        self.f = np.zeros(n)
+        self.bands = tuple(np.zeros(n) for _ in range(6))
+        self.A = np.zeros((n, 2, 2))
+        self.B = np.zeros((n, 2, 2))
+        self.C = np.zeros((n, 2, 2))
+        self.r = np.zeros((n, 2))
+        self.x = np.zeros((n, 2))
+        self._ta = np.zeros(n)
+        self._tb = np.zeros(n)
+        self._tc = np.zeros(n)
+        self._tx = np.zeros(n)
+        self._const_drag = bool(self.drag.is_constant)
+        if self._const_drag:
+            R = float(np.asarray(self.drag.resistance(np.array([self.phi_i])))[0])
+            self._m = np.full(n, 1.0 / R)
+            self._dm = np.zeros(n)
+        self.newton_iterations = 0
+        self.banded_fallbacks = 0
+
+    # ------------------------------------------------------------------ local laws
+    def mobility(self, v):
+        """``m = 1/R(phi)`` and ``dm/dv`` per cell."""
+        if self._const_drag:
+            return self._m, self._dm
+        phi = 1.0 / v
+        R = self._vec(self.drag.resistance(phi))
+        dR = self._vec(self.drag.dresistance_dphi(phi))
+        return 1.0 / R, dR * phi * phi / (R * R)
+
+    def _vec(self, a):
+        a = np.asarray(a, dtype=float)
+        if a.shape != (self.n,):
+            a = np.broadcast_to(a, (self.n,))
+        return np.ascontiguousarray(a)
+
+    def closure_terms(self, v, q, f, partials=True):
+        """``F`` and (optionally) its partials at ``phi = 1/v``, ``phidot = -phi^2 f``, ``P``."""
+        phi = 1.0 / v
+        pd = -phi * phi * f
+        P = np.exp(q)
+        F = self._vec(self.closure.residual(phi, pd, P, self.rheology))
+        if not partials:
+            return F, None, None, None
+        Fphi, Fdot, FP = self.closure.partials(phi, pd, P, self.rheology)
+        return F, self._vec(Fphi), self._vec(Fdot), self._vec(FP)
+
+    def flux(self, v, q, Pext, dz=None):
+        m, dm = self.mobility(v)
+        return kernels.flux_divergence(
+            v, q, m, dm, self.dz if dz is None else dz, Pext, self.kappa, self.f, *self.bands
+        )
+
+    # ------------------------------------------------------------------ constraint solve
+    def _constraint_newton(self, v, q, Pext, dz, max_iter=60):
+        """Newton with line search on ``G(v, q) = 0`` for ``q`` at fixed ``v``; None if it fails."""
+        q = q.copy()
+        fqL, fqD, fqU = self.bands[3:]
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            self.flux(v, q, Pext, dz)
+            F, _, Fdot, FP = self.closure_terms(v, q, self.f)
+            g = float(np.linalg.norm(F))
+            for _ in range(max_iter):
+                if not np.isfinite(g):
+                    return None
+                if g < 1e-15 * math.sqrt(self.n):
+                    return q
+                P = np.exp(q)
+                kernels.constraint_bands(
+                    v, Fdot, FP, P, fqL, fqD, fqU, self._ta, self._tb, self._tc
+                )
+                if not kernels.thomas(self._ta, self._tb, self._tc, F, self._tx):
+                    return None
+                dq = -self._tx
+                big = float(np.max(np.abs(dq)))
+                if big > 3.0:
+                    dq = dq * (3.0 / big)
+                    big = 3.0
+                alpha = 1.0
+                for _ls in range(40):
+                    qt = q + alpha * dq
+                    self.flux(v, qt, Pext, dz)
+                    Ft, _, Fdot_t, FP_t = self.closure_terms(v, qt, self.f)
+                    gt = float(np.linalg.norm(Ft))
+                    if np.isfinite(gt) and gt <= (1.0 - 1e-4 * alpha) * g:
+                        break
+                    if alpha * big < 1e-13:
+                        break
+                    alpha *= 0.5
+                else:
+                    return None
+                q, F, Fdot, FP = qt, Ft, Fdot_t, FP_t
+                if not (np.isfinite(gt) and gt <= (1.0 - 1e-4 * alpha) * g):
+                    # no decrease possible: converged to round-off, or stuck
+                    return q if alpha * big < 1e-13 and g < 1e-10 else None
+                g = gt
+                if alpha == 1.0 and big < 1e-11:
+                    return q
+        return None
+
+    def _guess_q(self, v, q_prev, P_prev_ext, Pext, jammed):
+        """Initial guess of ``q`` after the imposed pressure changes from ``P_prev_ext`` to
+        ``Pext``: the linearised (cosh) profile, or for a jammed start a parabola."""
+        Z = self.grid.Z
+        top = self.n - 1
+        phi_t = 1.0 / v[top]
+        R = 1.0 / float(self.mobility(v)[0][top])
+        if jammed:
+            # P = P_b + k z^2/2 with the curvature k = R phidot/phi^2 of the local rate
+            # phidot = -F(phi, 0, P_b)/F_dot that the closure asks for at P = P_b
+            def k_of(Pb):
+                one = np.array([phi_t])
+                F = self.closure.residual(one, np.zeros(1), np.array([Pb]), self.rheology)
+                _, Fd, _ = self.closure.partials(one, np.zeros(1), np.array([Pb]), self.rheology)
+                rate = -float(np.asarray(F).ravel()[0]) / float(np.asarray(Fd).ravel()[0])
+                return R * rate / phi_t**2
+
+            span = 0.5 * Z * Z + self.kappa * Z / R
+            lo, hi = math.log(Pext), math.log(Pext) + 60.0
+            for _ in range(100):
+                mid = 0.5 * (lo + hi)
+                Pb = math.exp(mid)
+                if Pb + k_of(Pb) * span > Pext:
+                    hi = mid
+                else:
+                    lo = mid
+            Pb = math.exp(hi)
+            P = Pb + k_of(Pb) * 0.5 * self.z**2
+            return np.log(np.maximum(P, Pext))
+        P_t = math.exp(q_prev[top])
+        one = np.array([phi_t])
+        _, Fd, FP = self.closure.partials(one, np.zeros(1), np.array([P_t]), self.rheology)
+        Fd = float(np.asarray(Fd).ravel()[0])
+        FP = float(np.asarray(FP).ravel()[0])
+        lam2 = -FP * R / (Fd * phi_t**2) if Fd != 0 else math.inf
+        dq = math.log(Pext / P_prev_ext)
+        if not (np.isfinite(lam2) and lam2 > 0):
+            return q_prev + dq
+        lam = math.sqrt(lam2)
+        # cosh(lam z)/(cosh(lam Z) + kappa lam/R sinh(lam Z)), without overflow
+        e2Z = math.exp(-2.0 * lam * Z)
+        w = (
+            np.exp(lam * (self.z - Z))
+            * (1.0 + np.exp(-2.0 * lam * self.z))
+            / (1.0 + e2Z + self.kappa * lam / R * (1.0 - e2Z))
+        )
+        return q_prev + dq * w
+
+    def consistent_q(self, v, q_prev, P_prev_ext, Pext, jammed=False):
+        """``q`` with ``G(v, q) = 0`` at the imposed pressure ``Pext`` (the strain-0+ pressure
+        of a rate closure; for an algebraic closure the local inverse of the steady law).
+
+        Raises
+        ------
+        SolverError
+            If neither Newton from the guess nor the continuation converges.
+        """
+        guess = self._guess_q(v, q_prev, P_prev_ext, Pext, jammed)
+        q = self._constraint_newton(v, guess, Pext, self.dz)
+        if q is not None:
+            return q
+        # continuation in the particle content: at s -> 0 the uniform P = Pext is exact
+        s, ds_log = 1e-4, math.log(10.0)
+        q = self._constraint_newton(v, np.full(self.n, math.log(Pext)), Pext, self.dz * s)
+        if q is None:
+            raise SolverError(
+                f"continuum solver: no consistent initial pressure at J_ext = {1 / Pext:.3g} "
+                "(Newton failed even for a thin layer)"
+            )
+        while s < 1.0:
+            s_try = min(1.0, s * math.exp(ds_log))
+            q_try = self._constraint_newton(v, q, Pext, self.dz * s_try)
+            if q_try is None:
+                ds_log *= 0.5
+                if ds_log < 1e-4:
+                    raise SolverError(
+                        f"continuum solver: no consistent initial pressure at "
+                        f"J_ext = {1 / Pext:.3g} (continuation in the layer depth stalled at "
+                        f"{s:.3g} of the depth); try more engine.cells"
+                    )
+                continue
+            s, q = s_try, q_try
+            ds_log = min(ds_log * 2.0, math.log(10.0))
+        return q
+
+    # ------------------------------------------------------------------ one implicit step
+    def newton(self, v, q, psi, c, Pext):
+        """Solve ``v - psi - c f(v, q) = 0, G(v, q) = 0`` from the predictor ``(v, q)``.
+
+        Returns ``(v, q, u_top, iterations)``; raises :class:`_NewtonFailure`.
+        """
+        o = self.options
+        v = v.copy()
+        q = q.copy()
+        prev = math.inf
+        for it in range(1, o.max_newton + 1):
+            self.newton_iterations += 1
+            m, dm = self.mobility(v)
+            kernels.flux_divergence(v, q, m, dm, self.dz, Pext, self.kappa, self.f, *self.bands)
+            F, Fphi, Fdot, FP = self.closure_terms(v, q, self.f)
+            kernels.assemble_step(
+                v, q, psi, c, self.f, *self.bands, F, Fphi, Fdot, FP, self.A, self.B, self.C, self.r
+            )
+            if not kernels.block_thomas(self.A, self.B, self.C, self.r, self.x):
+                self.banded_fallbacks += 1
+                ab = kernels.blocks_to_banded(self.A, self.B, self.C)
+                try:
+                    sol = scipy.linalg.solve_banded((3, 3), ab, self.r.ravel())
+                except (np.linalg.LinAlgError, ValueError):
+                    raise _NewtonFailure("singular Jacobian") from None
+                if not np.all(np.isfinite(sol)):
+                    raise _NewtonFailure("singular Jacobian")
+                self.x[:] = sol.reshape(self.n, 2)
+            dv = -self.x[:, 0]
+            dq = -self.x[:, 1]
+            s = 1.0
+            big = float(np.max(np.abs(dq)))
+            if big > 2.0:
+                s = 2.0 / big
+            neg = dv < -0.5 * v
+            if np.any(neg):
+                s = min(s, float(np.min(-0.5 * v[neg] / dv[neg])))
+            v += s * dv
+            q += s * dq
+            nrm = s * kernels.weighted_rms(dv, dq, v, o.rtol, o.atol)
+            if not math.isfinite(nrm):
+                raise _NewtonFailure("non-finite Newton update")
+            if nrm <= o.newton_tol and s == 1.0:
+                m, dm = self.mobility(v)
+                ut = kernels.flux_divergence(
+                    v, q, m, dm, self.dz, Pext, self.kappa, self.f, *self.bands
+                )
+                v = psi + c * self.f
+                if np.any(v <= 0):
+                    raise _NewtonFailure("negative volume per particle")
+                return v, q, ut, it
+            if it >= 3 and nrm > prev:
+                raise _NewtonFailure("Newton iteration diverging")
+            prev = nrm
+        raise _NewtonFailure(f"no convergence in {o.max_newton} Newton iterations")
+
+    # ------------------------------------------------------------------ observables
+    def observables(self, strain, v, q, J_ext):
+        """The :data:`~granflow.runs.hooks.SERIES` record of a state."""
+        P = np.exp(q)
+        H = self.grid.height(v)
+        with np.errstate(divide="ignore"):
+            mu = np.asarray(self.rheology.mu(1.0 / P), dtype=float)
+        return {
+            "strain": float(strain),
+            "J_ext": float(J_ext),
+            "H_over_a": H,
+            "phi_mean": self.grid.Z / H,
+            "Pp_bottom_over_Pext": self.grid.bottom_value(P) * J_ext,
+            "Pp_mean_over_Pext": self.grid.depth_average(P, v) * J_ext,
+            "tau_mean_over_Pext": self.grid.depth_average(mu * P, v) * J_ext,
+        }
+
+    def initial(self):
+        """``(v, q)`` just after the step (strain 0+)."""
+        J_i = self.schedule.J_initial
+        J0 = self.schedule(0.0)
+        v = np.full(self.n, 1.0 / self.phi_i)
+        if J_i > 0:
+            q_before = np.full(self.n, math.log(1.0 / J_i))
+            q = self.consistent_q(v, q_before, 1.0 / J_i, 1.0 / J0)
+        else:
+            q = self.consistent_q(v, None, None, 1.0 / J0, jammed=True)
+        return v, q
+
+    # ------------------------------------------------------------------ the run
+    def run(self, hooks: Hook):
+        """Advance from strain 0+ to the final strain, calling ``hooks`` at record points."""
+        o = self.options
+        proto = self.scene.protocol
+        sched = self.schedule
+        final = float(proto.strain)
+        t_wall = time.perf_counter()
+        hooks.start(
+            RunInfo(
+                solver=ContinuumSolver.name,
+                scene=self.scene.to_dict(),
+                profile_length=self.n,
+                extra_series=EXTRA_SERIES,
+                profile_strains=tuple(float(s) for s in proto.record_profiles_at),
+                extra_units=dict(EXTRA_UNITS),
+            )
+        )
+        records = record_strains(proto.first_record, proto.records_per_decade, final)
+        profiles = {float(s) for s in proto.record_profiles_at}
+        jumps = {float(s) for s in sched.jumps() if 0 < s < final}
+        records = set(records) | profiles | {final}
+        targets = sorted((records | jumps | {float(s) for s in sched.kinks()}) - {0.0})
+        targets = [s for s in targets if 0 < s <= final]
+
+        steps = rejected = 0
+        last_h = 0.0
+
+        def emit(t, v, q, W):
+            J = sched(t)
+            if t in records or t == 0.0:
+                rec = self.observables(t, v, q, J)
+                rec.update(
+                    step=last_h,
+                    steps=float(steps),
+                    rejected_steps=float(rejected),
+                    newton_iterations=float(self.newton_iterations),
+                    H_wall_over_a=W,
+                    solver_seconds=time.perf_counter() - t_wall,
+                )
+                hooks.record(rec)
+            if t in profiles:
+                P = np.exp(q)
+                hooks.profile(ProfileRecord(t, self.grid.y_centres(v), 1.0 / v, P * J))
+
+        t = 0.0
+        v, q = self.initial()
+        W = self.grid.height(v)
+        emit(0.0, v, q, W)
+        hist_v, hist_q, hist_W, hist_h = [v], [q], [W], []
+        f_n = self._rate(v, q, 1.0 / sched(0.0))
+        h = o.fixed_step if o.fixed_step is not None else o.first_step
+        h_min = 1e-14
+        for target in targets:
+            while t < target:
+                rem = target - t
+                adaptive = o.fixed_step is None
+                if o.max_step is not None:
+                    h = min(h, o.max_step)
+                if rem <= h * (1.0 + 1e-9):
+                    h_try, t_new = rem, target
+                elif adaptive and rem < 2.0 * h:
+                    h_try = 0.5 * rem
+                    t_new = t + h_try
+                else:
+                    h_try, t_new = h, t + h
+                # the value of J_ext at the end of the step (left limit at a jump)
+                t_eval = math.nextafter(t_new, -math.inf) if t_new in jumps else t_new
+                Pext = 1.0 / sched(t_eval)
+                try:
+                    v_new, q_new, W_new, err, p = self._bdf_step(
+                        hist_v, hist_q, hist_W, hist_h, h_try, Pext, f_n
+                    )
+                except _NewtonFailure as exc:
+                    rejected += 1
+                    if not adaptive:
+                        raise SolverError(
+                            f"continuum solver: Newton failed with engine.fixed_step = "
+                            f"{o.fixed_step:g} at strain {t:.6g} ({exc}); use a smaller step"
+                        ) from None
+                    h = 0.25 * h_try
+                    if h < h_min * max(1.0, t):
+                        raise SolverError(
+                            f"continuum solver: the strain step fell below {h:.3g} at strain "
+                            f"{t:.6g} ({exc}); try more engine.cells or a smaller "
+                            "engine.first_step"
+                        ) from None
+                    continue
+                if adaptive and err > 1.0:
+                    rejected += 1
+                    h = h_try * max(0.1, 0.9 * err ** (-1.0 / (p + 1)))
+                    if h < h_min * max(1.0, t):
+                        raise SolverError(
+                            f"continuum solver: the strain step fell below {h:.3g} at strain "
+                            f"{t:.6g} (local error {err:.3g} x tolerance); loosen engine.rtol"
+                        )
+                    continue
+                # accept
+                steps += 1
+                t = t_new
+                last_h = h_try
+                hist_v.append(v_new)
+                hist_q.append(q_new)
+                hist_W.append(W_new)
+                hist_h.append(h_try)
+                if len(hist_v) > 3:
+                    del hist_v[0], hist_q[0], hist_W[0], hist_h[0]
+                if adaptive:
+                    fac = 0.9 * err ** (-1.0 / (p + 1)) if err > 0 else 2.0
+                    h = h_try * min(2.0, max(0.2, fac))
+                else:
+                    h = o.fixed_step
+            v, q, W = hist_v[-1], hist_q[-1], hist_W[-1]
+            if t in jumps:
+                J_before = sched(math.nextafter(t, -math.inf))
+                J_after = sched(t)
+                if self.closure.uses_rate:
+                    q = self.consistent_q(v, q, 1.0 / J_before, 1.0 / J_after)
+                hist_v, hist_q, hist_W, hist_h = [v], [q], [W], []
+                f_n = self._rate(v, q, 1.0 / J_after)
+                h = o.fixed_step if o.fixed_step is not None else o.first_step
+            emit(t, v, q, W)
+        self.steps, self.rejected = steps, rejected
+
+    def _rate(self, v, q, Pext):
+        self.flux(v, q, Pext)
+        return self.f.copy()
+
+    def _bdf_step(self, hv, hq, hW, hh, h, Pext, f_n):
+        """One BDF step of size ``h`` from the history; returns
+        ``(v, q, W, error_norm, order)``."""
+        o = self.options
+        v_n, q_n, W_n = hv[-1], hq[-1], hW[-1]
+        k = len(hv)
+        if k == 1:  # backward Euler, predictor v_n + h v'_n
+            psi, psiW, c = v_n, W_n, h
+            vp = v_n + h * f_n
+            qp = q_n
+        else:
+            h1 = hh[-1]
+            w = h / h1
+            a = (1.0 + w) ** 2 / (1.0 + 2.0 * w)
+            b = w * w / (1.0 + 2.0 * w)
+            psi = a * v_n - b * hv[-2]
+            psiW = a * W_n - b * hW[-2]
+            c = h * (1.0 + w) / (1.0 + 2.0 * w)
+            if k == 2:
+                vp = v_n + w * (v_n - hv[-2])
+                qp = q_n + w * (q_n - hq[-2])
+                h2 = h1
+            else:
+                h2 = hh[-2]
+                L2 = (h + h1 + h2) * (h + h1) / ((h1 + h2) * h1)
+                L1 = -(h + h1 + h2) * h / (h2 * h1)
+                L0 = (h + h1) * h / (h2 * (h1 + h2))
+                vp = L2 * v_n + L1 * hv[-2] + L0 * hv[-3]
+                qp = L2 * q_n + L1 * hq[-2] + L0 * hq[-3]
+        v, q, ut, _ = self.newton(vp, qp, psi, c, Pext)
+        W = psiW + c * ut
+        if o.fixed_step is not None:
+            return v, q, W, 0.0, 2 if k > 1 else 1
+        if k == 1:
+            err = kernels.weighted_rms(0.5 * (v - vp), np.zeros(self.n), v, o.rtol, o.atol)
+            return v, q, W, err * math.sqrt(2.0), 1
+        e = c / (h + h1 + h2)
+        err = kernels.weighted_rms(e * (v - vp), e * (q - qp), v, o.rtol, o.atol)
+        return v, q, W, err, 2
+
+
+def record_strains(first: float, per_decade: int, final: float) -> list[float]:
+    """Log-spaced series strains ``first * 10^(k/per_decade) <= final`` (plus ``final``)."""
+    out = []
+    k = 0
+    while True:
+        s = float(first * 10.0 ** (k / per_decade))
+        if s > final * (1 + 1e-12):
+            break
+        out.append(min(s, final))
+        k += 1
+    if not out or out[-1] != final:
+        out.append(final)
+    return out
+
+
+def initial_state(scene, cells: int | None = None):
+    """The state just after the step (strain 0+): ``(y_over_a, phi, P)`` at the cell centres.
+
+    ``phi`` is the uniform ``phi_i``; ``P`` (units ``eta_f gammadot``) solves the closure's
+    constraint at ``J_ext(0)``: for Darcy–Reynolds the elliptic problem
+    ``d_y(R^-1 d_y P) + (phi_i - phi_SS(1/P))/gamma0 = 0`` with ``d_y P(0) = 0`` and
+    ``P + kappa/(phi R) d_y P = 1/J_ext`` at ``y = H_i``.
+    """
+    eng = ContinuumEngine(scene, cells=cells)
+    v, q = eng.initial()
+    return eng.grid.y_centres(v), 1.0 / v, np.exp(q)
 
 
 class ContinuumSolver(Solver):
+    """The 1-D two-phase continuum engine (see the module docstring)."""
+
     name = "continuum"
     Options = ContinuumOptions
     sections = ("layer",)
@@ -21,5 +601,13 @@ class ContinuumSolver(Solver):
                 None,
             )
 
-    def run(self, scene, hooks=()):
-        raise NotImplementedError
+    def run(self, scene, hooks: Sequence[Hook] | Hook = ()):
+        """Run ``scene`` to ``protocol.strain`` (see :meth:`ContinuumEngine.run`)."""
+        if isinstance(hooks, Hook):
+            hk = hooks
+        else:
+            hk = Hooks(hooks)
+        ContinuumEngine(scene).run(hk)
+
+
+__all__ = ["SERIES", "ContinuumEngine", "ContinuumSolver", "initial_state", "record_strains"]
