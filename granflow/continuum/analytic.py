@@ -16,6 +16,8 @@ with ``phi_SS(J) = phi_c - K J^beta``. This module gives its closed forms:
   :func:`linear_rescaled_bottom_pressure`;
 - a jammed start (``J_i = 0``, ``phi_i = phi_c``, ``beta = 1/2``): :func:`jammed_profile`,
   :func:`jammed_depth`, :func:`jammed_bottom_pressure`, :func:`jammed_bottom_pressure_large_H`;
+- a flowing start with ``beta = 1/2`` and any step size: :func:`flowing_depth_beta_half`,
+  :func:`flowing_profile_beta_half`, :func:`flowing_bottom_pressure_beta_half`;
 - helpers: :func:`rescaled_bottom_pressure`, :func:`steady_state_bottom_pressure_ratio`,
   :func:`diffusivity`, :func:`from_scene`.
 
@@ -38,6 +40,9 @@ __all__ = [
     "AnalyticDomainError",
     "SceneNumbers",
     "diffusivity",
+    "flowing_bottom_pressure_beta_half",
+    "flowing_depth_beta_half",
+    "flowing_profile_beta_half",
     "from_scene",
     "jammed_bottom_pressure",
     "jammed_bottom_pressure_large_H",
@@ -406,6 +411,216 @@ def jammed_bottom_pressure_large_H(H, A):
     A = _jammed_A(A)
     H = np.asarray(H, dtype=float)
     return _scalar_or_array(np.power(9.0 * A * H * H / 16.0, 2.0 / 3.0))
+
+
+# ----------------------------------------------------------------------------- flowing start
+#
+# beta = 1/2, phi_i = phi_SS(J_i): P'' = -A (P^-1/2 - s), A = R K/gamma0, s = sqrt(J_i).
+# First integral (paper's, correct): (P')^2 = 2A (r0 - r)(2 - s (r + r0)), r = sqrt(P).
+# With u = |r - r0|, sigma = -1 (dilation, r = r0 - u) or +1 (compaction, r = r0 + u) and
+# c = 2 |1 - s r0|, it is (P')^2 = 2 A u (c + s u) and, since dP = 2 r dr and
+# r0 - sigma c/(2 s) = 1/s in both cases,
+#     y = sqrt(2/A)/s [ (2/sqrt s) asinh(sqrt(s u / c)) + sigma sqrt(u (c + s u)) ].
+
+
+def _flowing_y(u, c, s, A, sigma):
+    u = np.asarray(u, dtype=float)
+    with np.errstate(divide="ignore"):
+        x = np.where(u > 0, np.sqrt(s * u / c), 0.0)
+    return (
+        math.sqrt(2.0 / A)
+        / s
+        * (2.0 / math.sqrt(s) * np.arcsinh(x) + sigma * np.sqrt(u * (c + s * u)))
+    )
+
+
+def _flowing_state(P0, J_i, A):
+    _check_positive("P0", P0)
+    _check_positive("J_i", J_i)
+    _check_positive("A", A)
+    s = math.sqrt(J_i)
+    r0 = math.sqrt(P0)
+    if s * r0 == 1.0:
+        raise AnalyticDomainError(
+            "flowing beta=1/2 profile: expected P0 != 1/J_i (no step), got P0 == 1/J_i"
+        )
+    sigma = -1.0 if s * r0 < 1.0 else 1.0
+    return s, r0, sigma, 2.0 * abs(1.0 - s * r0)
+
+
+def flowing_depth_beta_half(P, P0, J_i, A):
+    """Height ``y(P)`` of the strain-0+ profile after a step from a flowing state, ``beta = 1/2``.
+
+    Corrected form of the paper's eq. (``stress_solution_flat_profile``), appendix B.2. With
+    ``phi_i = phi_SS(J_i)`` the problem is ``P'' = -A (P^(-1/2) - J_i^(1/2))``,
+    ``A = R(phi_i) K / gamma0``; the paper's first integral (its eq. before
+    ``stress_ode_flat_profile``) is right::
+
+        (1/2) (P')^2 = A [2 (sqrt(P0) - sqrt(P)) + sqrt(J_i) (P - P0)] = A g(P)^2,
+
+    and separating variables gives, upper signs for a dilation (``J_f > J_i``, ``P <= P0 <
+    1/J_i``, ``P' <= 0``), lower signs for a compaction (``1/J_i < P0 <= P``, ``P' >= 0``)::
+
+        y = sqrt(2 gamma0 / (R K J_i)) * { -+ g(P)
+            + J_i^(-1/4) ln[ (-+ J_i^(1/4) g(P) + sqrt(P J_i) - 1) / (sqrt(P0 J_i) - 1) ] }.
+
+    The paper prints the prefactor ``sqrt(gamma0 / (2 R K J_i))`` (a factor 2 too small) and
+    ``+ g`` for both signs (the ``g`` term is ``-g`` in a dilation, ``+g`` in a compaction).
+    Computed in the equivalent form, with ``u = |sqrt(P) - sqrt(P0)|``,
+    ``c = 2 |1 - sqrt(J_i P0)|``, ``s = sqrt(J_i)`` and ``sigma = -1`` (dilation) or ``+1``::
+
+        y = sqrt(2/A)/s [ (2/sqrt s) asinh(sqrt(s u / c)) + sigma sqrt(u (c + s u)) ].
+
+    Parameters
+    ----------
+    P : float or array
+        Pressures between ``P0`` and the top pressure (dilation: ``0 < P <= P0``).
+    P0 : float
+        Bottom pressure ``P(0)`` (``!= 1/J_i``).
+    J_i : float
+        Viscous number of the initial steady state (> 0).
+    A : float
+        ``R(phi_i) K / gamma0``.
+
+    Returns
+    -------
+    float or ndarray
+        ``y(P) / a``.
+    """
+    s, r0, sigma, c = _flowing_state(P0, J_i, A)
+    r = np.sqrt(np.asarray(P, dtype=float))
+    u = sigma * (r - r0)
+    if np.any(u < -1e-14 * r0) or np.any(r <= 0):
+        side = "0 < P <= P0" if sigma < 0 else "P >= P0"
+        raise AnalyticDomainError(f"flowing_depth_beta_half: expected {side} (P0 = {P0!r})")
+    return _scalar_or_array(_flowing_y(np.maximum(u, 0.0), c, s, A, sigma))
+
+
+def flowing_profile_beta_half(y, P0, J_i, A):
+    """Pressure profile ``P(y)`` at strain 0+ after a step from a flowing state, ``beta = 1/2``.
+
+    The inverse of :func:`flowing_depth_beta_half` (``y`` increases with ``|sqrt(P) -
+    sqrt(P0)|``), found by vectorised bisection to round-off.
+
+    Parameters
+    ----------
+    y : float or array
+        Heights ``>= 0``; in a dilation at most the height where ``P`` would reach 0.
+    P0, J_i, A : float
+        As in :func:`flowing_depth_beta_half`.
+
+    Returns
+    -------
+    float or ndarray
+        ``P(y)``.
+    """
+    s, r0, sigma, c = _flowing_state(P0, J_i, A)
+    y = np.asarray(y, dtype=float)
+    if np.any(y < 0):
+        raise AnalyticDomainError("flowing_profile_beta_half: expected y >= 0")
+    y_top = float(np.max(y)) if y.size else 0.0
+    if sigma < 0:
+        u_hi = r0
+        y_max = float(_flowing_y(u_hi, c, s, A, sigma))
+        if y_top > y_max * (1 + 1e-12):
+            raise AnalyticDomainError(
+                f"flowing_profile_beta_half: expected y <= {y_max!r} (P reaches 0 there), "
+                f"got y = {y_top!r}"
+            )
+    else:
+        u_hi = max(r0, 1.0)
+        while float(_flowing_y(u_hi, c, s, A, sigma)) < y_top:
+            u_hi *= 2.0
+    lo = np.zeros_like(y)
+    hi = np.full_like(y, u_hi)
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        below = _flowing_y(mid, c, s, A, sigma) < y
+        lo = np.where(below, mid, lo)
+        hi = np.where(below, hi, mid)
+    r = r0 + sigma * 0.5 * (lo + hi)
+    return _scalar_or_array(r * r)
+
+
+def flowing_bottom_pressure_beta_half(H, J_i, J_f, gamma0, K, R, kappa=0.0, phi_i=None):
+    """Bottom pressure ``P(0)`` at strain 0+ after any step from a flowing state, ``beta = 1/2``.
+
+    Solves the top condition ``P(H) + kappa/(phi_i R) P'(H) = 1/J_f`` on the corrected
+    solution of :func:`flowing_depth_beta_half`, with ``P'(H) = -+ sqrt(2 A) g(P(H))``. The
+    unknown is ``c = 2 |1 - sqrt(J_i P0)|`` (found by ``brentq`` on ``ln c``, so that thick
+    layers, where ``P0`` is exponentially close to ``1/J_i``, keep full precision); for each
+    ``c`` the top pressure follows from the top condition (explicitly for ``kappa = 0``,
+    ``P(H) = 1/J_f``). The paper leaves this step implicit ("set by the top wall boundary
+    condition"). Reduces to :func:`linear_bottom_pressure_ratio` (times ``1/J_f``) for small
+    steps and to :func:`jammed_bottom_pressure` as ``J_i -> 0``.
+
+    Parameters
+    ----------
+    H : float or array
+        Layer height ``H_i / a`` (>= 0).
+    J_i, J_f : float or array
+        Viscous numbers before and after the step (> 0, different).
+    gamma0, K : float
+        Darcy–Reynolds relaxation strain and the steady law's ``K`` (``beta = 1/2``).
+    R : float
+        Drag resistance ``R(phi_i)``.
+    kappa : float
+        Top-wall hydraulic resistance over ``eta_f`` (>= 0).
+    phi_i : float, optional
+        Initial area fraction; needed when ``kappa > 0``.
+
+    Returns
+    -------
+    float or ndarray
+        ``P(0)`` (times ``J_f`` for ``P(0)/P_ext``).
+    """
+    _check_non_negative("H", H)
+    _check_positive("J_i", J_i)
+    _check_positive("J_f", J_f)
+    _check_non_negative("kappa", kappa)
+    if kappa > 0 and phi_i is None:
+        raise AnalyticDomainError("flowing_bottom_pressure_beta_half: kappa > 0 needs phi_i")
+    A = R * K / gamma0
+    kt = kappa / (phi_i * R) if kappa > 0 else 0.0
+
+    def one(H, J_i, J_f):
+        if J_f == J_i:
+            raise AnalyticDomainError(
+                "flowing_bottom_pressure_beta_half: expected J_f != J_i, got J_f == J_i"
+            )
+        if H == 0.0:
+            return 1.0 / J_f
+        s = math.sqrt(J_i)
+        r_f = 1.0 / math.sqrt(J_f)
+        sigma = -1.0 if J_f > J_i else 1.0
+        c_f = 2.0 * abs(1.0 - s * r_f)
+
+        def u_top(c):
+            r0 = (1.0 + sigma * 0.5 * c) / s
+            u_max = abs(r_f - r0)
+            if kt == 0.0 or u_max == 0.0:
+                return u_max
+
+            def top(u):
+                r = r0 + sigma * u
+                return r * r + sigma * kt * math.sqrt(2.0 * A * u * (c + s * u)) - 1.0 / J_f
+
+            f0, f1 = top(0.0), top(u_max)
+            if f0 * f1 >= 0.0:  # a root at an end, up to round-off (c next to c_f)
+                return 0.0 if abs(f0) <= abs(f1) else u_max
+            return brentq(top, 0.0, u_max, xtol=1e-300, rtol=4 * np.finfo(float).eps)
+
+        def F(t):
+            c = math.exp(t)
+            return float(_flowing_y(u_top(c), c, s, A, sigma)) - H
+
+        t_hi, t_lo = math.log(c_f), math.log(1e-300)
+        if F(t_lo) < 0.0:  # so thick that P0 = 1/J_i to round-off
+            return 1.0 / J_i
+        t = brentq(F, t_lo, t_hi, xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=400)
+        return (1.0 + sigma * 0.5 * math.exp(t)) ** 2 / J_i
+
+    return _broadcast_loop(one, H, J_i, J_f)
 
 
 # ----------------------------------------------------------------------------- scenes

@@ -47,6 +47,7 @@ def solve_elliptic(H, J_f, phi_i, gamma0, beta, kappa=0.0, P_guess=None, n=200, 
     def P(yy):
         return np.exp(sol.sol(np.asarray(yy, dtype=float))[0])
 
+    P.slope = lambda yy: sol.sol(np.asarray(yy, dtype=float))[1]
     return P, float(P(0.0))
 
 
@@ -276,3 +277,148 @@ def test_paper_cubic_without_A_squared_does_not_solve_the_ode():
 
     assert residual(paper_P) > 0.5
     assert residual(lambda y: an.jammed_profile(y, r0, A_J)) < 1e-5
+
+
+# ----------------------------------------------------------------------------- flowing start
+
+
+def flowing_case(J_i, J_f, H_over_ell, kappa):
+    gamma0 = 0.48 if J_f > J_i else 0.28
+    ell = an.nonlocal_length(J_i, gamma0, K, 0.5, R)
+    phi_i = phi_ss(J_i, 0.5)
+    H = H_over_ell * ell
+    guess = lambda y: np.full_like(y, 1.0 / J_i)  # noqa: E731 the initial state
+    P_bvp, P0_bvp = solve_elliptic(H, J_f, phi_i, gamma0, 0.5, kappa, P_guess=guess)
+    return P_bvp, P0_bvp, H, gamma0, phi_i, R * K / gamma0
+
+
+STEPS = [(1e-2, 1e-1), (1e-3, 0.3), (1e-2, 1e-4), (1e-1, 1e-3)]
+STEP_IDS = ["dilation", "dilation-x300", "compaction", "compaction-x100"]
+
+
+@pytest.mark.parametrize(("J_i", "J_f"), STEPS, ids=STEP_IDS)
+def test_flowing_first_integral_holds_on_the_bvp_solution(J_i, J_f):
+    P_bvp, P0, H, _, _, A = flowing_case(J_i, J_f, 2.0, 3 * math.pi)
+    y = np.linspace(0, H, 50)
+    P = P_bvp(y)
+    rhs = A * (2 * (np.sqrt(P0) - np.sqrt(P)) + np.sqrt(J_i) * (P - P0))
+    np.testing.assert_allclose(0.5 * P_bvp.slope(y) ** 2, rhs, rtol=1e-6, atol=1e-9 * A / J_i)
+    # and the sign of the slope: P' <= 0 in a dilation, >= 0 in a compaction
+    assert np.all(np.sign(J_i - J_f) * P_bvp.slope(y[1:]) > 0)
+
+
+@pytest.mark.parametrize("kappa", [0.0, 3 * math.pi, 1e3])
+@pytest.mark.parametrize("H_over_ell", [0.1, 2.0, 15.0])
+@pytest.mark.parametrize(("J_i", "J_f"), STEPS, ids=STEP_IDS)
+def test_flowing_bottom_pressure_matches_solve_bvp(J_i, J_f, H_over_ell, kappa):
+    _, P0_bvp, H, gamma0, phi_i, _ = flowing_case(J_i, J_f, H_over_ell, kappa)
+    P0 = an.flowing_bottom_pressure_beta_half(H, J_i, J_f, gamma0, K, R, kappa, phi_i)
+    assert P0 == pytest.approx(P0_bvp, rel=1e-8)
+
+
+@pytest.mark.parametrize(("J_i", "J_f"), STEPS, ids=STEP_IDS)
+def test_flowing_profile_matches_solve_bvp(J_i, J_f):
+    kappa = 3 * math.pi
+    P_bvp, _, H, gamma0, phi_i, A = flowing_case(J_i, J_f, 3.0, kappa)
+    P0 = an.flowing_bottom_pressure_beta_half(H, J_i, J_f, gamma0, K, R, kappa, phi_i)
+    y = np.linspace(0, H, 41)
+    np.testing.assert_allclose(an.flowing_profile_beta_half(y, P0, J_i, A), P_bvp(y), rtol=1e-8)
+    np.testing.assert_allclose(
+        an.flowing_depth_beta_half(P_bvp(y[1:]), P0, J_i, A), y[1:], rtol=1e-6
+    )
+
+
+@pytest.mark.parametrize(("J_i", "J_f"), STEPS, ids=STEP_IDS)
+def test_paper_printed_flowing_solution_misses_the_bvp(J_i, J_f):
+    P_bvp, P0, H, gamma0, _, A = flowing_case(J_i, J_f, 3.0, 0.0)
+    y = np.linspace(0.2 * H, H, 9)
+    P = P_bvp(y)
+    g = np.sqrt(2 * (np.sqrt(P0) - np.sqrt(P)) + np.sqrt(J_i) * (P - P0))
+    sign = -1.0 if J_f > J_i else 1.0  # the paper's -+ (upper sign for a dilation)
+    q = J_i**0.25
+    paper = np.sqrt(gamma0 / (2 * R * K * J_i)) * (
+        g + np.log((sign * q * g + np.sqrt(P * J_i) - 1) / (np.sqrt(P0 * J_i) - 1)) / q
+    )
+    assert np.max(np.abs(paper / y - 1)) > 0.3
+    ours = an.flowing_depth_beta_half(P, P0, J_i, A)
+    np.testing.assert_allclose(ours, y, rtol=1e-6)
+
+
+@pytest.mark.parametrize("direction", [+1, -1], ids=["dilation", "compaction"])
+def test_flowing_solution_tends_to_linear_theory_for_small_steps(direction):
+    J_i, kappa, gamma0 = 1e-2, 3 * math.pi, 0.48
+    ell = an.nonlocal_length(J_i, gamma0, K, 0.5, R)
+    phi_i = phi_ss(J_i, 0.5)
+    errors = []
+    for eps in (1e-4, 1e-3):
+        J_f = J_i * (1 + direction * eps)
+        P0 = an.flowing_bottom_pressure_beta_half(1.3 * ell, J_i, J_f, gamma0, K, R, kappa, phi_i)
+        d = an.rescaled_bottom_pressure(P0 * J_f, J_i, J_f)
+        d_lin = an.linear_rescaled_bottom_pressure(1.3, kappa / (phi_i * R * ell))
+        errors.append(abs(d - d_lin))
+    assert errors[0] < 1e-4
+    assert 5.0 < errors[1] / errors[0] < 20.0
+
+
+@pytest.mark.parametrize("kappa", [0.0, 3 * math.pi])
+def test_flowing_solution_tends_to_jammed_solution_as_J_i_vanishes(kappa):
+    J_f, H, J_i = 1e-2, 33.0, 1e-10
+    phi_i = phi_ss(J_i, 0.5)
+    flowing = an.flowing_bottom_pressure_beta_half(H, J_i, J_f, 0.48, K, R, kappa, phi_i)
+    jammed = an.jammed_bottom_pressure(H, J_f, A_J, kappa=kappa, phi_c=PHI_C, R=R)
+    assert flowing == pytest.approx(jammed, rel=1e-3)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    J_i=st.floats(1e-4, 1e-1),
+    log_q=st.floats(-3.0, 3.0).filter(lambda x: abs(x) > 1e-2),
+    x=st.floats(1e-2, 1e2),
+    kappa=st.floats(0.0, 1e3),
+)
+def test_nonlinear_rescaled_bottom_pressure_in_unit_interval_and_grows_with_H(J_i, log_q, x, kappa):
+    J_f = J_i * 10.0**log_q
+    ell = an.nonlocal_length(J_i, 0.48, K, 0.5, R)
+    phi_i = phi_ss(J_i, 0.5)
+    P0 = an.flowing_bottom_pressure_beta_half(
+        np.array([0.5, 1.0]) * x * ell, J_i, J_f, 0.48, K, R, kappa, phi_i
+    )
+    d = an.rescaled_bottom_pressure(P0 * J_f, J_i, J_f)
+    assert np.all((d >= -1e-12) & (d <= 1 + 1e-12))  # up to round-off
+    assert d[1] >= d[0] - 1e-12
+
+
+@pytest.mark.parametrize(("J_i", "J_f"), STEPS, ids=STEP_IDS)
+def test_nonlinear_rescaled_bottom_pressure_limits(J_i, J_f):
+    ell = an.nonlocal_length(J_i, 0.48, K, 0.5, R)
+    phi_i = phi_ss(J_i, 0.5)
+    P0 = an.flowing_bottom_pressure_beta_half(
+        np.array([1e-4, 60.0]) * ell, J_i, J_f, 0.48, K, R, 3 * math.pi, phi_i
+    )
+    d = an.rescaled_bottom_pressure(P0 * J_f, J_i, J_f)
+    assert d[0] < 1e-3
+    assert d[1] == pytest.approx(1.0, abs=1e-12)
+
+
+# ----------------------------------------------------------------------------- scenes
+
+
+def test_from_scene_gives_the_dilation_scene_numbers():
+    from granflow.scene import load_scene
+
+    numbers = an.from_scene(load_scene("dilation"))
+    assert numbers.kappa == pytest.approx(3 * math.pi)  # "auto": one touching wall layer
+    assert numbers.ell == pytest.approx(an.nonlocal_length(1.6e-3, 0.48, K, 0.44, R), rel=1e-14)
+    assert numbers.H_over_ell == pytest.approx(33.0 / numbers.ell)
+    expected = an.linear_rescaled_bottom_pressure(
+        numbers.H_over_ell, 3 * math.pi / (numbers.phi_i * R * numbers.ell)
+    )
+    assert numbers.linear_rescaled_bottom_pressure == pytest.approx(expected, rel=1e-14)
+
+
+def test_from_scene_rejects_a_closure_without_gamma0():
+    from granflow.scene import load_scene
+
+    scene = load_scene("dilation", {"closure.law": "steady-state"})
+    with pytest.raises(an.AnalyticDomainError, match="gamma0"):
+        an.from_scene(scene)
