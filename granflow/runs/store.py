@@ -370,8 +370,8 @@ class StoreWriter(Hook):
                     key,
                     shape=a.shape,
                     dtype=a.dtype,
-                    chunks=a.shape if a.ndim and a.size else None,
-                    dimension_names=tuple(f"{key}_{i}" for i in range(a.ndim)) or None,
+                    chunks=tuple(max(1, n) for n in a.shape),
+                    dimension_names=tuple(f"{key}_{i}" for i in range(a.ndim)),
                     attributes={"units": "engine units"},
                 )
                 arr[...] = a
