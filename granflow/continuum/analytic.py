@@ -121,6 +121,14 @@ def nonlocal_length(J_i, gamma0, K, beta, R):
     -------
     float or ndarray
         ``ell / a``.
+
+    Examples
+    --------
+    The paper's dilation scene (``J_i = 1.6e-3``, ``H = 33 a``) has ``H/ell`` about 0.61:
+
+    >>> ell = nonlocal_length(1.6e-3, gamma0=0.48, K=0.67, beta=0.44, R=6.0)
+    >>> round(ell, 2), round(33 / ell, 3)
+    (53.68, 0.615)
     """
     J_i = np.asarray(J_i, dtype=float)
     _check_positive("J_i", J_i)
@@ -233,6 +241,11 @@ def linear_rescaled_bottom_pressure(H_over_ell, kappa_term=0.0):
         ``H_i / ell`` (>= 0).
     kappa_term : float or array
         ``kappa / (phi_i R ell)`` (>= 0).
+
+    Examples
+    --------
+    >>> [round(linear_rescaled_bottom_pressure(x), 4) for x in (0.0, 1.0, 40.0)]
+    [0.0, 0.3519, 1.0]
     """
     _check_non_negative("H_over_ell", H_over_ell)
     _check_non_negative("kappa_term", kappa_term)
@@ -377,6 +390,15 @@ def jammed_bottom_pressure(H, J_f, A, kappa=0.0, phi_c=0.80, R=6.0):
     -------
     float or ndarray
         ``P(0)`` (divide by ``1/J_f`` for ``P(0)/P_ext``).
+
+    Examples
+    --------
+    The ``H^(4/3)`` law is reached slowly (``A = 6 * 0.67 / 0.48``):
+
+    >>> A = 6 * 0.67 / 0.48
+    >>> [round(jammed_bottom_pressure(H, 1e-2, A) / jammed_bottom_pressure_large_H(H, A), 3)
+    ...  for H in (10.0, 100.0, 1000.0)]
+    [2.258, 1.042, 1.002]
     """
     A = _jammed_A(A)
     _check_non_negative("H", H)

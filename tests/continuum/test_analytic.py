@@ -340,8 +340,12 @@ def test_paper_printed_flowing_solution_misses_the_bvp(J_i, J_f):
         g + np.log((sign * q * g + np.sqrt(P * J_i) - 1) / (np.sqrt(P0 * J_i) - 1)) / q
     )
     assert np.max(np.abs(paper / y - 1)) > 0.3
-    ours = an.flowing_depth_beta_half(P, P0, J_i, A)
-    np.testing.assert_allclose(ours, y, rtol=1e-6)
+    # the corrected formula as documented: prefactor sqrt(2 gamma0/(R K J_i)), -+ g
+    corrected = np.sqrt(2 * gamma0 / (R * K * J_i)) * (
+        sign * g + np.log((sign * q * g + np.sqrt(P * J_i) - 1) / (np.sqrt(P0 * J_i) - 1)) / q
+    )
+    np.testing.assert_allclose(corrected, y, rtol=1e-6)
+    np.testing.assert_allclose(an.flowing_depth_beta_half(P, P0, J_i, A), y, rtol=1e-6)
 
 
 @pytest.mark.parametrize("direction", [+1, -1], ids=["dilation", "compaction"])
@@ -422,3 +426,11 @@ def test_from_scene_rejects_a_closure_without_gamma0():
     scene = load_scene("dilation", {"closure.law": "steady-state"})
     with pytest.raises(an.AnalyticDomainError, match="gamma0"):
         an.from_scene(scene)
+
+
+def test_docstring_examples_run():
+    import doctest
+
+    result = doctest.testmod(an, optionflags=doctest.NORMALIZE_WHITESPACE)
+    assert result.attempted >= 3
+    assert result.failed == 0
