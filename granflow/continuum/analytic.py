@@ -32,6 +32,7 @@ import dataclasses
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import brentq
 
 from granflow.errors import GranflowError
@@ -55,6 +56,9 @@ __all__ = [
     "rescaled_bottom_pressure",
     "steady_state_bottom_pressure_ratio",
 ]
+
+
+FloatOrArray = float | np.ndarray  # a float for scalar input, an array otherwise
 
 
 class AnalyticDomainError(GranflowError, ValueError):
@@ -100,7 +104,9 @@ def _inverse_Dn(x, k):
 # ----------------------------------------------------------------------------- linear theory
 
 
-def nonlocal_length(J_i, gamma0, K, beta, R):
+def nonlocal_length(
+    J_i: ArrayLike, gamma0: ArrayLike, K: ArrayLike, beta: ArrayLike, R: ArrayLike
+) -> FloatOrArray:
     """Non-local length of the Darcy–Reynolds model, paper eq. (``l``).
 
     ``ell = sqrt(gamma0 / (K beta R J_i^(beta+1)))`` (the paper's formula is right; it equals
@@ -141,7 +147,9 @@ def _kappa_term(kappa, phi_i, R, ell):
     )
 
 
-def linear_initial_profile(y, J_i, J_f, H, ell, kappa, phi_i, R):
+def linear_initial_profile(
+    y: ArrayLike, J_i: float, J_f: float, H: float, ell: float, kappa: float, phi_i: float, R: float
+) -> FloatOrArray:
     """Pressure profile at strain 0+ after a small step, paper eq. (``initial_stress_profile``).
 
     ``P(y) = 1/J_i - (1/J_i - 1/J_f) cosh(y/ell) / Dn`` with
@@ -187,7 +195,15 @@ def linear_initial_profile(y, J_i, J_f, H, ell, kappa, phi_i, R):
     return _scalar_or_array(1.0 / J_i - (1.0 / J_i - 1.0 / J_f) * ratio)
 
 
-def linear_bottom_pressure_ratio(J_i, J_f, H, ell, kappa, phi_i, R):
+def linear_bottom_pressure_ratio(
+    J_i: ArrayLike,
+    J_f: ArrayLike,
+    H: ArrayLike,
+    ell: ArrayLike,
+    kappa: ArrayLike,
+    phi_i: ArrayLike,
+    R: ArrayLike,
+) -> FloatOrArray:
     """Bottom pressure over the imposed pressure at strain 0+, small steps, paper eq. (``Pbtr``).
 
     ``P(0)/P_ext = J_f/J_i - (J_f/J_i - 1) / Dn``, ``Dn = cosh(H/ell) + kappa/(phi_i R ell)
@@ -205,7 +221,9 @@ def linear_bottom_pressure_ratio(J_i, J_f, H, ell, kappa, phi_i, R):
     return _scalar_or_array(q - (q - 1.0) * inv)
 
 
-def rescaled_bottom_pressure(P0_over_Pext, J_i, J_f):
+def rescaled_bottom_pressure(
+    P0_over_Pext: ArrayLike, J_i: ArrayLike, J_f: ArrayLike
+) -> FloatOrArray:
     """Rescaled bottom pressure ``DeltaP = (P(0)/P_ext - 1) / (J_f/J_i - 1)``.
 
     0 when the bottom pressure already equals the new imposed pressure (the whole layer felt
@@ -228,7 +246,9 @@ def rescaled_bottom_pressure(P0_over_Pext, J_i, J_f):
     return _scalar_or_array((np.asarray(P0_over_Pext, dtype=float) - 1.0) / (q - 1.0))
 
 
-def linear_rescaled_bottom_pressure(H_over_ell, kappa_term=0.0):
+def linear_rescaled_bottom_pressure(
+    H_over_ell: ArrayLike, kappa_term: ArrayLike = 0.0
+) -> FloatOrArray:
     """Linear theory of :func:`rescaled_bottom_pressure`: ``DeltaP = 1 - 1/Dn``.
 
     ``Dn = cosh(H/ell) + kappa_term sinh(H/ell)``, ``kappa_term = kappa/(phi_i R ell)``.
@@ -252,7 +272,7 @@ def linear_rescaled_bottom_pressure(H_over_ell, kappa_term=0.0):
     return _scalar_or_array(1.0 - _inverse_Dn(H_over_ell, kappa_term))
 
 
-def steady_state_bottom_pressure_ratio(J_i, J_f):
+def steady_state_bottom_pressure_ratio(J_i: ArrayLike, J_f: ArrayLike) -> FloatOrArray:
     """``P(0)/P_ext = J_f/J_i`` at strain 0+ in the steady-state model.
 
     With ``phi = phi_SS(1/P)`` the pressure cannot change in the bulk at strain 0+, so the
@@ -263,7 +283,7 @@ def steady_state_bottom_pressure_ratio(J_i, J_f):
     return _scalar_or_array(np.asarray(J_f, dtype=float) / np.asarray(J_i, dtype=float))
 
 
-def diffusivity(phi, K, beta, R, phi_c):
+def diffusivity(phi: ArrayLike, K: float, beta: float, R: float, phi_c: float) -> FloatOrArray:
     """Diffusivity of the steady-state model, paper eq. (``SS_PDE``).
 
     ``D(phi) = K^(1/beta) / (R beta (phi_c - phi)^(1 + 1/beta)) = 1/(R beta K J^(1+beta))``
@@ -300,7 +320,7 @@ def _jammed_A(A):
     return float(A)
 
 
-def jammed_profile(y, r0, A):
+def jammed_profile(y: ArrayLike, r0: float, A: float) -> FloatOrArray:
     """Pressure profile at strain 0+ after a step from a jammed state (paper appendix B.1).
 
     ``J_i = 0``, ``phi_i = phi_c``, ``beta = 1/2``: the problem is ``P'' = -A / sqrt(P)`` with
@@ -345,7 +365,7 @@ def jammed_profile(y, r0, A):
     return _scalar_or_array(r * r)
 
 
-def jammed_depth(P, r0, A):
+def jammed_depth(P: ArrayLike, r0: float, A: float) -> FloatOrArray:
     """Inverse of :func:`jammed_profile`: ``y(P) = (2/(3 sqrt A)) sqrt(r0 - r) (2 r0 + r)``.
 
     ``r = sqrt(P)``, ``0 <= r <= r0``; from the first integral ``(P')^2 = 4 A (r0 - r)``.
@@ -359,7 +379,9 @@ def jammed_depth(P, r0, A):
     )
 
 
-def jammed_bottom_pressure(H, J_f, A, kappa=0.0, phi_c=0.80, R=6.0):
+def jammed_bottom_pressure(
+    H: ArrayLike, J_f: ArrayLike, A: float, kappa: float = 0.0, phi_c: float = 0.80, R: float = 6.0
+) -> FloatOrArray:
     """Bottom pressure ``P(0)`` at strain 0+ after a step from a jammed state (``beta = 1/2``).
 
     The top condition ``P(H) + kappa/(phi_c R) P'(H) = 1/J_f`` fixes ``r0 = sqrt(P(0))``.
@@ -424,7 +446,7 @@ def jammed_bottom_pressure(H, J_f, A, kappa=0.0, phi_c=0.80, R=6.0):
     return _broadcast_loop(one, H, J_f)
 
 
-def jammed_bottom_pressure_large_H(H, A):
+def jammed_bottom_pressure_large_H(H: ArrayLike, A: float) -> FloatOrArray:
     """Large-``H`` limit of :func:`jammed_bottom_pressure`: ``P(0) -> (9 A H^2/16)^(2/3)``.
 
     The ``H^(4/3)`` law of the paper's appendix B.1 (its ``P(0) = gamma0^2 C^2/(4 R^2 K^2)``
@@ -470,7 +492,7 @@ def _flowing_state(P0, J_i, A):
     return s, r0, sigma, 2.0 * abs(1.0 - s * r0)
 
 
-def flowing_depth_beta_half(P, P0, J_i, A):
+def flowing_depth_beta_half(P: ArrayLike, P0: float, J_i: float, A: float) -> FloatOrArray:
     """Height ``y(P)`` of the strain-0+ profile after a step from a flowing state, ``beta = 1/2``.
 
     Corrected form of the paper's eq. (``stress_solution_flat_profile``), appendix B.2. With
@@ -518,7 +540,7 @@ def flowing_depth_beta_half(P, P0, J_i, A):
     return _scalar_or_array(_flowing_y(np.maximum(u, 0.0), c, s, A, sigma))
 
 
-def flowing_profile_beta_half(y, P0, J_i, A):
+def flowing_profile_beta_half(y: ArrayLike, P0: float, J_i: float, A: float) -> FloatOrArray:
     """Pressure profile ``P(y)`` at strain 0+ after a step from a flowing state, ``beta = 1/2``.
 
     The inverse of :func:`flowing_depth_beta_half` (``y`` increases with ``|sqrt(P) -
@@ -564,7 +586,16 @@ def flowing_profile_beta_half(y, P0, J_i, A):
     return _scalar_or_array(r * r)
 
 
-def flowing_bottom_pressure_beta_half(H, J_i, J_f, gamma0, K, R, kappa=0.0, phi_i=None):
+def flowing_bottom_pressure_beta_half(
+    H: ArrayLike,
+    J_i: ArrayLike,
+    J_f: ArrayLike,
+    gamma0: float,
+    K: float,
+    R: float,
+    kappa: float = 0.0,
+    phi_i: float | None = None,
+) -> FloatOrArray:
     """Bottom pressure ``P(0)`` at strain 0+ after any step from a flowing state, ``beta = 1/2``.
 
     Solves the top condition ``P(H) + kappa/(phi_i R) P'(H) = 1/J_f`` on the corrected
@@ -719,6 +750,23 @@ class SceneNumbers:
         if self.J_i == 0:
             return math.nan
         return linear_rescaled_bottom_pressure(self.H_over_ell, self.kappa_term)
+
+    @property
+    def bottom_pressure_ratio_beta_half(self) -> float:
+        """Exact ``P(0)/P_ext`` for ``beta = 1/2`` at any step size (NaN for another beta).
+
+        :func:`jammed_bottom_pressure` for a jammed start, else
+        :func:`flowing_bottom_pressure_beta_half`.
+        """
+        if self.beta != 0.5:
+            return math.nan
+        if self.J_i == 0:
+            P0 = jammed_bottom_pressure(self.H, self.J_f, self.A, self.kappa, self.phi_c, self.R)
+        else:
+            P0 = flowing_bottom_pressure_beta_half(
+                self.H, self.J_i, self.J_f, self.gamma0, self.K, self.R, self.kappa, self.phi_i
+            )
+        return P0 * self.J_f
 
 
 def from_scene(scene) -> SceneNumbers:

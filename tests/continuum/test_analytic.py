@@ -434,3 +434,14 @@ def test_docstring_examples_run():
     result = doctest.testmod(an, optionflags=doctest.NORMALIZE_WHITESPACE)
     assert result.attempted >= 3
     assert result.failed == 0
+
+
+def test_from_scene_jammed_start_bottom_pressure_matches_solve_bvp():
+    from granflow.scene import load_scene
+
+    numbers = an.from_scene(load_scene("jammed"))
+    assert (numbers.J_i, numbers.beta, numbers.phi_i) == (0.0, 0.5, numbers.phi_c)
+    assert (numbers.K, numbers.R, numbers.phi_c) == (K, R, PHI_C)
+    assert math.isnan(numbers.linear_bottom_pressure_ratio)  # no linear theory at J_i = 0
+    _, P0_bvp = solve_elliptic(numbers.H, numbers.J_f, PHI_C, numbers.gamma0, 0.5, numbers.kappa)
+    assert numbers.bottom_pressure_ratio_beta_half == pytest.approx(P0_bvp * numbers.J_f, rel=1e-8)
