@@ -44,6 +44,23 @@ def _labels(runs) -> list[str]:
     return labels
 
 
+def _log_labels(axis) -> None:
+    """Plain numbers on a log axis; minor ticks labelled at 2 and 5 times a power of ten."""
+    from matplotlib.ticker import FuncFormatter
+
+    def major(v, _pos):
+        return f"{v:g}"
+
+    def minor(v, _pos):
+        if v <= 0:
+            return ""
+        m = v / 10 ** np.floor(np.log10(v) + 1e-9)
+        return f"{v:g}" if min(abs(m - 2), abs(m - 5)) < 1e-6 else ""
+
+    axis.set_major_formatter(FuncFormatter(major))
+    axis.set_minor_formatter(FuncFormatter(minor))
+
+
 def _scale(ax, values: list[np.ndarray], mode: str) -> None:
     if mode == "log":
         ax.set_yscale("log")
@@ -53,6 +70,7 @@ def _scale(ax, values: list[np.ndarray], mode: str) -> None:
     v = np.concatenate([x[np.isfinite(x)] for x in values]) if values else np.array([])
     if v.size and v.min() > 0 and v.max() / v.min() > 20:
         ax.set_yscale("log")
+        _log_labels(ax.yaxis)
 
 
 def plot_runs(runs, out=None, *, title: str | None = None):
@@ -109,6 +127,15 @@ def plot_runs(runs, out=None, *, title: str | None = None):
         ax.set_xlabel(r"strain since the step $\gamma$")
         ax.set_ylabel(ylabel)
         ax.grid(True, which="major", alpha=0.3)
+    J_i = {float(r.scene.get("protocol", {}).get("J_initial", 0) or 0) for r in runs}
+    for k, J in enumerate(sorted(j for j in J_i if j > 0)):
+        series_axes[0].axhline(
+            J,
+            color="0.5",
+            ls=":",
+            lw=1.2,
+            label=r"$J_\mathrm{i}$ (before the step)" if k == 0 else None,
+        )
     series_axes[0].legend(loc="best", fontsize=9)
     series_axes[0].set_title("imposed viscous number")
     series_axes[1].set_title("layer height")
@@ -117,9 +144,7 @@ def plot_runs(runs, out=None, *, title: str | None = None):
 
     # profiles: colour = strain, line style = run
     strains = sorted({float(x) for r in runs for x in np.atleast_1d(r.profiles.get("strain", []))})
-    import matplotlib.cm as cm
-
-    cmap = cm.get_cmap("viridis") if hasattr(cm, "get_cmap") else matplotlib.colormaps["viridis"]
+    cmap = matplotlib.colormaps["viridis"]
     scol = {s: cmap(i / max(len(strains) - 1, 1) * 0.9) for i, s in enumerate(strains)}
     pp_values = []
     for r_i, run in enumerate(runs):
@@ -171,3 +196,4 @@ def _scale_x(ax, values: Sequence[np.ndarray]) -> None:
     v = np.concatenate([x[np.isfinite(x)] for x in values]) if values else np.array([])
     if v.size and v.min() > 0 and v.max() / v.min() > 20:
         ax.set_xscale("log")
+        _log_labels(ax.xaxis)
