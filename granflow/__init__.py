@@ -9,6 +9,8 @@ from importlib.metadata import PackageNotFoundError, version
 from granflow import units as units  # sets the pint application registry
 from granflow.errors import GranflowError, SceneError
 from granflow.laws import Closure, Drag, Law, SteadyRheology, Wall
+from granflow.runs.run import run
+from granflow.runs.store import Run, open_run
 from granflow.scene import Scene, load_scene
 from granflow.solvers import Solver
 
@@ -22,6 +24,7 @@ __all__ = [
     "Drag",
     "GranflowError",
     "Law",
+    "Run",
     "Scene",
     "SceneError",
     "Solver",
@@ -29,4 +32,6 @@ __all__ = [
     "Wall",
     "__version__",
     "load_scene",
+    "open_run",
+    "run",
 ]
