@@ -186,3 +186,30 @@ class ProgressHook(Hook):
         if self._bar is not None:
             self._bar.close()
             self._bar = None
+
+
+def member_hooks(hooks, k: int) -> list[Hook]:
+    """The hooks that record realisation ``k`` of a run with several independent members.
+
+    Every hook (looked for inside :class:`Hooks` too) that has a ``for_member(k)`` method —
+    the run-store writer, :class:`granflow.runs.store.StoreWriter` — gives its member hook;
+    the others (progress bar, memory) are left out. The member hooks are picklable before
+    ``start``, so a member can run in another process. A solver calls ``start``, ``record``,
+    ``profile`` and ``finish`` on each member's hooks itself; the root store's ``series/`` then
+    holds the mean over the members (and ``series_stderr/`` its standard error) when the run
+    finishes.
+    """
+    found: list[Hook] = []
+
+    def walk(h):
+        if isinstance(h, Hooks):
+            for sub in h.hooks:
+                walk(sub)
+        elif hasattr(h, "for_member"):
+            found.append(h.for_member(k))
+        elif isinstance(h, (list, tuple)):
+            for sub in h:
+                walk(sub)
+
+    walk(hooks)
+    return found

@@ -245,7 +245,7 @@ class StoreWriter(Hook):
             self._start_resumed(g, info)
             return
         scene = _json(info.scene)
-        g.attrs.update(
+        g.update_attributes(
             {
                 "schema": SCHEMA,
                 "granflow_version": _version(),
@@ -307,7 +307,7 @@ class StoreWriter(Hook):
         self._n_written = n_rec
         self._n_profiles = n_prof
         attrs = dict(g.attrs)
-        g.attrs.update(
+        g.update_attributes(
             {
                 "status": "running",
                 "message": "",
@@ -387,7 +387,7 @@ class StoreWriter(Hook):
                     ) from None
                 scalars[key] = value
         seq = int(ck.attrs.get("sequence", 0)) + 1
-        sg.attrs.update(
+        sg.update_attributes(
             {
                 "scalars": scalars,
                 "sequence": seq,
@@ -397,7 +397,7 @@ class StoreWriter(Hook):
                 "complete": True,
             }
         )
-        ck.attrs.update({"current": slot, "sequence": seq})
+        ck.update_attributes({"current": slot, "sequence": seq})
 
     def finish(self, status: str, message: str = "") -> None:
         if self._group is None or self._finished:
@@ -415,7 +415,7 @@ class StoreWriter(Hook):
             "store_seconds": self.seconds,
             **_json(self.extra_attrs),
         }
-        self._group.attrs.update(attrs)
+        self._group.update_attributes(attrs)
         if self.member is None and "members" in self._group:
             write_member_mean(self.path)
         self._finished = True
@@ -591,7 +591,7 @@ def write_member_mean(path) -> int:
         root_update["status"] = "running"
         root_update["message"] = ""
         root_update["finished"] = ""
-    g.attrs.update(root_update)
+    g.update_attributes(root_update)
     return len(runs)
 
 

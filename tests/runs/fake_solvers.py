@@ -143,6 +143,29 @@ class NoResumeSolver(FakeSolver):
         super().run(scene, hooks)
 
 
+class EnsembleSolver(FakeSolver):
+    """Three realisations whose heights differ by a few per cent, written as members."""
+
+    name = "fake-ensemble"
+    factors = (0.97, 1.0, 1.04)
+
+    def run(self, scene, hooks=()):
+        from granflow.runs.hooks import member_hooks
+
+        hooks = Hooks(hooks)
+        hooks.start(self.info(scene))
+        for k, f in enumerate(self.factors):
+            member = Hooks(member_hooks(hooks, k))
+            member.start(self.info(scene))
+            for s in record_strains(scene):
+                rec = self.state(scene, s)
+                rec["H_over_a"] *= f
+                member.record(rec)
+                if s in scene.protocol.record_profiles_at:
+                    member.profile(self.profile(scene, s))
+            member.finish("complete")
+
+
 FAKES = {
     cls.name: cls
     for cls in (
@@ -152,6 +175,7 @@ FAKES = {
         CrashingSolver,
         SlowSolver,
         NoResumeSolver,
+        EnsembleSolver,
     )
 }
 

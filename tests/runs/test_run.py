@@ -165,3 +165,14 @@ def test_a_killed_run_leaves_a_readable_store_with_the_records_flushed_so_far(
     for name, values in _expected(fakes, fake_scene("fake-slow"), n).items():
         np.testing.assert_array_equal(r.series[name], values)
     assert all(v.size == n for v in r.series.values())  # no half-written record
+
+
+def test_a_run_with_realisations_stores_members_and_their_mean(fake_scene, fakes, tmp_path):
+    r = run(fake_scene("fake-ensemble"), tmp_path / "ens.zarr", progress=False)
+    assert r.status == "complete" and len(r.members) == 3
+    H = np.vstack([m.series["H_over_a"] for m in r.members])
+    np.testing.assert_allclose(r.series["H_over_a"], H.mean(axis=0), rtol=1e-13)
+    np.testing.assert_allclose(
+        r.series_stderr["H_over_a"], H.std(axis=0, ddof=1) / np.sqrt(3), rtol=1e-10
+    )
+    assert all(m.status == "complete" and m.scene == r.scene for m in r.members)
