@@ -1,0 +1,99 @@
+"""Tutorial 2 — the H/ell collapse of the rescaled bottom pressure (the paper's Fig. 7 kind).
+
+Many Darcy–Reynolds runs (a sweep over the initial viscous number J_i, the step J_f/J_i and the
+layer height H, chosen so that H_i/ell spans four decades) give the bottom pressure just after
+the step. Rescaled as DeltaP = (P_p(0)/P_ext - 1)/(J_f/J_i - 1) it collapses on a master curve
+of H_i/ell; the linear theory predicts DeltaP = 1 - 1/cosh(H_i/ell) (with kappa = 0 here).
+Small steps sit on it; large steps depart from it — the linear theory is an oracle for small
+steps only.
+
+    python tutorials/02_nonlocal_collapse.py [OUTDIR]
+"""
+
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+import granflow
+from granflow.continuum import analytic
+from granflow.runs.sweep import sweep
+
+out = Path(sys.argv[1] if len(sys.argv) > 1 else "tutorial-output")
+out.mkdir(parents=True, exist_ok=True)
+
+base = granflow.load_scene(
+    "dilation",
+    [
+        "walls.top.kappa=0",
+        "protocol.strain=0.01",
+        "protocol.record_profiles_at=[0, 0.01]",
+        "engine.cells=400",
+    ],
+)
+K, beta, gamma0 = base.rheology.K, base.rheology.beta, base.closure.gamma0
+R = float(base.drag.resistance(0.5))
+
+points = []
+for J_i in (1e-4, 1e-3, 1e-2):
+    ell = analytic.nonlocal_length(J_i, gamma0, K, beta, R)
+    for factor in (1.05, 10.0, 0.1):
+        for H_over_ell in np.logspace(-1.5, 1.5, 9):
+            points.append(
+                {
+                    "protocol.J_initial": J_i,
+                    "protocol.J_final": J_i * factor,
+                    "layer.height_over_a": float(H_over_ell * ell),
+                }
+            )
+
+results = sweep(base, points, workers=2, progress=True)
+failed = [p for p in results if not p.ok]
+for p in failed:
+    print("failed:", p.overrides, p.error)
+if failed:
+    raise SystemExit(f"{len(failed)} of {len(results)} runs failed")
+
+fig, ax = plt.subplots(figsize=(6, 4.5), layout="constrained")
+x = np.logspace(-1.6, 1.6, 200)
+ax.plot(x, analytic.linear_rescaled_bottom_pressure(x), "k-", lw=2, label="linear theory")
+markers = {1.05: "o", 10.0: "^", 0.1: "v"}
+for p in results:
+    if not p.ok:
+        continue
+    J_i, J_f = p.overrides["protocol.J_initial"], p.overrides["protocol.J_final"]
+    ell = analytic.nonlocal_length(J_i, gamma0, K, beta, R)
+    H_over_ell = p.overrides["layer.height_over_a"] / ell
+    dP = analytic.rescaled_bottom_pressure(p.run.at_strain("Pp_bottom_over_Pext", 0.0), J_i, J_f)
+    color = {1e-4: "C0", 1e-3: "C1", 1e-2: "C2"}[J_i]
+    ax.plot(H_over_ell, dP, markers[round(J_f / J_i, 2)], color=color, ms=5, mfc="none")
+ax.set_xscale("log")
+ax.set_xlabel(r"$H_\mathrm{i}/\ell$")
+ax.set_ylabel(r"$\Delta P$ at strain $0^+$")
+ax.set_title(r"colour: $J_i$ = 1e-4, 1e-3, 1e-2;  o: $J_f/J_i$ = 1.05, ^: 10, v: 0.1", fontsize=9)
+ax.legend(loc="upper left")
+fig.savefig(out / "02_nonlocal_collapse.png", dpi=120)
+
+small = [
+    p
+    for p in results
+    if p.ok
+    and round(p.overrides["protocol.J_final"] / p.overrides["protocol.J_initial"], 2) == 1.05
+]
+err = []
+for p in small:
+    J_i, J_f = p.overrides["protocol.J_initial"], p.overrides["protocol.J_final"]
+    ell = analytic.nonlocal_length(J_i, gamma0, K, beta, R)
+    dP = analytic.rescaled_bottom_pressure(p.run.at_strain("Pp_bottom_over_Pext", 0.0), J_i, J_f)
+    err.append(
+        abs(dP - analytic.linear_rescaled_bottom_pressure(p.overrides["layer.height_over_a"] / ell))
+    )
+print(
+    f"{len(results) - len(failed)} runs; small steps (x1.05) differ from the linear theory by "
+    f"at most {max(err):.3f} in DeltaP"
+)
+print(f"figure: {out / '02_nonlocal_collapse.png'}")
