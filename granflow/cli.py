@@ -141,8 +141,10 @@ def cmd_run(args) -> int:
 
     progress = not args.quiet
     if args.resume:
-        if args.overrides:
-            raise GranflowError("--set cannot change a resumed run (its scene is in the store)")
+        if args.overrides or args.scene:
+            raise GranflowError(
+                "--resume takes the scene from the run store: give no SCENE and no --set"
+            )
         result = run(None, args.resume, resume=True, quick=args.quick, progress=progress)
         if not args.quiet:
             print(summary([result]))

@@ -159,14 +159,15 @@ def test_sigint_to_a_running_cli_leaves_an_interrupted_store(tmp_path):
     assert open_run(out).status == "interrupted"
 
 
-def test_resume_with_a_solver_that_cannot_resume_is_a_clear_error(capsys, fakes, tmp_path):
+def test_resume_with_a_solver_that_cannot_resume_is_a_clear_error(
+    capsys, fakes, tmp_path, monkeypatch
+):
     out = tmp_path / "r.zarr"
     argv = ["run", "dilation", "--set", "engine.solver=fake-slow", "-o", str(out), "--quiet"]
-    fake_solvers.SlowSolver.sleep = 0.0
-    try:
-        assert main(argv) == 0
-    finally:
-        fake_solvers.SlowSolver.sleep = 0.05
+    monkeypatch.setattr(fake_solvers.SlowSolver, "sleep", 0.0)
+    monkeypatch.setattr(fake_solvers.SlowSolver, "stop_after", 25)
+    assert main(argv) == 130
+    capsys.readouterr()
     import zarr
 
     zarr.open_group(str(out), mode="r+").attrs["scene"] = {
@@ -175,6 +176,11 @@ def test_resume_with_a_solver_that_cannot_resume_is_a_clear_error(capsys, fakes,
     }
     line = _error(capsys, ["run", "--resume", str(out)])
     assert "does not support resume" in line
+
+
+def test_resume_refuses_a_scene_argument(capsys, tmp_path):
+    line = _error(capsys, ["run", "dilation", "--resume", str(tmp_path / "r.zarr")])
+    assert "--resume takes the scene from the run store" in line
 
 
 def test_demo_runs_both_closures_side_by_side_with_a_figure(capsys, fakes, tmp_path):

@@ -122,6 +122,8 @@ def run(
         if out is None:
             raise GranflowError("resume needs the run store to continue (-o/--resume OUT.zarr)")
         stored = open_run(out)
+        if stored.status == "complete":
+            raise StoreError(f"run store {str(out)!r} is complete: there is nothing to resume")
         checkpoint = stored.checkpoint()
         if checkpoint is None:
             raise StoreError(f"run store {str(out)!r} has no checkpoint to resume from")

@@ -73,16 +73,33 @@ def test_resume_is_refused_by_a_solver_that_cannot_resume(fake_scene, fakes, tmp
     class Checkpointing(fakes.FakeSolver):
         checkpoint_every = 10
 
-    run(fake_scene(), out, progress=False, solver=Checkpointing())
+    with pytest.raises(KeyboardInterrupt):
+        run(
+            fake_scene(),
+            out,
+            progress=False,
+            solver=type("Cut", (Checkpointing,), {"stop_after": 25})(),
+        )
     with pytest.raises(GranflowError, match="does not support resume"):
         run(None, out, resume=True, solver=fakes.NoResumeSolver(), progress=False)
 
 
 def test_resume_of_a_store_without_checkpoint_is_a_clear_error(fake_scene, tmp_path):
     out = tmp_path / "r.zarr"
-    run(fake_scene(), out, progress=False)
+    with pytest.raises(KeyboardInterrupt):
+        run(fake_scene("fake-interrupted"), out, progress=False)
     with pytest.raises(GranflowError, match="no checkpoint"):
         run(None, out, resume=True, progress=False)
+
+
+def test_a_complete_run_is_not_resumed(fake_scene, fakes, tmp_path):
+    class Checkpointing(fakes.FakeSolver):
+        checkpoint_every = 10
+
+    out = tmp_path / "r.zarr"
+    run(fake_scene(), out, progress=False, solver=Checkpointing())
+    with pytest.raises(GranflowError, match="nothing to resume"):
+        run(None, out, resume=True, progress=False, solver=Checkpointing())
 
 
 def test_resume_after_an_interrupt_gives_the_uninterrupted_records_exactly(
