@@ -768,8 +768,11 @@ class Run:
 
     @property
     def label(self) -> str:
-        """``"<solver>, <closure>"`` (plus the number of members of a realisations store)."""
-        lab = f"{self.solver}, {self.closure}" if self.closure else self.solver
+        """``"<solver>, <closure>"`` for a continuum run, ``"<solver>"`` for a particle run
+        (its scene has a ``particles`` section; particles need no closure), plus the number
+        of members of a realisations store."""
+        particles = bool(self.scene.get("particles"))
+        lab = f"{self.solver}, {self.closure}" if self.closure and not particles else self.solver
         n = self.attrs.get("members")
         return f"{lab} (mean of {n})" if n else lab
 

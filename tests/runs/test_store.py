@@ -266,3 +266,12 @@ def test_member_mean_uses_the_records_every_member_has(fake_scene, tmp_path, fak
     r = open_run(tmp_path / "ens.zarr")
     assert r.series["strain"].size == 10
     assert r.attrs["member_statuses"] == ["complete", "interrupted"]
+
+
+def test_a_particle_run_is_labelled_without_a_closure():
+    from granflow.runs.store import Run
+
+    scene = {"closure": {"law": "darcy-reynolds"}, "particles": {"count": 600}}
+    assert Run({"solver": "particles", "scene": scene}).label == "particles"
+    scene.pop("particles")
+    assert Run({"solver": "continuum", "scene": scene}).label == "continuum, darcy-reynolds"
