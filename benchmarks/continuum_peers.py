@@ -74,7 +74,7 @@ def solve_ivp_mol(p, cells=200, rtol=1e-6, atol=1e-9, strains=(0.01, 1.0, 10.0, 
         u[N] = -(2.0 / (R * dz)) * (Pext - P[-1]) / (1.0 + c)
         return (u[1:] - u[:-1]) / dz
 
-    sparsity = diags([1, 1, 1], [-1, 0, 1], shape=(N, N))
+    sparsity = diags([np.ones(N - 1), np.ones(N), np.ones(N - 1)], offsets=[-1, 0, 1], shape=(N, N))
     v0 = np.full(N, 1.0 / p["phi_i"])
     t0 = time.perf_counter()
     sol = solve_ivp(
@@ -94,44 +94,60 @@ def solve_ivp_mol(p, cells=200, rtol=1e-6, atol=1e-9, strains=(0.01, 1.0, 10.0, 
     return _observables(strains, sol.y.T, p, N), dt
 
 
+_PYPDE_CACHE: dict = {}
+
+
+def _pypde_equation(p, cells):
+    """The py-pde equation and grid for a problem, built once (py-pde compiles its right-hand
+    side with numba on first use; a user would build it once too)."""
+    import pde
+
+    key = (tuple(sorted(p.items())), cells)
+    if key not in _PYPDE_CACHE:
+        grid = pde.CartesianGrid([[0.0, p["Z"]]], [cells])
+        R, kappa, Pext = p["R"], p["kappa"], 1.0 / p["J_f"]
+        K, beta, phi_c = p["K"], p["beta"], p["phi_c"]
+
+        def P_of_v(v):
+            return (K / (phi_c - 1.0 / v)) ** (1.0 / beta)
+
+        top = (
+            {"type": "mixed", "value": R / kappa, "const": R / kappa * Pext}
+            if kappa > 0
+            else {"value": Pext}
+        )
+        eq = pde.PDE(
+            {"v": "-laplace(P(v))/R"},
+            user_funcs={"P": P_of_v},
+            consts={"R": R},
+            bc={"x-": {"derivative": 0}, "x+": top},
+        )
+        _PYPDE_CACHE[key] = (grid, eq)
+    return _PYPDE_CACHE[key]
+
+
 def solve_pypde(p, cells=200, rtol=1e-6, atol=1e-9, strains=(0.01, 1.0, 10.0, 50.0)):
     """py-pde: ``PDE({"v": "-laplace(P(v))/R"})`` on a 1-D Cartesian grid, boundary conditions
     on ``P``, ``ScipySolver(method="BDF")`` with a tridiagonal ``jac_sparsity``.
 
-    Returns (observables, seconds); the first call also compiles py-pde's numba operators
-    (call once to warm up before timing).
+    Returns (observables, seconds). The equation is built once per problem and grid size
+    (:func:`_pypde_equation`); call once to warm up (numba compilation) before timing.
     """
     import pde
     from scipy.sparse import diags_array as diags
 
     N = cells
-    grid = pde.CartesianGrid([[0.0, p["Z"]]], [N])
+    grid, eq = _pypde_equation(p, cells)
     v0 = pde.ScalarField(grid, 1.0 / p["phi_i"])
-    R, kappa, Pext = p["R"], p["kappa"], 1.0 / p["J_f"]
-    K, beta, phi_c = p["K"], p["beta"], p["phi_c"]
-
-    def P_of_v(v):
-        return (K / (phi_c - 1.0 / v)) ** (1.0 / beta)
-
-    top = (
-        {"type": "mixed", "value": R / kappa, "const": R / kappa * Pext}
-        if kappa > 0
-        else {"value": Pext}
-    )
-    eq = pde.PDE(
-        {"v": "-laplace(P(v))/R"},
-        user_funcs={"P": P_of_v},
-        consts={"R": R},
-        bc={"x-": {"derivative": 0}, "x+": top},
-    )
     storage = pde.MemoryStorage()
+    sparsity = diags([np.ones(N - 1), np.ones(N), np.ones(N - 1)], offsets=[-1, 0, 1], shape=(N, N))
     solver = pde.ScipySolver(
         eq,
         backend="numba",
         method="BDF",
         rtol=rtol,
         atol=atol,
-        jac_sparsity=diags([1, 1, 1], [-1, 0, 1], shape=(N, N)),
+        jac_sparsity=sparsity,
         first_step=1e-8,
     )
     controller = pde.Controller(
