@@ -1,0 +1,793 @@
+"""The velocity solve ``R_FU (U - U_inf) = F`` of the overdamped force and torque balance.
+
+Mari et al. (2014), paper appendix A: ``F_H + F_C + F_ext = 0`` with the hydrodynamic force
+``F_H = -R_FU (U - U_inf) + R_FE : E_inf``. ``F`` here is every non-hydrodynamic force and
+torque on the mobile disks (contact springs), in engine units (length ``a``, ``eta_f = 1``,
+time ``1/gammadot``; the Stokes drag is ``6 pi a_i`` and ``8 pi a_i^3``). Background flow:
+``U_inf = (shear * y, 0)``, ``Omega_inf = -shear / 2`` (``shear`` is 1 while sheared, 0 during
+the preparatory compression).
+
+With Stokes drag only ``R_FU`` is diagonal and the solve is :func:`solve_drag_only`, per
+particle inside the time-step kernel (the fast path). With lubrication
+(:mod:`granflow.particles.lubrication`) ``R_FU`` is a sparse symmetric positive-definite matrix:
+:class:`LubricatedSystem` assembles it (numba, sparsity pattern reused while the pair list is
+unchanged) together with the top wall's vertical velocity as one more unknown of the same SPD
+system (the Schur complement of appendix A, without forming it), and solves it with a sparse
+Cholesky (CHOLMOD, symbolic analysis reused), SciPy's SuperLU (fill-reducing permutation
+reused) or a block-Jacobi preconditioned conjugate gradient warm-started from the last solution
+that falls back to a direct solve when it stalls.
+
+Particle layout (the engine's): mobile disks ``[0, N)``, bottom-wall disks ``[N, top_start)``
+(fixed, at rest), top-wall disks ``[top_start, n_total)`` (one rigid body: horizontal velocity
+imposed, vertical velocity ``v_y`` unknown, no rotation). Pairs are ``(m, 2)`` index arrays with
+the minimum image in x over the box width; wall-wall pairs carry no force on the walls' free
+degree of freedom and are ignored.
+
+Unknowns ``x = (U'_0, ..., U'_{N-1}, v_y)`` with ``U'_i = (u_x - shear*y_i, u_y, omega + shear/2)``
+the non-affine velocities. The system is ``A x = b`` with ``A = P^T R P + kappa l_x e_W e_W^T``
+(``P`` maps ``x`` to the particles' non-affine velocities; ``R`` holds the Stokes drag of the
+mobile disks and the pair lubrication; the top wall's own drag ``kappa l_x`` replaces the Stokes
+drag of its disks) and ``b = P^T (R_FE:E_inf + F - R V'_0) + F_wall,y``, ``V'_0`` being the imposed
+non-affine velocities of the wall disks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from numba import njit
+
+from granflow.errors import SolverError
+from granflow.particles.lubrication import (
+    DELTA,
+    GAP_CUTOFF,
+    fill_pair_block,
+    gap_functions,
+    pair_coefficients,
+    pair_strain_forces,
+)
+
+
+@njit(cache=True)
+def solve_drag_only(force, torque, pos, c_t, c_r, n_mobile, shear, vel, omega):
+    """Diagonal resistance solve for the mobile disks.
+
+    ``U_i = U_inf(y_i) + F_i / c_i`` and ``Omega_i = -shear/2 + T_i / c_rot,i``
+    (``c_i = 6 pi a_i``, ``c_rot,i = 8 pi a_i^3`` for Stokes drag, units ``eta_f a``).
+
+    Returns the largest non-affine speed ``max |U_i - U_inf(y_i)|`` (units ``gammadot a``).
+    """
+    vmax = 0.0
+    for i in range(n_mobile):
+        ux = force[i, 0] / c_t[i]
+        uy = force[i, 1] / c_t[i]
+        vel[i, 0] = shear * pos[i, 1] + ux
+        vel[i, 1] = uy
+        omega[i] = -0.5 * shear + torque[i] / c_r[i]
+        sp = math.sqrt(ux * ux + uy * uy)
+        if sp > vmax:
+            vmax = sp
+    return vmax
+
+
+# ---------------------------------------------------------------------------------------------
+# numba kernels: pattern, assembly, matrix-vector product, preconditioned CG
+# ---------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _local_dofs(p, n_mobile, top_start, wall_dof, out, k):
+    """Global unknowns of particle ``p``'s three dofs (``-1``: imposed) into ``out[k:k+3]``."""
+    if p < n_mobile:
+        out[k] = 3 * p
+        out[k + 1] = 3 * p + 1
+        out[k + 2] = 3 * p + 2
+    elif p >= top_start and wall_dof >= 0:
+        out[k] = -1
+        out[k + 1] = wall_dof
+        out[k + 2] = -1
+    else:
+        out[k] = -1
+        out[k + 1] = -1
+        out[k + 2] = -1
+
+
+@njit(cache=True)
+def build_pattern(n_mobile, top_start, n_total, pairs):
+    """Sparsity pattern (CSR, sorted, symmetric) of the resistance system and the scatter map.
+
+    Returns ``indptr, indices, slots, diag_slots, wall_slot`` where ``slots[p, 6a+b]`` is the
+    position in the CSR data of entry ``(a, b)`` of pair ``p``'s 6x6 block (``-1`` when the
+    row or the column is imposed), ``diag_slots[i, 3a+b]`` that of the 3x3 diagonal block of
+    mobile disk ``i`` and ``wall_slot`` that of the top wall's diagonal (``-1`` without a top
+    wall). The unknowns are ``3 N`` (+1 for the top wall when ``top_start < n_total``).
+    """
+    has_wall = top_start < n_total
+    wall_dof = 3 * n_mobile if has_wall else -1
+    n = 3 * n_mobile + (1 if has_wall else 0)
+    m = pairs.shape[0]
+    keys = np.empty(9 * n_mobile + 36 * m + 1, dtype=np.int64)
+    nk = 0
+    for i in range(n_mobile):
+        for a in range(3):
+            for b in range(3):
+                keys[nk] = (3 * i + a) * n + 3 * i + b
+                nk += 1
+    if has_wall:
+        keys[nk] = wall_dof * n + wall_dof
+        nk += 1
+    g = np.empty(6, dtype=np.int64)
+    for p in range(m):
+        i = pairs[p, 0]
+        j = pairs[p, 1]
+        if i >= n_mobile and j >= n_mobile:
+            continue
+        _local_dofs(i, n_mobile, top_start, wall_dof, g, 0)
+        _local_dofs(j, n_mobile, top_start, wall_dof, g, 3)
+        for a in range(6):
+            if g[a] < 0:
+                continue
+            for b in range(6):
+                if g[b] >= 0:
+                    keys[nk] = g[a] * n + g[b]
+                    nk += 1
+    ukeys = np.unique(keys[:nk])
+    nnz = ukeys.shape[0]
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    indices = np.empty(nnz, dtype=np.int32)
+    for k in range(nnz):
+        row = ukeys[k] // n
+        indices[k] = ukeys[k] - row * n
+        indptr[row + 1] += 1
+    for r in range(n):
+        indptr[r + 1] += indptr[r]
+    slots = np.full((m, 36), -1, dtype=np.int64)
+    for p in range(m):
+        i = pairs[p, 0]
+        j = pairs[p, 1]
+        if i >= n_mobile and j >= n_mobile:
+            continue
+        _local_dofs(i, n_mobile, top_start, wall_dof, g, 0)
+        _local_dofs(j, n_mobile, top_start, wall_dof, g, 3)
+        for a in range(6):
+            if g[a] < 0:
+                continue
+            for b in range(6):
+                if g[b] >= 0:
+                    slots[p, 6 * a + b] = np.searchsorted(ukeys, g[a] * n + g[b])
+    diag_slots = np.empty((n_mobile, 9), dtype=np.int64)
+    for i in range(n_mobile):
+        for a in range(3):
+            for b in range(3):
+                diag_slots[i, 3 * a + b] = np.searchsorted(ukeys, (3 * i + a) * n + 3 * i + b)
+    wall_slot = -1
+    if has_wall:
+        wall_slot = np.searchsorted(ukeys, wall_dof * n + wall_dof)
+    return indptr, indices, slots, diag_slots, wall_slot
+
+
+@njit(cache=True)
+def assemble_system(
+    pos,
+    radii,
+    pairs,
+    width,
+    n_mobile,
+    top_start,
+    shear,
+    u_top,
+    drag_t,
+    drag_r,
+    force,
+    torque,
+    wall_force_y,
+    kappa_lx,
+    delta,
+    gap_cutoff,
+    continuous,
+    slots,
+    diag_slots,
+    wall_slot,
+    data,
+    rhs,
+):
+    """Fill the CSR ``data`` and the right-hand side ``rhs`` of ``A x = b`` (module docstring).
+
+    Parameters (engine units)
+    -------------------------
+    pos (n_total, 2), radii (n_total,): every disk, walls included.
+    pairs (m, 2): candidate pairs (as given to :func:`build_pattern`); width: box width l_x.
+    shear: gammadot (``E_xy = shear/2``, ``Omega_inf = -shear/2``); u_top: the top wall's imposed
+    horizontal velocity (``shear * H``); the bottom wall is at rest.
+    drag_t, drag_r (N,): the mobile disks' translational and rotational drag coefficients.
+    force (>=N, 2), torque (>=N,): given (non-hydrodynamic) forces and torques on mobile disks.
+    wall_force_y: given vertical force on the top wall (its contact forces and ``-P_ext l_x``).
+    kappa_lx: the top wall's drag coefficient ``kappa l_x``.
+
+    Returns the number of lubricated pairs (reduced gap below the cut-off).
+    """
+    data[:] = 0.0
+    rhs[:] = 0.0
+    n_total = pos.shape[0]
+    has_wall = top_start < n_total
+    wall_dof = 3 * n_mobile if has_wall else -1
+    for i in range(n_mobile):
+        data[diag_slots[i, 0]] += drag_t[i]
+        data[diag_slots[i, 4]] += drag_t[i]
+        data[diag_slots[i, 8]] += drag_r[i]
+        rhs[3 * i] += force[i, 0]
+        rhs[3 * i + 1] += force[i, 1]
+        rhs[3 * i + 2] += torque[i]
+    if has_wall:
+        data[wall_slot] += kappa_lx
+        rhs[wall_dof] += wall_force_y
+    exy = 0.5 * shear
+    omega_inf = -0.5 * shear
+    blk = np.empty((6, 6))
+    fe = np.empty(6)
+    g = np.empty(6, dtype=np.int64)
+    v0 = np.zeros(6)
+    n_active = 0
+    for p in range(pairs.shape[0]):
+        i = pairs[p, 0]
+        j = pairs[p, 1]
+        if i >= n_mobile and j >= n_mobile:
+            continue
+        ai = radii[i]
+        aj = radii[j]
+        rx = pos[j, 0] - pos[i, 0]
+        rx -= width * np.rint(rx / width)
+        ry = pos[j, 1] - pos[i, 1]
+        r = math.sqrt(rx * rx + ry * ry)
+        xi = 2.0 * r / (ai + aj) - 2.0
+        lub, log_lub = gap_functions(xi, delta, gap_cutoff, continuous)
+        if lub == 0.0 and log_lub == 0.0:
+            continue
+        n_active += 1
+        nx = rx / r
+        ny = ry / r
+        xa, ya, yb_i, yb_j, yc_ii, yc_ij, yc_jj = pair_coefficients(ai, aj, lub, log_lub)
+        fill_pair_block(nx, ny, xa, ya, yb_i, yb_j, yc_ii, yc_ij, yc_jj, blk)
+        pair_strain_forces(ai, aj, nx, ny, 0.0, exy, 0.0, xa, ya, yb_i, yb_j, fe)
+        _local_dofs(i, n_mobile, top_start, wall_dof, g, 0)
+        _local_dofs(j, n_mobile, top_start, wall_dof, g, 3)
+        # imposed non-affine velocities of wall disks (mobile dofs: unknown, v0 unused)
+        for k in range(2):
+            q = i if k == 0 else j
+            if q >= n_mobile:
+                ux = u_top if q >= top_start else 0.0
+                v0[3 * k] = ux - shear * pos[q, 1]
+                v0[3 * k + 1] = 0.0
+                v0[3 * k + 2] = -omega_inf
+        for a in range(6):
+            ga = g[a]
+            if ga < 0:
+                continue
+            acc = fe[a]
+            for b in range(6):
+                if g[b] >= 0:
+                    data[slots[p, 6 * a + b]] += blk[a, b]
+                else:
+                    acc -= blk[a, b] * v0[b]
+            rhs[ga] += acc
+    return n_active
+
+
+@njit(cache=True)
+def csr_matvec(indptr, indices, data, x, out):
+    """``out = A x`` for a CSR matrix."""
+    for r in range(indptr.shape[0] - 1):
+        acc = 0.0
+        for k in range(indptr[r], indptr[r + 1]):
+            acc += data[k] * x[indices[k]]
+        out[r] = acc
+
+
+@njit(cache=True)
+def block_jacobi(data, diag_slots, wall_slot, n, inv_blocks, inv_wall):
+    """Inverses of the 3x3 diagonal blocks (and of the wall's diagonal) for the preconditioner.
+
+    Returns False when a block is not positive definite (then the matrix is not SPD).
+    """
+    for i in range(diag_slots.shape[0]):
+        a = data[diag_slots[i, 0]]
+        b = data[diag_slots[i, 1]]
+        c = data[diag_slots[i, 2]]
+        d = data[diag_slots[i, 4]]
+        e = data[diag_slots[i, 5]]
+        f = data[diag_slots[i, 8]]
+        # symmetric [[a b c] [b d e] [c e f]]: cofactors
+        c00 = d * f - e * e
+        c01 = c * e - b * f
+        c02 = b * e - c * d
+        det = a * c00 + b * c01 + c * c02
+        if not (a > 0.0 and a * d - b * b > 0.0 and det > 0.0):
+            return False
+        inv = 1.0 / det
+        inv_blocks[i, 0] = c00 * inv
+        inv_blocks[i, 1] = c01 * inv
+        inv_blocks[i, 2] = c02 * inv
+        inv_blocks[i, 3] = c01 * inv
+        inv_blocks[i, 4] = (a * f - c * c) * inv
+        inv_blocks[i, 5] = (b * c - a * e) * inv
+        inv_blocks[i, 6] = c02 * inv
+        inv_blocks[i, 7] = (b * c - a * e) * inv
+        inv_blocks[i, 8] = (a * d - b * b) * inv
+    inv_wall[0] = 0.0
+    if wall_slot >= 0:
+        w = data[wall_slot]
+        if not w > 0.0:
+            return False
+        inv_wall[0] = 1.0 / w
+    return True
+
+
+@njit(cache=True)
+def _apply_preconditioner(inv_blocks, inv_wall, n, r, z):
+    nm = inv_blocks.shape[0]
+    for i in range(nm):
+        r0 = r[3 * i]
+        r1 = r[3 * i + 1]
+        r2 = r[3 * i + 2]
+        z[3 * i] = inv_blocks[i, 0] * r0 + inv_blocks[i, 1] * r1 + inv_blocks[i, 2] * r2
+        z[3 * i + 1] = inv_blocks[i, 3] * r0 + inv_blocks[i, 4] * r1 + inv_blocks[i, 5] * r2
+        z[3 * i + 2] = inv_blocks[i, 6] * r0 + inv_blocks[i, 7] * r1 + inv_blocks[i, 8] * r2
+    if n > 3 * nm:
+        z[n - 1] = inv_wall[0] * r[n - 1]
+
+
+@njit(cache=True)
+def pcg(indptr, indices, data, b, x, inv_blocks, inv_wall, tol, maxiter, stall_window):
+    """Block-Jacobi preconditioned conjugate gradient, in place on the initial guess ``x``.
+
+    Stops when ``|b - A x| <= tol |b|`` (the true residual, recomputed at the end). Returns
+    ``(status, iterations, relative_residual)``: status 0 converged, 1 stalled (the best
+    residual did not fall by 10 % over ``stall_window`` iterations), 2 hit ``maxiter``,
+    3 broke down (``p.A p <= 0`` or a non-finite value: the matrix is not SPD).
+    """
+    n = b.shape[0]
+    r = np.empty(n)
+    z = np.empty(n)
+    q = np.empty(n)
+    csr_matvec(indptr, indices, data, x, q)
+    bnorm = 0.0
+    for k in range(n):
+        r[k] = b[k] - q[k]
+        bnorm += b[k] * b[k]
+    bnorm = math.sqrt(bnorm)
+    if bnorm == 0.0:
+        x[:] = 0.0
+        return 0, 0, 0.0
+    target = tol * bnorm
+    _apply_preconditioner(inv_blocks, inv_wall, n, r, z)
+    d = z.copy()
+    rz = 0.0
+    rr = 0.0
+    for k in range(n):
+        rz += r[k] * z[k]
+        rr += r[k] * r[k]
+    best = math.sqrt(rr)
+    best_it = 0
+    it = 0
+    status = 2
+    while it < maxiter:
+        if math.sqrt(rr) <= target:
+            status = 0
+            break
+        csr_matvec(indptr, indices, data, d, q)
+        dq = 0.0
+        for k in range(n):
+            dq += d[k] * q[k]
+        if not (dq > 0.0) or not math.isfinite(dq):
+            status = 3
+            break
+        alpha = rz / dq
+        rr = 0.0
+        for k in range(n):
+            x[k] += alpha * d[k]
+            r[k] -= alpha * q[k]
+            rr += r[k] * r[k]
+        it += 1
+        res = math.sqrt(rr)
+        if res < 0.9 * best:
+            best = res
+            best_it = it
+        elif it - best_it > stall_window:
+            status = 1
+            break
+        _apply_preconditioner(inv_blocks, inv_wall, n, r, z)
+        rz_new = 0.0
+        for k in range(n):
+            rz_new += r[k] * z[k]
+        beta = rz_new / rz
+        rz = rz_new
+        for k in range(n):
+            d[k] = z[k] + beta * d[k]
+    # true residual
+    csr_matvec(indptr, indices, data, x, q)
+    rr = 0.0
+    for k in range(n):
+        rk = b[k] - q[k]
+        rr += rk * rk
+    rel = math.sqrt(rr) / bnorm
+    if status == 0 and not rel <= 10.0 * tol:
+        status = 1
+    if not math.isfinite(rel):
+        status = 3
+    return status, it, rel
+
+
+# ---------------------------------------------------------------------------------------------
+# linear solvers (object layer)
+# ---------------------------------------------------------------------------------------------
+
+
+def cholmod_available() -> bool:
+    """Whether scikit-sparse's CHOLMOD can be imported here."""
+    try:
+        import sksparse.cholmod  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _csc(indptr, indices, data, n):
+    # A is symmetric: its CSR arrays are also its CSC arrays.
+    return sp.csc_matrix((data, indices, indptr), shape=(n, n))
+
+
+class _DirectSolver:
+    name = ""
+
+    def new_pattern(self, indptr, indices, n):
+        raise NotImplementedError
+
+    def factor_solve(self, data, rhs):
+        raise NotImplementedError
+
+
+class CholmodSolver(_DirectSolver):
+    """Sparse Cholesky through CHOLMOD (scikit-sparse): symbolic analysis once per pattern.
+
+    ``mode`` is CHOLMOD's ``"simplicial"`` (no BLAS threads; the default, fastest measured
+    here on these matrices) or ``"supernodal"``.
+    """
+
+    name = "cholmod"
+
+    def __init__(self, mode: str = "simplicial"):
+        from sksparse import cholmod
+
+        self._cholmod = cholmod
+        self.mode = mode
+        self._factor = None
+
+    def new_pattern(self, indptr, indices, n):
+        self._indptr, self._indices, self._n = indptr, indices, n
+        self._factor = None
+
+    def factor_solve(self, data, rhs):
+        a = _csc(self._indptr, self._indices, data, self._n)
+        try:
+            if self._factor is None:
+                self._factor = self._cholmod.analyze(a, mode=self.mode, ordering_method="amd")
+            self._factor.cholesky_inplace(a)
+        except self._cholmod.CholmodError as exc:
+            raise SolverError(f"resistance matrix is not positive definite ({exc})") from exc
+        # the simplicial factorisation is L D L^T and accepts indefinite matrices: check D
+        if self.mode == "simplicial" and not np.all(self._factor.D() > 0.0):
+            raise SolverError("resistance matrix is not positive definite (CHOLMOD pivot <= 0)")
+        return self._factor.solve_A(rhs)
+
+
+class SuperLUSolver(_DirectSolver):
+    """SciPy's SuperLU without pivoting on the symmetrically permuted matrix.
+
+    The fill-reducing permutation (SuperLU's ``MMD_AT_PLUS_A``) is computed once per pattern;
+    later factorisations run on ``P A P^T`` with the natural order.
+    """
+
+    name = "superlu"
+
+    def new_pattern(self, indptr, indices, n):
+        self._indptr, self._indices, self._n = indptr, indices, n
+        self._perm = None
+
+    def _setup(self, data):
+        a = _csc(self._indptr, self._indices, data, self._n)
+        lu = spla.splu(
+            a,
+            permc_spec="MMD_AT_PLUS_A",
+            diag_pivot_thresh=0.0,
+            options={"SymmetricMode": True},
+        )
+        perm = lu.perm_c
+        inv = np.empty_like(perm)
+        inv[perm] = np.arange(perm.size)
+        # pattern of P A P^T with the map from its data to A's data
+        ones = np.arange(1, data.size + 1, dtype=float)
+        marker = _csc(self._indptr, self._indices, ones, self._n)
+        b = marker[inv][:, inv].tocsc()
+        b.sort_indices()
+        self._perm = inv
+        self._bmap = b.data.astype(np.int64) - 1
+        self._bind, self._bptr = b.indices, b.indptr
+
+    def factor_solve(self, data, rhs):
+        if self._perm is None:
+            self._setup(data)
+        b = sp.csc_matrix((data[self._bmap], self._bind, self._bptr), shape=(self._n, self._n))
+        try:
+            lu = spla.splu(
+                b,
+                permc_spec="NATURAL",
+                diag_pivot_thresh=0.0,
+                options={"SymmetricMode": True},
+            )
+        except RuntimeError as exc:
+            raise SolverError(f"resistance matrix is singular ({exc})") from exc
+        # no pivoting on a symmetric matrix: A = L D L^T with D = diag(U); SPD iff D > 0
+        if not np.all(lu.U.diagonal() > 0.0):
+            raise SolverError("resistance matrix is not positive definite (SuperLU pivot <= 0)")
+        x = np.empty_like(rhs)
+        x[self._perm] = lu.solve(rhs[self._perm])
+        return x
+
+
+class CholespySolver(_DirectSolver):
+    """CHOLMOD bundled in the ``cholespy`` wheel (analysis and factorisation at every step)."""
+
+    name = "cholespy"
+
+    def __init__(self):
+        import cholespy
+
+        self._mod = cholespy
+
+    def new_pattern(self, indptr, indices, n):
+        self._indptr = indptr.astype(np.int32)
+        self._indices = indices.astype(np.int32)
+        self._n = n
+
+    def factor_solve(self, data, rhs):
+        try:
+            s = self._mod.CholeskySolverD(
+                self._n, self._indptr, self._indices, data, self._mod.MatrixType.CSR
+            )
+        except (RuntimeError, ValueError) as exc:
+            raise SolverError(f"resistance matrix is not positive definite ({exc})") from exc
+        x = np.zeros_like(rhs)
+        s.solve(np.ascontiguousarray(rhs), x)
+        return x
+
+
+def make_direct_solver(name: str = "auto") -> _DirectSolver:
+    """A direct solver by name: ``"cholmod"``, ``"superlu"``, ``"cholespy"`` or ``"auto"``.
+
+    ``"auto"`` is CHOLMOD when scikit-sparse is installed, SuperLU otherwise.
+    """
+    if name == "auto":
+        name = "cholmod" if cholmod_available() else "superlu"
+    if name == "cholmod":
+        return CholmodSolver()
+    if name == "cholmod-supernodal":
+        return CholmodSolver(mode="supernodal")
+    if name == "superlu":
+        return SuperLUSolver()
+    if name == "cholespy":
+        return CholespySolver()
+    raise ValueError(f"unknown direct solver {name!r}")
+
+
+@dataclass
+class SolveInfo:
+    """What the last solve did: method used, CG iterations, relative residual, fallbacks."""
+
+    method: str = ""
+    iterations: int = 0
+    residual: float = 0.0
+    fallback: bool = False
+    n_lubricated: int = 0
+    stats: dict = field(default_factory=lambda: {"solves": 0, "fallbacks": 0, "patterns": 0})
+
+
+class LubricatedSystem:
+    """Resistance matrix of the lubricated monolayer and its solve (paper appendix A).
+
+    Parameters
+    ----------
+    n_mobile, top_start, n_total : int
+        The engine's layout (module docstring). ``top_start == n_total``: no top wall unknown.
+    method : str
+        ``"auto"`` (CHOLMOD if installed, else SuperLU), ``"cholmod"``, ``"superlu"``,
+        ``"cholespy"``, or ``"cg"`` (block-Jacobi PCG, warm-started, direct fallback).
+    delta, gap_cutoff, continuous :
+        Lubrication regularisation, cut-off reduced gap and cut-off continuity
+        (:mod:`granflow.particles.lubrication`).
+    cg_tol, cg_maxiter, cg_stall :
+        CG relative-residual tolerance, iteration cap and stall window.
+    check_tol : float
+        A direct solve whose relative residual exceeds this raises :class:`SolverError`.
+    """
+
+    def __init__(
+        self,
+        n_mobile: int,
+        top_start: int,
+        n_total: int,
+        *,
+        method: str = "auto",
+        delta: float = DELTA,
+        gap_cutoff: float = GAP_CUTOFF,
+        continuous: bool = True,
+        cg_tol: float = 1e-10,
+        cg_maxiter: int = 2000,
+        cg_stall: int = 200,
+        check_tol: float = 1e-8,
+    ):
+        if not (0 <= n_mobile <= top_start <= n_total):
+            raise ValueError("need 0 <= n_mobile <= top_start <= n_total")
+        self.n_mobile, self.top_start, self.n_total = n_mobile, top_start, n_total
+        self.has_wall = top_start < n_total
+        self.n = 3 * n_mobile + (1 if self.has_wall else 0)
+        self.delta, self.gap_cutoff, self.continuous = float(delta), float(gap_cutoff), continuous
+        self.method = method
+        self.cg = method == "cg"
+        self.direct = make_direct_solver("auto" if self.cg else method)
+        self.cg_tol, self.cg_maxiter, self.cg_stall = cg_tol, cg_maxiter, cg_stall
+        self.check_tol = check_tol
+        self._pairs = None
+        self.data = np.zeros(0)
+        self.rhs = np.zeros(self.n)
+        self._x = np.zeros(self.n)
+        self.info = SolveInfo()
+
+    # -- pattern --------------------------------------------------------------------------
+    def set_pairs(self, pairs: np.ndarray) -> bool:
+        """Use this pair list; rebuild the pattern only if it changed. Returns True if rebuilt."""
+        pairs = np.ascontiguousarray(pairs, dtype=np.int64)
+        if self._pairs is not None and np.array_equal(pairs, self._pairs):
+            return False
+        self._pairs = pairs
+        ind = build_pattern(self.n_mobile, self.top_start, self.n_total, pairs)
+        self.indptr, self.indices, self.slots, self.diag_slots, self.wall_slot = ind
+        self.data = np.zeros(self.indices.shape[0])
+        self.direct.new_pattern(self.indptr, self.indices, self.n)
+        self.info.stats["patterns"] += 1
+        return True
+
+    # -- assembly -------------------------------------------------------------------------
+    def assemble(
+        self,
+        pos,
+        radii,
+        pairs,
+        width,
+        *,
+        shear=1.0,
+        u_top=0.0,
+        drag_t=None,
+        drag_r=None,
+        force=None,
+        torque=None,
+        wall_force_y=0.0,
+        kappa_lx=0.0,
+    ) -> None:
+        """Assemble ``A`` and ``b`` (engine units; see :func:`assemble_system`).
+
+        ``drag_t``/``drag_r`` default to the Stokes drag ``6 pi a_i``/``8 pi a_i^3``;
+        ``force``/``torque`` (given forces on the mobile disks) default to zero.
+        """
+        self.set_pairs(pairs)
+        nm = self.n_mobile
+        radii = np.ascontiguousarray(radii, dtype=float)
+        if drag_t is None:
+            drag_t = 6.0 * np.pi * radii[:nm]
+        if drag_r is None:
+            drag_r = 8.0 * np.pi * radii[:nm] ** 3
+        if force is None:
+            force = np.zeros((nm, 2))
+        if torque is None:
+            torque = np.zeros(nm)
+        self.info.n_lubricated = assemble_system(
+            np.ascontiguousarray(pos, dtype=float),
+            radii,
+            self._pairs,
+            float(width),
+            nm,
+            self.top_start,
+            float(shear),
+            float(u_top),
+            np.ascontiguousarray(drag_t, dtype=float),
+            np.ascontiguousarray(drag_r, dtype=float),
+            np.ascontiguousarray(force, dtype=float),
+            np.ascontiguousarray(torque, dtype=float),
+            float(wall_force_y),
+            float(kappa_lx),
+            self.delta,
+            self.gap_cutoff,
+            self.continuous,
+            self.slots,
+            self.diag_slots,
+            self.wall_slot,
+            self.data,
+            self.rhs,
+        )
+
+    def matrix(self) -> sp.csr_matrix:
+        """The assembled matrix ``A`` as a SciPy CSR matrix (a copy)."""
+        return sp.csr_matrix((self.data.copy(), self.indices, self.indptr), shape=(self.n, self.n))
+
+    # -- solve ----------------------------------------------------------------------------
+    def _direct(self):
+        x = self.direct.factor_solve(self.data, self.rhs)
+        res = self._residual(x)
+        if not res <= self.check_tol:
+            raise SolverError(
+                f"resistance solve ({self.direct.name}) failed: relative residual {res:.3g} "
+                f"> {self.check_tol:.3g} (matrix not SPD or singular)"
+            )
+        return x, res
+
+    def _residual(self, x):
+        q = np.empty(self.n)
+        csr_matvec(self.indptr, self.indices, self.data, x, q)
+        bn = np.linalg.norm(self.rhs)
+        if bn == 0.0:
+            return float(np.linalg.norm(q))
+        return float(np.linalg.norm(self.rhs - q) / bn)
+
+    def solve(self, x0: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+        """Solve the assembled system. Returns ``(U' (N, 3), v_y)``.
+
+        ``U'`` are the non-affine velocities ``(u_x - shear y, u_y, omega + shear/2)``; ``v_y``
+        the top wall's vertical velocity (0 without a top wall). CG starts from ``x0`` if given,
+        else from the last solution. Raises :class:`SolverError` when no solver reaches the
+        requested accuracy (never returns a wrong velocity silently).
+        """
+        if not np.all(np.isfinite(self.data)) or not np.all(np.isfinite(self.rhs)):
+            raise SolverError("resistance system has non-finite entries (check positions/forces)")
+        info = self.info
+        info.fallback = False
+        info.iterations = 0
+        info.stats["solves"] += 1
+        if self.cg:
+            x = np.array(x0 if x0 is not None else self._x, dtype=float)
+            inv_blocks = np.empty((self.n_mobile, 9))
+            inv_wall = np.zeros(1)
+            spd = block_jacobi(
+                self.data, self.diag_slots, self.wall_slot, self.n, inv_blocks, inv_wall
+            )
+            status = 3
+            if spd:
+                status, it, res = pcg(
+                    self.indptr,
+                    self.indices,
+                    self.data,
+                    self.rhs,
+                    x,
+                    inv_blocks,
+                    inv_wall,
+                    self.cg_tol,
+                    self.cg_maxiter,
+                    self.cg_stall,
+                )
+                info.iterations = it
+            if status == 0:
+                info.method, info.residual = "cg", res
+            else:
+                info.fallback = True
+                info.stats["fallbacks"] += 1
+                x, info.residual = self._direct()
+                info.method = f"cg->{self.direct.name}"
+        else:
+            x, info.residual = self._direct()
+            info.method = self.direct.name
+        self._x = x
+        u = x[: 3 * self.n_mobile].reshape(self.n_mobile, 3)
+        vy = float(x[-1]) if self.has_wall else 0.0
+        return u, vy

@@ -1,0 +1,306 @@
+"""Sparse resistance assembly and solve of the lubricated monolayer (paper appendix A)."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.integrate import solve_ivp
+
+from granflow.errors import SolverError
+from granflow.particles.lubrication import (
+    DELTA,
+    GAP_CUTOFF,
+    pair_resistance,
+    pair_strain_force,
+)
+from granflow.particles.resistance import (
+    LubricatedSystem,
+    cholmod_available,
+    solve_drag_only,
+)
+
+sys.path.insert(0, str(Path(__file__).parent))
+from lubrication_packings import dense_packing, pair_list, set_extreme_gaps
+
+PI = math.pi
+DIRECT = ["superlu"] + (["cholmod"] if cholmod_available() else [])
+
+
+def packing_problem(n, phi, seed, *, tiny_gaps=0, big_overlap=False):
+    rng = np.random.default_rng(seed)
+    pos, rad, nm, ts, width, height = dense_packing(n, phi, rng)
+    pairs = pair_list(pos, rad, nm, width)
+    if tiny_gaps:
+        set_extreme_gaps(pos, rad, pairs, nm, width, rng, n_tiny=tiny_gaps)
+    if big_overlap:
+        for i, j in pairs:
+            if j < nm:
+                d = pos[j] - pos[i]
+                d[0] -= width * np.rint(d[0] / width)
+                pos[j] = pos[i] + d * ((rad[i] + rad[j]) * (1 - 0.02) / np.hypot(*d))
+                pos[j, 0] %= width
+                break
+        pairs = pair_list(pos, rad, nm, width)
+    kw = dict(
+        shear=1.0,
+        u_top=height,
+        force=rng.normal(scale=30.0, size=(nm, 2)),
+        torque=rng.normal(scale=30.0, size=nm),
+        wall_force_y=-20.0 * width,
+        kappa_lx=6 * PI * (len(rad) - ts),
+    )
+    return pos, rad, nm, ts, width, pairs, kw
+
+
+def solved(method, prob, **opts):
+    pos, rad, nm, ts, width, pairs, kw = prob
+    s = LubricatedSystem(nm, ts, len(rad), method=method, **opts)
+    s.assemble(pos, rad, pairs, width, **kw)
+    u, vy = s.solve()
+    return s, u, vy
+
+
+@pytest.fixture(scope="module")
+def dense600():
+    return packing_problem(600, 0.78, 11, tiny_gaps=5, big_overlap=True)
+
+
+# --- two-body checks -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("a2", [1.0, 1.4])
+def test_two_spheres_pushed_together_close_the_gap_as_the_integrated_lubrication_law(a2):
+    a1, force = 1.0, 10.0
+    s = LubricatedSystem(2, 2, 2, method=DIRECT[-1])
+    radii = np.array([a1, a2])
+    pairs = np.array([[0, 1]])
+
+    def rhs(t, x):
+        pos = np.array([[x[0], 0.0], [x[1], 0.0]])
+        s.assemble(pos, radii, pairs, 1e3, shear=0.0, force=np.array([[force, 0], [-force, 0]]))
+        u, _ = s.solve()
+        return [u[0, 0], u[1, 0]]
+
+    xi0 = 0.4
+    c = a1 + a2
+    x0 = [0.0, c * (1 + xi0 / 2)]
+    d1, d2 = 6 * PI * a1, 6 * PI * a2
+    mu = d1 * d2 / (d1 + d2)
+    kap = 12 * PI * a1**2 * a2**2 / c**3
+    cut = 1 / (GAP_CUTOFF + DELTA)
+
+    def t_of(xi):  # integral of dt = -(c / 2F) (mu + kap (1/(xi+delta) - cut)) dxi
+        xc = max(xi, 0.0)
+        t = (mu - kap * cut) * (xi0 - xc) + kap * math.log((xi0 + DELTA) / (xc + DELTA))
+        if xi < 0:  # in contact: frozen at zero gap (the dashpot)
+            t += (mu + kap * (1 / DELTA - cut)) * (-xi)
+        return c / (2 * force) * t
+
+    targets = np.array([0.3, 0.1, 1e-2, 1e-3, 1e-4, 0.0, -5e-3])
+    times = [t_of(x) for x in targets]
+    sol = solve_ivp(rhs, (0, times[-1]), x0, t_eval=times, rtol=1e-11, atol=1e-13)
+    xi = 2 * (sol.y[1] - sol.y[0]) / c - 2
+    np.testing.assert_allclose(xi, targets, rtol=1e-6, atol=1e-9)
+
+
+def test_two_equal_spheres_sliding_past_feel_the_log_shear_resistance():
+    # sphere 1 pulled along the tangent, sphere 2 free: force balance with Y^A, Y^B, Y^C
+    a, xi = 1.0, 2e-3
+    s = LubricatedSystem(2, 2, 2, method=DIRECT[-1])
+    pos = np.array([[0.0, 0.0], [2 * a * (1 + xi / 2), 0.0]])
+    s.assemble(
+        pos,
+        np.array([a, a]),
+        np.array([[0, 1]]),
+        1e3,
+        shear=0.0,
+        force=np.array([[0.0, 1.0], [0.0, 0.0]]),
+    )
+    u, _ = s.solve()
+    blk = pair_resistance(a, a, pos[1, 0], 0.0)
+    full = blk + np.diag([6 * PI * a, 6 * PI * a, 8 * PI * a**3] * 2)
+    expected = np.linalg.solve(full, [0, 1, 0, 0, 0, 0])
+    np.testing.assert_allclose(u.ravel(), expected, rtol=1e-12, atol=1e-15)
+    log_l = math.log((GAP_CUTOFF + DELTA) / (xi + DELTA))
+    assert full[1, 1] - 6 * PI * a == pytest.approx(PI * a * log_l, rel=1e-12)  # (1/6) 6 pi a
+    assert u[1, 1] > 0 and u[0, 2] < 0  # the partner is dragged along, sphere 1 rolls back
+
+
+def test_without_lubricated_pairs_the_solve_is_the_drag_only_fast_path(rng):
+    n = 50
+    pos = np.column_stack([rng.uniform(0, 100, n), rng.uniform(0, 100, n)])
+    radii = rng.uniform(0.8, 1.2, n)
+    force, torque = rng.normal(size=(n, 2)), rng.normal(size=n)
+    s = LubricatedSystem(n, n, n, method=DIRECT[0])
+    s.assemble(pos, radii, np.zeros((0, 2), dtype=np.int64), 100.0, force=force, torque=torque)
+    u, _ = s.solve()
+    vel, omega = np.empty((n, 2)), np.empty(n)
+    solve_drag_only(force, torque, pos, 6 * PI * radii, 8 * PI * radii**3, n, 1.0, vel, omega)
+    np.testing.assert_allclose(
+        u[:, :2], vel - np.column_stack([pos[:, 1], 0 * pos[:, 1]]), rtol=1e-13, atol=1e-14
+    )
+    np.testing.assert_allclose(u[:, 2], omega + 0.5, rtol=1e-13, atol=1e-14)
+
+
+# --- matrix properties ---------------------------------------------------------------------
+
+
+@settings(max_examples=6, deadline=None)
+@given(seed=st.integers(0, 10**6), phi=st.floats(0.75, 0.8))
+def test_resistance_matrix_of_random_dense_packings_is_symmetric_positive_definite(seed, phi):
+    prob = packing_problem(80, phi, seed, tiny_gaps=2)
+    pos, rad, nm, ts, width, pairs, kw = prob
+    s = LubricatedSystem(nm, ts, len(rad), method="superlu")
+    s.assemble(pos, rad, pairs, width, **kw)
+    a = s.matrix().toarray()
+    assert np.array_equal(a, a.T)
+    np.linalg.cholesky(a)  # raises if not positive definite
+    ev = np.linalg.eigvalsh(a)
+    assert ev[0] > 0 and ev[0] >= 1e-12 * ev[-1]
+
+
+def hydro_forces(prob, u, vy):
+    """Every disk's non-affine velocity and the pair-by-pair hydrodynamic forces on it."""
+    pos, rad, nm, ts, width, pairs, kw = prob
+    n = len(rad)
+    v = np.zeros((n, 3))
+    v[:nm] = u
+    v[nm:, 0] = -kw["shear"] * pos[nm:, 1]
+    v[ts:, 0] += kw["u_top"]
+    v[nm:, 2] = 0.5 * kw["shear"]
+    v[ts:, 1] = vy
+    f = np.zeros((n, 3))
+    dissipation = injected_by_flow = 0.0
+    for i, j in pairs:
+        d = pos[j] - pos[i]
+        d[0] -= width * np.rint(d[0] / width)
+        blk = pair_resistance(rad[i], rad[j], *d)
+        fe = pair_strain_force(rad[i], rad[j], *d, (0.0, 0.5 * kw["shear"], 0.0))
+        vp = np.concatenate([v[i], v[j]])
+        fp = -blk @ vp + fe
+        f[i] += fp[:3]
+        f[j] += fp[3:]
+        dissipation += vp @ blk @ vp
+        injected_by_flow += vp @ fe
+    return v, f, dissipation, injected_by_flow
+
+
+@pytest.mark.parametrize("method", [*DIRECT, "cg"])
+def test_power_from_walls_flow_and_forces_equals_drag_lubrication_and_dashpot_dissipation(
+    method, dense600
+):
+    prob = dense600
+    _, rad, nm, ts, _, _, kw = prob
+    _, u, vy = solved(method, prob)
+    v, f, d_lub, p_flow = hydro_forces(prob, u, vy)
+    drag = np.column_stack([6 * PI * rad[:nm]] * 2 + [8 * PI * rad[:nm] ** 3])
+    d_drag = np.sum(drag * u * u) + kw["kappa_lx"] * vy**2
+    p_forces = np.sum(u[:, :2] * kw["force"]) + np.sum(u[:, 2] * kw["torque"])
+    p_forces += vy * kw["wall_force_y"]
+    walls = slice(nm, None)
+    p_walls = -np.sum(v[walls, 0] * f[walls, 0]) - np.sum(v[walls, 2] * f[walls, 2])
+    total = d_lub + d_drag
+    assert d_lub > 0 and p_walls > 0
+    assert p_walls + p_flow + p_forces == pytest.approx(total, rel=1e-8)
+    # every mobile disk and the top wall are force-free
+    given = np.column_stack([kw["force"], kw["torque"]])
+    np.testing.assert_allclose(f[:nm] - drag * u + given, 0, atol=1e-7 * np.abs(given).max())
+    wall_y = f[ts:, 1].sum() + kw["wall_force_y"] - kw["kappa_lx"] * vy
+    assert abs(wall_y) <= 1e-7 * abs(kw["wall_force_y"])
+
+
+def test_direct_and_iterative_solvers_agree_with_gaps_of_1e_8_and_2_percent_overlaps(dense600):
+    results = {m: solved(m, dense600) for m in [*DIRECT, "cg"]}
+    ref_u, ref_vy = results[DIRECT[0]][1:]
+    scale = np.abs(ref_u).max()
+    for m, (s, u, vy) in results.items():
+        assert s.info.residual < 1e-9, m
+        assert np.abs(u - ref_u).max() <= 1e-6 * scale, m
+        assert vy == pytest.approx(ref_vy, rel=1e-6, abs=1e-8 * scale), m
+
+
+# --- solver behaviour ----------------------------------------------------------------------
+
+
+def test_pattern_is_rebuilt_only_when_the_pair_list_changes(dense600):
+    pos, rad, nm, ts, width, pairs, kw = dense600
+    s = LubricatedSystem(nm, ts, len(rad), method=DIRECT[-1])
+    s.assemble(pos, rad, pairs, width, **kw)
+    indptr = s.indptr
+    s.assemble(pos + 1e-4, rad, pairs.copy(), width, **kw)
+    assert s.indptr is indptr and s.info.stats["patterns"] == 1
+    s.assemble(pos, rad, pairs[:-1], width, **kw)
+    assert s.info.stats["patterns"] == 2
+
+
+def test_stalled_cg_falls_back_to_the_direct_solver(dense600):
+    s, u, _ = solved("cg", dense600, cg_maxiter=5)
+    _, ref, _ = solved(DIRECT[0], dense600)
+    assert s.info.fallback and s.info.method.startswith("cg->")
+    assert np.abs(u - ref).max() <= 1e-9 * np.abs(ref).max()
+
+
+def test_warm_started_cg_needs_fewer_iterations_than_a_cold_start(dense600):
+    pos, rad, nm, ts, width, pairs, kw = dense600
+    s = LubricatedSystem(nm, ts, len(rad), method="cg")
+    s.assemble(pos, rad, pairs, width, **kw)
+    s.solve(np.zeros(s.n))
+    cold = s.info.iterations
+    kw2 = dict(kw, force=kw["force"] * 1.01)
+    s.assemble(pos, rad, pairs, width, **kw2)
+    s.solve()
+    assert s.info.method == "cg" and s.info.iterations < 0.85 * cold
+
+
+@pytest.mark.parametrize("method", [*DIRECT, "cg"])
+def test_a_non_positive_drag_is_refused_with_a_clear_error_not_a_wrong_velocity(method):
+    prob = packing_problem(60, 0.78, 3)
+    pos, rad, nm, ts, width, pairs, kw = prob
+    s = LubricatedSystem(nm, ts, len(rad), method=method)
+    drag = 6 * PI * rad[:nm]
+    drag[5] = -1e4
+    s.assemble(pos, rad, pairs, width, drag_t=drag, **kw)
+    with pytest.raises(SolverError, match="resistance"):
+        s.solve()
+
+
+def test_a_non_finite_position_is_refused_with_a_clear_error():
+    pos, rad, nm, ts, width, pairs, kw = packing_problem(60, 0.78, 4)
+    pos[3, 1] = np.nan
+    s = LubricatedSystem(nm, ts, len(rad), method="cg")
+    s.assemble(pos, rad, pairs, width, **kw)
+    with pytest.raises(SolverError, match="non-finite"):
+        s.solve()
+
+
+def test_free_top_wall_without_lubricated_neighbours_moves_under_its_load_over_its_drag():
+    pos = np.array([[0.0, 5.0], [0.0, 0.0], [0.0, 20.0]])
+    s = LubricatedSystem(1, 2, 3, method=DIRECT[0])
+    s.assemble(
+        pos,
+        np.ones(3),
+        np.array([[0, 1], [0, 2]]),
+        50.0,
+        u_top=20.0,
+        wall_force_y=-7.0,
+        kappa_lx=3.5,
+    )
+    u, vy = s.solve()
+    assert vy == pytest.approx(-2.0, rel=1e-14)
+    np.testing.assert_allclose(u, 0.0, atol=1e-15)
+
+
+@pytest.mark.slow
+def test_large_dense_layers_stay_spd_and_solve(full_checks):
+    n = 5000 if full_checks else 1500
+    prob = packing_problem(n, 0.8, 7, tiny_gaps=20, big_overlap=True)
+    for method in [DIRECT[-1], "cg"]:
+        s, u, _ = solved(method, prob)
+        assert np.all(np.isfinite(u)) and s.info.residual < 1e-9
+    assert s.info.method == "cg"
