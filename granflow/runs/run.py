@@ -104,7 +104,11 @@ def run(
         Replace an existing store at ``out`` (otherwise an existing store is an error).
     resume : bool
         Continue the run stored at ``out`` from its last checkpoint; the solver gets the
-        checkpoint as ``resume=<dict>`` (a solver that cannot resume is a clear error).
+        checkpoint as ``resume=<dict>`` (a solver that cannot resume is a clear error). For a
+        store with realisations the dict also holds ``members`` and ``member_status``, dicts
+        by member index of each stored member's checkpoint (None if it has none) and status
+        (a member not in them never started); the member writers from
+        :func:`~granflow.runs.hooks.member_hooks` then resume their members.
     quick : bool
         Passed to the solver as ``quick=True`` (a reduced size, for tests and demos).
     **options
@@ -125,6 +129,14 @@ def run(
         if stored.status == "complete":
             raise StoreError(f"run store {str(out)!r} is complete: there is nothing to resume")
         checkpoint = stored.checkpoint()
+        if stored.members:
+            # realisations: each member resumes from its own checkpoint (None: from the start)
+            checkpoint = dict(checkpoint or {})
+            index = [int(m.path.name) for m in stored.members]
+            checkpoint["members"] = {k: m.checkpoint() for k, m in zip(index, stored.members)}
+            checkpoint["member_status"] = {k: m.status for k, m in zip(index, stored.members)}
+            if len(checkpoint) == 2 and all(c is None for c in checkpoint["members"].values()):
+                checkpoint = None
         if checkpoint is None:
             raise StoreError(f"run store {str(out)!r} has no checkpoint to resume from")
         if scene is None:

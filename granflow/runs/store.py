@@ -217,8 +217,13 @@ class StoreWriter(Hook):
 
     # -- helpers
     def for_member(self, k: int) -> StoreWriter:
-        """A writer for realisation ``k`` of this store (picklable: path and index only)."""
-        return StoreWriter(self.path, member=int(k), flush_seconds=self.flush_seconds)
+        """A writer for realisation ``k`` of this store (picklable: path and index only).
+
+        When this writer resumes, the member writer resumes that member from its own
+        checkpoint (or starts it afresh if it has none)."""
+        return StoreWriter(
+            self.path, member=int(k), resume=self.resume, flush_seconds=self.flush_seconds
+        )
 
     @property
     def group(self):
@@ -230,19 +235,24 @@ class StoreWriter(Hook):
         import zarr
 
         self.info = info
+        resume = self.resume
         if self.member is not None:
             root = zarr.open_group(str(self.path), mode="a", zarr_format=3)
             members = root.require_group("members")
             name = str(self.member)
-            if name in members:
-                del members[name]
-            g = members.create_group(name)
-        elif self.resume:
+            if resume and name in members and _current_slot(members[name]) is not None:
+                g = members[name]
+            else:
+                resume = False
+                if name in members:
+                    del members[name]
+                g = members.create_group(name)
+        elif resume:
             g = _open_root(self.path, "r+")
         else:
             g = zarr.open_group(str(self.path), mode="w", zarr_format=3)
         self._group = g
-        if self.resume:
+        if resume:
             self._start_resumed(g, info)
             return
         scene = _json(info.scene)
@@ -291,17 +301,19 @@ class StoreWriter(Hook):
         self._last_flush = time.perf_counter()
 
     def _start_resumed(self, g, info: RunInfo) -> None:
+        self.info = info
         ck = _current_slot(g)
-        if ck is None:
+        if ck is None and "members" not in g:
             raise StoreError(f"run store {str(self.path)!r} has no checkpoint to resume from")
-        n_rec = int(ck.attrs.get("n_records", 0))
-        n_prof = int(ck.attrs.get("n_profiles", 0))
-        sg = g["series"]
+        # a realisations root without its own checkpoint: its series are the members' mean
+        n_rec = int(ck.attrs.get("n_records", 0)) if ck is not None else 0
+        n_prof = int(ck.attrs.get("n_profiles", 0)) if ck is not None else 0
+        sg = g.require_group("series")
         for name in sg.array_keys():
             arr = sg[name]
             arr.resize((n_rec,))
             self._series[name] = arr
-        pg = g["profiles"]
+        pg = g.require_group("profiles")
         for name in pg.array_keys():
             arr = pg[name]
             arr.resize((n_prof, *arr.shape[1:]))

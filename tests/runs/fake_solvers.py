@@ -166,6 +166,51 @@ class EnsembleSolver(FakeSolver):
             member.finish("complete")
 
 
+class ResumableEnsemble(FakeSolver):
+    """Three realisations with per-member checkpoints; resumes each member where it stopped.
+
+    The pattern a solver with realisations follows: one ``member_hooks`` set per member,
+    finished by the solver itself, ``interrupted``/``failed`` when it stops on an exception.
+    """
+
+    name = "fake-resumable-ensemble"
+    factors = (0.97, 1.0, 1.04)
+    checkpoint_every = 10
+    stop_member: int | None = None
+    stop_at = 25
+
+    def run(self, scene, hooks=(), resume=None):
+        from granflow.runs.hooks import member_hooks
+
+        hooks = Hooks(hooks)
+        hooks.start(self.info(scene))
+        strains = record_strains(scene)
+        for k, f in enumerate(self.factors):
+            ck = None
+            if resume is not None:
+                if resume["member_status"].get(k) == "complete":
+                    continue
+                ck = resume["members"].get(k)
+            member = Hooks(member_hooks(hooks, k))
+            member.start(self.info(scene))
+            first = 0 if ck is None else int(ck["next_record"])
+            try:
+                for n, s in enumerate(strains[first:], start=first):
+                    if k == self.stop_member and n == self.stop_at:
+                        raise KeyboardInterrupt
+                    rec = self.state(scene, s)
+                    rec["H_over_a"] *= f
+                    member.record(rec)
+                    if s in scene.protocol.record_profiles_at:
+                        member.profile(self.profile(scene, s))
+                    if (n + 1) % self.checkpoint_every == 0:
+                        member.checkpoint({"next_record": n + 1})
+            except KeyboardInterrupt:
+                member.finish("interrupted", "interrupted")
+                raise
+            member.finish("complete")
+
+
 FAKES = {
     cls.name: cls
     for cls in (
@@ -176,6 +221,7 @@ FAKES = {
         SlowSolver,
         NoResumeSolver,
         EnsembleSolver,
+        ResumableEnsemble,
     )
 }
 

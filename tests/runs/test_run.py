@@ -193,3 +193,27 @@ def test_a_run_with_realisations_stores_members_and_their_mean(fake_scene, fakes
         r.series_stderr["H_over_a"], H.std(axis=0, ddof=1) / np.sqrt(3), rtol=1e-10
     )
     assert all(m.status == "complete" and m.scene == r.scene for m in r.members)
+
+
+def test_resume_of_interrupted_realisations_gives_the_uninterrupted_mean(
+    fake_scene, fakes, tmp_path
+):
+    scene = fake_scene()
+    whole = run(scene, tmp_path / "whole.zarr", progress=False, solver=fakes.ResumableEnsemble())
+    cut_solver = fakes.ResumableEnsemble()
+    cut_solver.stop_member = 1
+    with pytest.raises(KeyboardInterrupt):
+        run(scene, tmp_path / "cut.zarr", progress=False, solver=cut_solver)
+    cut = open_run(tmp_path / "cut.zarr")
+    assert cut.status == "interrupted"
+    assert [m.status for m in cut.members] == ["complete", "interrupted"]
+    resumed = run(
+        None, tmp_path / "cut.zarr", resume=True, progress=False, solver=fakes.ResumableEnsemble()
+    )
+    assert resumed.status == "complete" and len(resumed.members) == 3
+    for a, b in zip(resumed.members, whole.members):
+        np.testing.assert_array_equal(a.series["H_over_a"], b.series["H_over_a"])
+        np.testing.assert_array_equal(a.profiles["phi"], b.profiles["phi"])
+    for name in ("H_over_a", "phi_mean"):
+        np.testing.assert_array_equal(resumed.series[name], whole.series[name])
+        np.testing.assert_array_equal(resumed.series_stderr[name], whole.series_stderr[name])
