@@ -35,13 +35,23 @@ def _as_runs(runs):
     return [r if isinstance(r, Run) else open_run(r) for r in runs]
 
 
+def _titles(runs) -> set[str]:
+    return {str(r.scene.get("title", "")) for r in runs}
+
+
 def _labels(runs) -> list[str]:
+    """Solver and closure of each run; the store's name is added where that is ambiguous
+    (two runs with the same label, or runs of different scenes)."""
     labels = [r.label for r in runs]
+    mixed = len(_titles(runs)) > 1
+    out = []
     for i, lab in enumerate(labels):
-        if labels.count(lab) > 1:
-            name = runs[i].path.name if runs[i].path is not None else f"#{i + 1}"
-            labels[i] = f"{lab} [{name}]"
-    return labels
+        if mixed or labels.count(lab) > 1:
+            path = runs[i].path
+            name = path.stem if path is not None else f"#{i + 1}"
+            lab = f"{lab} [{name}]"
+        out.append(lab)
+    return out
 
 
 def _log_labels(axis) -> None:
@@ -183,7 +193,8 @@ def plot_runs(runs, out=None, *, title: str | None = None):
         ax_phi.legend(handles=handles, fontsize=8, loc="best")
 
     if title is None:
-        title = str(runs[0].scene.get("title", "")) or labels[0]
+        titles = _titles(runs)
+        title = titles.pop() if len(titles) == 1 else ""  # several scenes: see the legend
     fig.suptitle(title, fontsize=12)
     if out is not None:
         out = Path(out)

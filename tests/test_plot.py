@@ -109,3 +109,14 @@ def test_a_run_without_profiles_still_plots(monkeypatch, tmp_path):
     w.finish("interrupted")
     fig = plot_runs(tmp_path / "r.zarr")
     assert len(_series_axes(fig)) == 4
+
+
+def test_runs_with_the_same_label_are_told_apart_by_their_store(stores, tmp_path, monkeypatch):
+    again = run(
+        load_scene("dilation", ["engine.solver=fake", "closure.gamma0=0.3"]),
+        tmp_path / "slower.zarr",
+        progress=False,
+    )
+    fig = plot_runs([stores[0], again])
+    texts = {t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().texts}
+    assert {"fake, darcy-reynolds [darcy-reynolds]", "fake, darcy-reynolds [slower]"} <= texts
