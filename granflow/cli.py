@@ -266,8 +266,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("granflow: interrupted", file=sys.stderr)
         return 130
-    except BrokenPipeError:  # `granflow show ... | head`
-        return 0
+    except OSError as exc:  # a file that cannot be read or written (permissions, disk full)
+        if isinstance(exc, BrokenPipeError):  # `granflow show ... | head`
+            return 0
+        print(f"granflow: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

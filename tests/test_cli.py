@@ -275,3 +275,10 @@ def test_a_broken_plugin_is_shown_as_broken_not_a_crash(capsys, monkeypatch):
     assert main(["plugins"]) == 0
     line = next(ln for ln in capsys.readouterr().out.splitlines() if "broken-law" in ln)
     assert "granflow-broken" in line and "broken: ModuleNotFoundError" in line
+
+
+def test_an_output_that_cannot_be_written_is_a_clear_error(capsys, fakes, tmp_path):
+    (tmp_path / "afile").write_text("x")
+    out = tmp_path / "afile" / "r.zarr"
+    line = _error(capsys, ["run", "dilation", "--set", "engine.solver=fake", "-o", str(out)])
+    assert "cannot write run store" in line

@@ -232,6 +232,12 @@ class StoreWriter(Hook):
     # -- hook methods
     @_timed
     def start(self, info: RunInfo) -> None:
+        try:
+            self._start(info)
+        except OSError as exc:
+            raise StoreError(f"cannot write run store {str(self.path)!r}: {exc}") from exc
+
+    def _start(self, info: RunInfo) -> None:
         import zarr
 
         self.info = info
