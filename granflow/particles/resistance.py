@@ -278,6 +278,84 @@ def assemble_system(
 
 
 @njit(cache=True)
+def lubrication_pair_forces(
+    pos,
+    radii,
+    pairs,
+    width,
+    n_mobile,
+    top_start,
+    shear,
+    u_top,
+    u_na,
+    v_y,
+    delta,
+    gap_cutoff,
+    continuous,
+    fpair,
+    tpair,
+):
+    """Hydrodynamic pair forces ``-R_lub V' + R_FE : E_inf`` once the velocities are known.
+
+    ``u_na (N, 3)`` are the mobile disks' non-affine velocities and ``v_y`` the top wall's
+    vertical velocity (as returned by :meth:`LubricatedSystem.solve`). Writes ``fpair (m, 2)``,
+    the lubrication force on ``j`` exerted through the pair (on ``i`` it is the opposite, the
+    engine's contact convention), and ``tpair (m, 2)``, the lubrication torques on ``i`` and
+    ``j``. Inactive pairs get zeros. For the stresses and the method of planes.
+    """
+    exy = 0.5 * shear
+    omega_inf = -0.5 * shear
+    blk = np.empty((6, 6))
+    fe = np.empty(6)
+    v = np.empty(6)
+    for p in range(pairs.shape[0]):
+        fpair[p, 0] = 0.0
+        fpair[p, 1] = 0.0
+        tpair[p, 0] = 0.0
+        tpair[p, 1] = 0.0
+        i = pairs[p, 0]
+        j = pairs[p, 1]
+        if i >= n_mobile and j >= n_mobile:
+            continue
+        ai = radii[i]
+        aj = radii[j]
+        rx = pos[j, 0] - pos[i, 0]
+        rx -= width * np.rint(rx / width)
+        ry = pos[j, 1] - pos[i, 1]
+        r = math.sqrt(rx * rx + ry * ry)
+        xi = 2.0 * r / (ai + aj) - 2.0
+        lub, log_lub = gap_functions(xi, delta, gap_cutoff, continuous)
+        if lub == 0.0 and log_lub == 0.0:
+            continue
+        nx = rx / r
+        ny = ry / r
+        xa, ya, yb_i, yb_j, yc_ii, yc_ij, yc_jj = pair_coefficients(ai, aj, lub, log_lub)
+        fill_pair_block(nx, ny, xa, ya, yb_i, yb_j, yc_ii, yc_ij, yc_jj, blk)
+        pair_strain_forces(ai, aj, nx, ny, 0.0, exy, 0.0, xa, ya, yb_i, yb_j, fe)
+        for k in range(2):
+            q = i if k == 0 else j
+            if q < n_mobile:
+                v[3 * k] = u_na[q, 0]
+                v[3 * k + 1] = u_na[q, 1]
+                v[3 * k + 2] = u_na[q, 2]
+            else:
+                top = q >= top_start
+                v[3 * k] = (u_top if top else 0.0) - shear * pos[q, 1]
+                v[3 * k + 1] = v_y if top else 0.0
+                v[3 * k + 2] = -omega_inf
+        for a in (2, 3, 4, 5):
+            acc = fe[a]
+            for b in range(6):
+                acc -= blk[a, b] * v[b]
+            if a == 2:
+                tpair[p, 0] = acc
+            elif a == 5:
+                tpair[p, 1] = acc
+            else:
+                fpair[p, a - 3] = acc
+
+
+@njit(cache=True)
 def csr_matvec(indptr, indices, data, x, out):
     """``out = A x`` for a CSR matrix."""
     for r in range(indptr.shape[0] - 1):
@@ -717,6 +795,33 @@ class LubricatedSystem:
             self.data,
             self.rhs,
         )
+
+    def pair_forces(self, pos, radii, width, u_na, v_y, *, shear=1.0, u_top=0.0):
+        """Lubrication force on ``j`` ``(m, 2)`` and torques on ``(i, j)`` ``(m, 2)`` per pair.
+
+        For the pair list of the last :meth:`assemble`, given the solved velocities
+        (see :func:`lubrication_pair_forces`).
+        """
+        m = self._pairs.shape[0]
+        fpair, tpair = np.zeros((m, 2)), np.zeros((m, 2))
+        lubrication_pair_forces(
+            np.ascontiguousarray(pos, dtype=float),
+            np.ascontiguousarray(radii, dtype=float),
+            self._pairs,
+            float(width),
+            self.n_mobile,
+            self.top_start,
+            float(shear),
+            float(u_top),
+            np.ascontiguousarray(u_na, dtype=float),
+            float(v_y),
+            self.delta,
+            self.gap_cutoff,
+            self.continuous,
+            fpair,
+            tpair,
+        )
+        return fpair, tpair
 
     def matrix(self) -> sp.csr_matrix:
         """The assembled matrix ``A`` as a SciPy CSR matrix (a copy)."""

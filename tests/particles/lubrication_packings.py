@@ -49,17 +49,20 @@ def dense_packing(
     *,
     jitter: float = 0.02,
     aspect: float = 1.0,
+    width: float | None = None,
     max_iter: int = 20000,
     tol: float = 1e-4,
 ):
     """A relaxed dense packing: ``(pos, radii, n_mobile, top_start, width, height)``.
 
     ``phi`` is the area fraction of the mobile disks between the walls' surfaces (``width`` by
-    ``height - 2``); ``aspect`` is about ``height / width``.
+    ``height - 2``); ``aspect`` is about ``height / width``
+    (or give ``width``, the box width in ``a``).
     """
     r_mob = bidisperse_radii(n_mobile, rng)
     area = np.pi * np.sum(r_mob**2) / phi
-    width = np.sqrt(area / aspect)
+    if width is None:
+        width = np.sqrt(area / aspect)
     height = area / width + 2.0  # the walls' half disks take about one radius at each end
     pb, rb = _wall(width, 0.0, rng)
     pt, rt = _wall(width, height, rng)
@@ -132,6 +135,8 @@ def set_extreme_gaps(pos, radii, pairs, n_mobile, width, rng, n_tiny=5, tiny=1e-
         d = pos[j] - pos[i]
         d[0] -= width * np.rint(d[0] / width)
         r = np.hypot(*d)
+        if abs(r / (radii[i] + radii[j]) - 1.0) > 2e-3:  # only near-contacts: a tiny move
+            continue
         target = (radii[i] + radii[j]) * (1.0 + tiny / 2.0)
         pos[j] = pos[i] + d * (target / r)
         pos[j, 0] %= width

@@ -132,6 +132,30 @@ def test_two_equal_spheres_sliding_past_feel_the_log_shear_resistance():
     assert u[1, 1] > 0 and u[0, 2] < 0  # the partner is dragged along, sphere 1 rolls back
 
 
+@pytest.mark.parametrize("theta", [PI / 4, 3 * PI / 4])
+@pytest.mark.parametrize("xi", [0.2, 1e-2, 1e-5])
+def test_free_pair_on_a_strain_axis_separates_or_approaches_as_the_two_body_squeeze(theta, xi):
+    # two equal force-free spheres in simple shear with the line of centres on the extensional
+    # (theta = pi/4) or compressional axis: no tangential forcing (t.E.n = 0), so they co-rotate
+    # with the fluid and the relative normal velocity is e r - 2 xa c e / (d + 2 xa),
+    # e = n.E.n = +-1/2: the lubrication cancels the affine approach as the gap closes.
+    a = 1.0
+    c = 2 * a
+    r = c * (1 + xi / 2)
+    n = np.array([math.cos(theta), math.sin(theta)])
+    pos = np.array([[10.0, 10.0], [10.0, 10.0] + r * n])
+    s = LubricatedSystem(2, 2, 2, method=DIRECT[-1])
+    s.assemble(pos, np.array([a, a]), np.array([[0, 1]]), 1e3, shear=1.0)
+    u, _ = s.solve()
+    v = np.column_stack([u[:, 0] + pos[:, 1], u[:, 1]])  # full velocities
+    e = n[0] * n[1]
+    xa = 1.5 * PI * (1 / (xi + DELTA) - 1 / (GAP_CUTOFF + DELTA))
+    d = 6 * PI * a
+    expected = e * r - 2 * xa * c * e / (d + 2 * xa)
+    assert (v[1] - v[0]) @ n == pytest.approx(expected, rel=1e-10)
+    np.testing.assert_allclose(u[:, 2], 0.0, atol=1e-12)  # omega = -1/2, the fluid's
+
+
 def test_without_lubricated_pairs_the_solve_is_the_drag_only_fast_path(rng):
     n = 50
     pos = np.column_stack([rng.uniform(0, 100, n), rng.uniform(0, 100, n)])
@@ -199,6 +223,18 @@ def test_power_from_walls_flow_and_forces_equals_drag_lubrication_and_dashpot_di
     _, rad, nm, ts, _, _, kw = prob
     _, u, vy = solved(method, prob)
     v, f, d_lub, p_flow = hydro_forces(prob, u, vy)
+    # the engine-side pair forces agree with this pair-by-pair reference
+    pos, _, _, _, width, pairs, _ = prob
+    s_ = LubricatedSystem(nm, ts, len(rad), method="superlu")
+    s_.assemble(pos, rad, pairs, width, **kw)
+    fpair, tpair = s_.pair_forces(pos, rad, width, u, vy, shear=kw["shear"], u_top=kw["u_top"])
+    f_k = np.zeros_like(f)
+    for k in range(2):
+        f_k[:, k] = np.bincount(pairs[:, 1], fpair[:, k], len(rad))
+        f_k[:, k] -= np.bincount(pairs[:, 0], fpair[:, k], len(rad))
+    f_k[:, 2] = np.bincount(pairs[:, 0], tpair[:, 0], len(rad))
+    f_k[:, 2] += np.bincount(pairs[:, 1], tpair[:, 1], len(rad))
+    np.testing.assert_allclose(f_k, f, rtol=1e-10, atol=1e-10 * np.abs(f).max())
     drag = np.column_stack([6 * PI * rad[:nm]] * 2 + [8 * PI * rad[:nm] ** 3])
     d_drag = np.sum(drag * u * u) + kw["kappa_lx"] * vy**2
     p_forces = np.sum(u[:, :2] * kw["force"]) + np.sum(u[:, 2] * kw["torque"])
