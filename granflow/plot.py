@@ -170,6 +170,13 @@ def plot_runs(runs, out=None, *, title: str | None = None):
             ax_pp.plot(pp, y[ok], color=c, ls=ls, lw=1.6)
             ax_phi.plot(prof["phi"][k][ok], y[ok], color=c, ls=ls, lw=1.6)
             pp_values.append(pp)
+    refs = _steady_references(runs)
+    if refs is not None:
+        phi_i, phi_f = refs
+        ax_phi.axvline(phi_i, color="tab:red", ls=(0, (2, 2)), lw=1.2)
+        ax_phi.axvline(phi_f, color="k", ls=(0, (2, 2)), lw=1.2)
+        ax_pp.axvline(1.0, color="k", ls=(0, (2, 2)), lw=1.2)
+        pp_values.append(np.array([1.0]))
     _scale_x(ax_pp, pp_values)
     for ax, xlabel, t in (
         (ax_pp, r"$P_\mathrm{p}(y)/P_\mathrm{ext}$", "particle pressure profiles"),
@@ -184,7 +191,14 @@ def plot_runs(runs, out=None, *, title: str | None = None):
             Line2D([], [], color=scol[s], lw=2, label=("0+" if s == 0 else f"{s:g}"))
             for s in strains
         ]
-        ax_pp.legend(handles=handles, title=r"strain $\gamma$", fontsize=8, loc="best")
+        if refs is not None:
+            handles += [
+                Line2D([], [], color="tab:red", ls=(0, (2, 2)), label="steady state at $J_i$"),
+                Line2D([], [], color="k", ls=(0, (2, 2)), label="steady state at $J_f$"),
+            ]
+        ax_pp.legend(
+            handles=handles, title=r"strain $\gamma$", fontsize=8, loc="best", framealpha=0.7
+        )
     if len(runs) > 1:
         handles = [
             Line2D([], [], color="0.3", ls=LINESTYLES[i % len(LINESTYLES)], lw=1.6, label=lab)
@@ -201,6 +215,29 @@ def plot_runs(runs, out=None, *, title: str | None = None):
         out.parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(out, dpi=110)
     return fig
+
+
+def _steady_references(runs) -> tuple[float, float] | None:
+    """``phi_SS(J_i)`` and ``phi_SS(J_f)`` when every run has the same single step and
+    rheology (the paper's initial and final steady-state profiles), else None."""
+    keys = set()
+    for r in runs:
+        p = r.scene.get("protocol", {})
+        sched = p.get("schedule") or []
+        if len(sched) != 1:
+            return None
+        keys.add((p.get("J_initial"), sched[0].get("J"), repr(r.scene.get("rheology"))))
+    if len(keys) != 1:
+        return None
+    J_i, J_f, _ = keys.pop()
+    try:
+        from granflow import registry
+
+        rheology = registry.build("rheology", runs[0].scene["rheology"], "rheology")
+        phi_i = float(rheology.phi_c if not J_i else rheology.phi_ss(J_i))
+        return phi_i, float(rheology.phi_ss(J_f))
+    except Exception:  # a rheology plugin not installed here: no reference lines
+        return None
 
 
 def _scale_x(ax, values: Sequence[np.ndarray]) -> None:

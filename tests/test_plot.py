@@ -65,7 +65,8 @@ def test_one_profile_line_per_recorded_strain_and_run(stores):
     fig = plot_runs(stores)
     ax_pp = next(ax for ax in fig.axes if "P_\\mathrm{p}(y)" in ax.get_xlabel())
     n = sum(r.profiles["strain"].size for r in stores)
-    assert len(ax_pp.get_lines()) == n
+    profile_lines = [ln for ln in ax_pp.get_lines() if len(ln.get_xdata()) > 2]  # no axvline
+    assert len(profile_lines) == n
 
 
 def test_figure_is_written_as_png(stores, tmp_path):
@@ -120,3 +121,34 @@ def test_runs_with_the_same_label_are_told_apart_by_their_store(stores, tmp_path
     fig = plot_runs([stores[0], again])
     texts = {t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().texts}
     assert {"fake, darcy-reynolds [darcy-reynolds]", "fake, darcy-reynolds [slower]"} <= texts
+
+
+def test_profiles_show_the_initial_and_final_steady_fractions(stores):
+    scene = load_scene("dilation")
+    fig = plot_runs(stores)
+    ax_phi = next(ax for ax in fig.axes if ax.get_xlabel() == r"$\phi(y)$")
+    xs = {
+        round(float(ln.get_xdata()[0]), 12)
+        for ln in ax_phi.get_lines()
+        if ln.get_xdata()[0] == ln.get_xdata()[-1] and len(ln.get_xdata()) == 2
+    }
+    phi_i = float(scene.rheology.phi_ss(scene.protocol.J_initial))
+    phi_f = float(scene.rheology.phi_ss(scene.protocol.J_final))
+    assert {round(phi_i, 12), round(phi_f, 12)} <= xs
+
+
+def test_nan_padded_profile_rows_are_drawn_without_the_padding(monkeypatch, tmp_path):
+    import attrs
+
+    fake_solvers.register(monkeypatch)
+    scene = load_scene("dilation", ["engine.solver=fake"])
+    solver = fake_solvers.FakeSolver()
+    w = StoreWriter(tmp_path / "r.zarr")
+    w.start(attrs.evolve(solver.info(scene), profile_length=solver.cells + 5))
+    w.record(solver.state(scene, 0.01))
+    w.profile(solver.profile(scene, 0.01))
+    w.finish("complete")
+    fig = plot_runs(tmp_path / "r.zarr")
+    ax_pp = next(ax for ax in fig.axes if "P_\\mathrm{p}(y)" in ax.get_xlabel())
+    (line,) = [ln for ln in ax_pp.get_lines() if len(ln.get_xdata()) > 2]
+    assert len(line.get_ydata()) == solver.cells
