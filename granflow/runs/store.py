@@ -24,6 +24,7 @@ at most about a second of records); ``finish`` writes the final status.
 from __future__ import annotations
 
 import datetime as _dt
+import functools
 import math
 import os
 import time
@@ -82,6 +83,20 @@ def pressure_units(dimension: int) -> str:
     return "N/m" if int(dimension) == 2 else "Pa"
 
 
+@functools.lru_cache(maxsize=64)
+def _stress_unit(radius: str, viscosity: str, shear_rate: str, dimension: int) -> float:
+    """``eta_f gammadot a`` in N/m (2D) or ``eta_f gammadot`` in Pa (3D)."""
+    from granflow import units
+
+    scales = units.Scales(
+        length=units.Q_(radius),
+        viscosity=units.Q_(viscosity),
+        shear_rate=units.Q_(shear_rate),
+        dimension=dimension,
+    )
+    return float(scales.stress.to(pressure_units(dimension)).magnitude)
+
+
 def external_pressure(scene: Mapping[str, Any], J_ext: np.ndarray) -> np.ndarray:
     """The imposed pressure ``P_ext`` (N/m in 2D, Pa in 3D) at each record.
 
@@ -90,19 +105,16 @@ def external_pressure(scene: Mapping[str, Any], J_ext: np.ndarray) -> np.ndarray
     initial value ``eta_f gammadot_i a / J_i`` and ``gammadot`` follows ``J_ext``; otherwise
     ``gammadot`` stays at ``protocol.shear_rate`` and the pressure changes.
     """
-    from granflow import units
-
     J = np.asarray(J_ext, dtype=float)
     try:
         sus = scene["suspension"]
         prot = scene["protocol"]
-        scales = units.Scales(
-            length=units.Q_(sus["mean_radius"]),
-            viscosity=units.Q_(sus["fluid_viscosity"]),
-            shear_rate=units.Q_(prot["shear_rate"]),
-            dimension=int(scene.get("dimension", 2)),
+        stress = _stress_unit(
+            str(sus["mean_radius"]),
+            str(sus["fluid_viscosity"]),
+            str(prot["shear_rate"]),
+            int(scene.get("dimension", 2)),
         )
-        stress = scales.stress.to(pressure_units(scales.dimension)).magnitude
     except (KeyError, TypeError, ValueError, AttributeError):
         return np.full(J.shape, np.nan)
     J_i = float(prot.get("J_initial", 0.0) or 0.0)
