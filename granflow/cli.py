@@ -170,12 +170,13 @@ def _demo(args) -> int:
     if folder.exists() and not folder.is_dir():
         raise GranflowError(f"demo output {str(folder)!r} exists and is not a folder")
     stores = [folder / f"{DEMO_SCENE}-{law}.zarr" for law in DEMO_CLOSURES]
-    if not args.overwrite:
-        for store in stores:
-            if store.exists():
-                raise GranflowError(
-                    f"run store {str(store)!r} already exists (use --overwrite or another -o)"
-                )
+    # the demo replaces its own run stores (so its command can be run again); anything else
+    # already at those paths is refused
+    from granflow.runs.store import is_store
+
+    for store in stores:
+        if store.exists() and not is_store(store):
+            raise GranflowError(f"{str(store)!r} exists and is not a run store: use another -o")
     scenes = [
         load_scene(DEMO_SCENE, [*args.overrides, f"closure.law={law}"])
         if law != "darcy-reynolds"
@@ -188,7 +189,7 @@ def _demo(args) -> int:
         if not args.quiet:
             print(f"granflow: running {DEMO_SCENE} with the {scene.closure.name} closure")
         runs.append(
-            run(scene, store, overwrite=args.overwrite, quick=args.quick, progress=not args.quiet)
+            run(scene, store, overwrite=True, quick=args.quick, progress=not args.quiet)
         )
     fig_path = folder / f"{DEMO_SCENE}.png"
     plot_runs(runs, fig_path)

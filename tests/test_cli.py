@@ -7,11 +7,11 @@ import signal
 import subprocess
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
-import tomllib
 
 from granflow import load_scene, registry
 from granflow.cli import main
@@ -282,3 +282,16 @@ def test_an_output_that_cannot_be_written_is_a_clear_error(capsys, fakes, tmp_pa
     out = tmp_path / "afile" / "r.zarr"
     line = _error(capsys, ["run", "dilation", "--set", "engine.solver=fake", "-o", str(out)])
     assert "cannot write run store" in line
+
+
+def test_the_demo_can_be_run_again_and_replaces_only_its_own_stores(capsys, fakes, tmp_path):
+    folder = tmp_path / "demo"
+    argv = ["run", "-o", str(folder), "--set", "engine.solver=fake", "--quiet"]
+    assert main(argv) == 0
+    assert main(argv) == 0  # the README's first command must be re-runnable
+    (folder / "dilation-steady-state.zarr").rename(folder / "keep.zarr")
+    (folder / "dilation-steady-state.zarr").mkdir()
+    (folder / "dilation-steady-state.zarr" / "mine.txt").write_text("not a run store")
+    assert main(argv) == 2
+    assert "is not a run store" in capsys.readouterr().err
+    assert (folder / "dilation-steady-state.zarr" / "mine.txt").exists()

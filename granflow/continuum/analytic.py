@@ -269,7 +269,15 @@ def linear_rescaled_bottom_pressure(
     """
     _check_non_negative("H_over_ell", H_over_ell)
     _check_non_negative("kappa_term", kappa_term)
-    return _scalar_or_array(1.0 - _inverse_Dn(H_over_ell, kappa_term))
+    x = np.asarray(H_over_ell, dtype=float)
+    k = np.asarray(kappa_term, dtype=float)
+    inv = _inverse_Dn(x, k)
+    # (Dn - 1)/Dn with Dn - 1 = 2 sinh^2(x/2) + k sinh x: no cancellation for small x
+    small = x < 20.0
+    xs = np.where(small, x, 0.0)
+    dm1 = 2.0 * np.sinh(0.5 * xs) ** 2 + k * np.sinh(xs)
+    out = np.where(small, dm1 * inv, 1.0 - inv)
+    return _scalar_or_array(np.clip(out, 0.0, 1.0))
 
 
 def steady_state_bottom_pressure_ratio(J_i: ArrayLike, J_f: ArrayLike) -> FloatOrArray:
