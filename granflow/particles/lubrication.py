@@ -23,7 +23,11 @@ annihilates the rigid translations and the rigid rotation of the pair about its 
 ``R_FE : E_inf`` (Jeffrey 1992: ``X^G, Y^G, Y^H`` at leading order) are exactly this block
 applied to the affine straining velocities ``E_inf . x`` of the two centres at contact distance
 (checked against the tabulated ``X^G, Y^G, Y^H`` in the tests), so the lubrication force on a pair
-is ``-R_lub (U - U_inf) + R_FE : E_inf``.
+is ``-R_lub (U - U_inf) + R_FE : E_inf``. Likewise the pair's leading-order stresslet
+(``-R_SU (U - U_inf) + R_SE : E_inf`` summed over the two spheres; ``R_SU = R_FE^T``, and the
+``X^M, Y^M`` terms checked in the tests) is the force dipole ``-(a_i + a_j) sym(n (x) F_j)`` of
+the pair's lubrication force ``F_j`` on ``j``, at contact distance: the particle stress of the
+lubrication follows from the pair forces as for the contacts.
 
 Cut-off and contact. The pair is active for ``xi < xi_c`` (``xi_c = 0.5``). With
 ``continuous=True`` (the default) the gap functions are shifted so that they vanish at the cut-off,

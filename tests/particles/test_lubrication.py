@@ -60,6 +60,22 @@ def g5_yh(lam):
     return lam**2 * (1 + 7 * lam) / (20 * (1 + lam) ** 2)
 
 
+def g1_xm(lam):
+    return 6 * lam**2 / (5 * (1 + lam) ** 3)
+
+
+def g4_xm(lam):
+    return 6 * lam**3 / (5 * (1 + lam) ** 3)
+
+
+def g2_ym(lam):
+    return 6 * lam * (1 - lam + 4 * lam**2) / (25 * (1 + lam) ** 3)
+
+
+def g5_ym(lam):
+    return 3 * lam**2 * (7 - 10 * lam + 7 * lam**2) / (50 * (1 + lam) ** 3)
+
+
 def jo_block_along_x(ai, aj, lub, log_lub):
     """Dimensional JO resistances for n = +x (t = +y), in the order of pair_resistance."""
     lam = aj / ai
@@ -160,6 +176,31 @@ def test_strain_forces_match_jeffrey_1992_xg_yg_yh(lam, theta):
     expected_i = [f_n * nx - f_t * ny, f_n * ny + f_t * nx, 2 * (yh11 + yh21) * st_]
     np.testing.assert_allclose(fe[:3], expected_i, rtol=1e-12, atol=1e-9)
     np.testing.assert_allclose(fe[3:5], -fe[:2], rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("lam", [1.0, 1.4, 1 / 1.4, 3.0])
+@pytest.mark.parametrize("theta", [0.2, 0.9, 2.2])
+def test_strain_stresslet_of_a_pair_is_the_contact_distance_dipole_of_its_strain_force(lam, theta):
+    # Jeffrey (1992) M:E summed over the pair, (3/2) sum(X^M) e nn + sum(Y^M) s (nt + tn)
+    # (trace terms dropped), equals -(a_i + a_j) sym(n (x) F_j) with F_j = (R_FE:E)_j: the
+    # engine may compute the lubrication stress from the pair forces at contact distance
+    ai, aj = 0.8, 0.8 * lam
+    xi = 2e-3
+    s = ai + aj
+    r = s * (1 + xi / 2)
+    n = np.array([math.cos(theta), math.sin(theta)])
+    t = np.array([-n[1], n[0]])
+    fe = pair_strain_force(ai, aj, *(r * n), continuous=False)
+    dip = -s * 0.5 * (np.outer(n, fe[3:5]) + np.outer(fe[3:5], n))
+    lub, log_lub = 1 / (xi + DELTA), math.log(1 / (xi + DELTA))
+    xm = (20 * PI / 3) * (ai**3 * g1_xm(lam) + aj**3 * g1_xm(1 / lam)) * lub
+    xm += 2 * (5 * PI / 6) * s**3 * (8 / (1 + lam) ** 3) * g4_xm(lam) * lub
+    ym = (20 * PI / 3) * (ai**3 * g2_ym(lam) + aj**3 * g2_ym(1 / lam)) * log_lub
+    ym += 2 * (5 * PI / 6) * s**3 * (8 / (1 + lam) ** 3) * g5_ym(lam) * log_lub
+    e = n[0] * n[1]
+    st_ = 0.5 * (n[0] ** 2 - n[1] ** 2)
+    jo = 1.5 * xm * e * np.outer(n, n) + ym * st_ * (np.outer(n, t) + np.outer(t, n))
+    np.testing.assert_allclose(dip, jo, rtol=1e-11, atol=1e-11 * np.abs(jo).max())
 
 
 @settings(max_examples=60, deadline=None)
