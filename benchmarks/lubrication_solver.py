@@ -47,6 +47,8 @@ from granflow.particles.resistance import (  # noqa: E402
 
 K_N = 1.0e4  # contact stiffness (engine units): overlaps ~1e-2 at pressures ~1e2
 P_EXT = 1.0e2  # J_ext = 1e-2
+#: solvers in order of preference at equal speed (no BLAS/OpenMP threads, fewest dependencies)
+PREFERENCE = ["cholmod", "cholmod-supernodal", "superlu", "cholespy", "cg tol=1e-10"]
 WIDTH = 60.0  # box width l_x/a: the paper's layers are 45-75 a wide and grow in height with N
 
 
@@ -258,23 +260,32 @@ def main(argv=None):
             f"{it:>9} {r['fallbacks']:>3} "
             f"{r['max_rel_velocity_error']:8.1e} {r['first_step_ms']:7.2f} {r['pattern_ms']:10.2f}"
         )
-    # the verdict: fastest at N = 600 and 1500 among the solvers as accurate as a direct solve
+    # the verdict: fastest at N = 600 and 1500 among the solvers as accurate as a direct solve;
+    # kept: the first of PREFERENCE (simplest, no threads first) within 10 % of the fastest at
+    # both sizes (timing noise on this shared machine is about that)
+    key = "cpu_us_per_particle_step"
     verdict = {}
+    within = {}
     for n in (600, 1500):
         ok = [r for r in rows if r["N"] == n and r["max_rel_velocity_error"] <= 1e-10]
-        if ok:
-            key = "cpu_us_per_particle_step"
-            best = min(ok, key=lambda r: r[key])
-            others = sorted(ok, key=lambda r: r[key])[1:]
-            ratio = others[0][key] / best[key] if others else 1
-            verdict[n] = best["label"]
-            print(
-                f"N={n}: fastest at direct-solver accuracy (velocity error <= 1e-10): "
-                f"{best['label']} ({best[key]:.2f} us CPU per particle-step, "
-                f"next {others[0]['label'] if others else '-'} x{ratio:.2f})"
-            )
+        if not ok:
+            continue
+        ok.sort(key=lambda r: r[key])
+        best = ok[0]
+        verdict[n] = best["label"]
+        within[n] = {r["label"] for r in ok if r[key] <= 1.1 * best[key]}
+        nxt = f", next {ok[1]['label']} x{ok[1][key] / best[key]:.2f}" if len(ok) > 1 else ""
+        print(
+            f"N={n}: fastest at direct-solver accuracy (velocity error <= 1e-10): "
+            f"{best['label']} ({best[key]:.2f} us CPU per particle-step{nxt})"
+        )
+    kept = next((m for m in PREFERENCE if all(m in w for w in within.values())), None)
+    if kept is None and verdict:
+        kept = verdict.get(600)
+    print(f"kept (LubricatedSystem method='auto'): {kept}")
     out = dict(
         verdict=verdict,
+        kept=kept,
         benchmark="lubrication_solver",
         machine=dict(python=platform.python_version(), cpu_count=os.cpu_count()),
         settings=dict(steps=args.steps, seed=args.seed, k_n=K_N, P_ext=P_EXT, phi=0.78),

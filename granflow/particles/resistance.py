@@ -97,6 +97,12 @@ def _local_dofs(p, n_mobile, top_start, wall_dof, out, k):
 
 
 @njit(cache=True)
+def _block_position(adj, lo, hi, j):
+    """Index of ``j`` in the sorted ``adj[lo:hi]`` (it is there)."""
+    return np.searchsorted(adj[lo:hi], j)
+
+
+@njit(cache=True)
 def build_pattern(n_mobile, top_start, n_total, pairs):
     """Sparsity pattern (CSR, sorted, symmetric) of the resistance system and the scatter map.
 
@@ -104,69 +110,112 @@ def build_pattern(n_mobile, top_start, n_total, pairs):
     position in the CSR data of entry ``(a, b)`` of pair ``p``'s 6x6 block (``-1`` when the
     row or the column is imposed), ``diag_slots[i, 3a+b]`` that of the 3x3 diagonal block of
     mobile disk ``i`` and ``wall_slot`` that of the top wall's diagonal (``-1`` without a top
-    wall). The unknowns are ``3 N`` (+1 for the top wall when ``top_start < n_total``).
+    wall). The unknowns are ``3 N`` (+1 for the top wall when ``top_start < n_total``; it is
+    the last one). Built block-wise in O(m) (pairs must be unique; their order is free).
     """
     has_wall = top_start < n_total
     wall_dof = 3 * n_mobile if has_wall else -1
     n = 3 * n_mobile + (1 if has_wall else 0)
     m = pairs.shape[0]
-    keys = np.empty(9 * n_mobile + 36 * m + 1, dtype=np.int64)
-    nk = 0
-    for i in range(n_mobile):
+    nm = n_mobile
+    # block adjacency of the mobile disks (self included), and who touches the top wall
+    deg = np.ones(nm, dtype=np.int64)
+    touches = np.zeros(nm, dtype=np.bool_)
+    for p in range(m):
+        i = pairs[p, 0]
+        j = pairs[p, 1]
+        if i < nm and j < nm:
+            deg[i] += 1
+            deg[j] += 1
+        elif has_wall and i < nm and j >= top_start:
+            touches[i] = True
+        elif has_wall and j < nm and i >= top_start:
+            touches[j] = True
+    bptr = np.zeros(nm + 1, dtype=np.int64)
+    for i in range(nm):
+        bptr[i + 1] = bptr[i] + deg[i]
+    adj = np.empty(bptr[nm], dtype=np.int64)
+    fill = bptr[:nm].copy()
+    for i in range(nm):
+        adj[fill[i]] = i
+        fill[i] += 1
+    for p in range(m):
+        i = pairs[p, 0]
+        j = pairs[p, 1]
+        if i < nm and j < nm:
+            adj[fill[i]] = j
+            fill[i] += 1
+            adj[fill[j]] = i
+            fill[j] += 1
+    for i in range(nm):
+        adj[bptr[i] : bptr[i + 1]] = np.sort(adj[bptr[i] : bptr[i + 1]])
+    wall_list = np.nonzero(touches)[0]
+    nw = wall_list.shape[0]
+    # scalar CSR
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    for i in range(nm):
+        length = 3 * deg[i] + (1 if touches[i] else 0)
         for a in range(3):
-            for b in range(3):
-                keys[nk] = (3 * i + a) * n + 3 * i + b
-                nk += 1
+            indptr[3 * i + a + 1] = length
     if has_wall:
-        keys[nk] = wall_dof * n + wall_dof
-        nk += 1
+        indptr[n] = 3 * nw + 1
+    for r in range(n):
+        indptr[r + 1] += indptr[r]
+    indices = np.empty(indptr[n], dtype=np.int32)
+    for i in range(nm):
+        for a in range(3):
+            q = indptr[3 * i + a]
+            for k in range(bptr[i], bptr[i + 1]):
+                for b in range(3):
+                    indices[q] = 3 * adj[k] + b
+                    q += 1
+            if touches[i]:
+                indices[q] = wall_dof
+    if has_wall:
+        q = indptr[wall_dof]
+        for k in range(nw):
+            for b in range(3):
+                indices[q] = 3 * wall_list[k] + b
+                q += 1
+        indices[q] = wall_dof
+    # scatter map
+    slots = np.full((m, 36), -1, dtype=np.int64)
     g = np.empty(6, dtype=np.int64)
     for p in range(m):
         i = pairs[p, 0]
         j = pairs[p, 1]
-        if i >= n_mobile and j >= n_mobile:
+        if i >= nm and j >= nm:
             continue
-        _local_dofs(i, n_mobile, top_start, wall_dof, g, 0)
-        _local_dofs(j, n_mobile, top_start, wall_dof, g, 3)
+        _local_dofs(i, nm, top_start, wall_dof, g, 0)
+        _local_dofs(j, nm, top_start, wall_dof, g, 3)
         for a in range(6):
-            if g[a] < 0:
+            ga = g[a]
+            if ga < 0:
                 continue
             for b in range(6):
-                if g[b] >= 0:
-                    keys[nk] = g[a] * n + g[b]
-                    nk += 1
-    ukeys = np.unique(keys[:nk])
-    nnz = ukeys.shape[0]
-    indptr = np.zeros(n + 1, dtype=np.int64)
-    indices = np.empty(nnz, dtype=np.int32)
-    for k in range(nnz):
-        row = ukeys[k] // n
-        indices[k] = ukeys[k] - row * n
-        indptr[row + 1] += 1
-    for r in range(n):
-        indptr[r + 1] += indptr[r]
-    slots = np.full((m, 36), -1, dtype=np.int64)
-    for p in range(m):
-        i = pairs[p, 0]
-        j = pairs[p, 1]
-        if i >= n_mobile and j >= n_mobile:
-            continue
-        _local_dofs(i, n_mobile, top_start, wall_dof, g, 0)
-        _local_dofs(j, n_mobile, top_start, wall_dof, g, 3)
-        for a in range(6):
-            if g[a] < 0:
-                continue
-            for b in range(6):
-                if g[b] >= 0:
-                    slots[p, 6 * a + b] = np.searchsorted(ukeys, g[a] * n + g[b])
-    diag_slots = np.empty((n_mobile, 9), dtype=np.int64)
-    for i in range(n_mobile):
+                gb = g[b]
+                if gb < 0:
+                    continue
+                if ga == wall_dof:
+                    if gb == wall_dof:
+                        slot = indptr[ga + 1] - 1
+                    else:
+                        k = np.searchsorted(wall_list, gb // 3)
+                        slot = indptr[ga] + 3 * k + gb % 3
+                elif gb == wall_dof:
+                    slot = indptr[ga + 1] - 1
+                else:
+                    bi = ga // 3
+                    k = _block_position(adj, bptr[bi], bptr[bi + 1], gb // 3)
+                    slot = indptr[ga] + 3 * k + gb % 3
+                slots[p, 6 * a + b] = slot
+    diag_slots = np.empty((nm, 9), dtype=np.int64)
+    for i in range(nm):
+        k = _block_position(adj, bptr[i], bptr[i + 1], i)
         for a in range(3):
             for b in range(3):
-                diag_slots[i, 3 * a + b] = np.searchsorted(ukeys, (3 * i + a) * n + 3 * i + b)
-    wall_slot = -1
-    if has_wall:
-        wall_slot = np.searchsorted(ukeys, wall_dof * n + wall_dof)
+                diag_slots[i, 3 * a + b] = indptr[3 * i + a] + 3 * k + b
+    wall_slot = indptr[n] - 1 if has_wall else -1
     return indptr, indices, slots, diag_slots, wall_slot
 
 

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numba import njit
 from scipy.integrate import solve_ivp
 
 from granflow.errors import SolverError
@@ -21,6 +22,8 @@ from granflow.particles.lubrication import (
 )
 from granflow.particles.resistance import (
     LubricatedSystem,
+    _local_dofs,
+    build_pattern,
     cholmod_available,
     solve_drag_only,
 )
@@ -259,6 +262,86 @@ def test_direct_and_iterative_solvers_agree_with_gaps_of_1e_8_and_2_percent_over
         assert s.info.residual < 1e-9, m
         assert np.abs(u - ref_u).max() <= 1e-6 * scale, m
         assert vy == pytest.approx(ref_vy, rel=1e-6, abs=1e-8 * scale), m
+
+
+@njit
+def pattern_by_sorting_keys(n_mobile, top_start, n_total, pairs):
+    """Reference pattern: all (row, col) keys, np.unique, searchsorted."""
+    has_wall = top_start < n_total
+    wall_dof = 3 * n_mobile if has_wall else -1
+    n = 3 * n_mobile + (1 if has_wall else 0)
+    m = pairs.shape[0]
+    keys = np.empty(9 * n_mobile + 36 * m + 1, dtype=np.int64)
+    nk = 0
+    for i in range(n_mobile):
+        for a in range(3):
+            for b in range(3):
+                keys[nk] = (3 * i + a) * n + 3 * i + b
+                nk += 1
+    if has_wall:
+        keys[nk] = wall_dof * n + wall_dof
+        nk += 1
+    g = np.empty(6, dtype=np.int64)
+    for p in range(m):
+        i = pairs[p, 0]
+        j = pairs[p, 1]
+        if i >= n_mobile and j >= n_mobile:
+            continue
+        _local_dofs(i, n_mobile, top_start, wall_dof, g, 0)
+        _local_dofs(j, n_mobile, top_start, wall_dof, g, 3)
+        for a in range(6):
+            if g[a] < 0:
+                continue
+            for b in range(6):
+                if g[b] >= 0:
+                    keys[nk] = g[a] * n + g[b]
+                    nk += 1
+    ukeys = np.unique(keys[:nk])
+    nnz = ukeys.shape[0]
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    indices = np.empty(nnz, dtype=np.int32)
+    for k in range(nnz):
+        row = ukeys[k] // n
+        indices[k] = ukeys[k] - row * n
+        indptr[row + 1] += 1
+    for r in range(n):
+        indptr[r + 1] += indptr[r]
+    slots = np.full((m, 36), -1, dtype=np.int64)
+    for p in range(m):
+        i = pairs[p, 0]
+        j = pairs[p, 1]
+        if i >= n_mobile and j >= n_mobile:
+            continue
+        _local_dofs(i, n_mobile, top_start, wall_dof, g, 0)
+        _local_dofs(j, n_mobile, top_start, wall_dof, g, 3)
+        for a in range(6):
+            if g[a] < 0:
+                continue
+            for b in range(6):
+                if g[b] >= 0:
+                    slots[p, 6 * a + b] = np.searchsorted(ukeys, g[a] * n + g[b])
+    diag_slots = np.empty((n_mobile, 9), dtype=np.int64)
+    for i in range(n_mobile):
+        for a in range(3):
+            for b in range(3):
+                diag_slots[i, 3 * a + b] = np.searchsorted(ukeys, (3 * i + a) * n + 3 * i + b)
+    wall_slot = -1
+    if has_wall:
+        wall_slot = np.searchsorted(ukeys, wall_dof * n + wall_dof)
+    return indptr, indices, slots, diag_slots, wall_slot
+
+
+def test_blockwise_pattern_equals_the_sorted_key_reference_for_any_pair_order(dense600):
+    _, rad, nm, ts, _, pairs, _ = dense600
+    rng = np.random.default_rng(5)
+    shuffled = pairs[rng.permutation(len(pairs))].copy()
+    flip = rng.random(len(pairs)) < 0.5
+    shuffled[flip] = shuffled[flip][:, ::-1]
+    for pl in (pairs, shuffled):
+        got = build_pattern(nm, ts, len(rad), pl)
+        ref = pattern_by_sorting_keys(nm, ts, len(rad), pl)
+        for a, b in zip(got, ref):
+            np.testing.assert_array_equal(a, b)
 
 
 # --- solver behaviour ----------------------------------------------------------------------
