@@ -14,6 +14,11 @@ mobile disk) and CPU (``cpu us``, the process time: on this shared 2-core machin
 of the larger solves is inflated by other processes; the verdict uses CPU time, the measure
 quoted for LF_DEM).
 
+Solvers: SuperLU with its ordering reused (``superlu``) or recomputed (``superlu-fresh``),
+CHOLMOD simplicial/supernodal with the symbolic analysis reused, cholespy (CHOLMOD in a wheel,
+analysis at every step), block-Jacobi CG at two tolerances, and ``+reuse``: CG preconditioned
+by the last factorisation, refactorised only when that takes more than 12 iterations.
+
 Run: ``python benchmarks/lubrication_solver.py [--sizes 300 600 1500 3000] [--steps 30]``.
 Prints a table and writes ``benchmarks/results/lubrication_solver.json``.
 """
@@ -48,7 +53,15 @@ from granflow.particles.resistance import (  # noqa: E402
 K_N = 1.0e4  # contact stiffness (engine units): overlaps ~1e-2 at pressures ~1e2
 P_EXT = 1.0e2  # J_ext = 1e-2
 #: solvers in order of preference at equal speed (no BLAS/OpenMP threads, fewest dependencies)
-PREFERENCE = ["cholmod", "cholmod-supernodal", "superlu", "cholespy", "cg tol=1e-10"]
+PREFERENCE = [
+    "cholmod",
+    "cholmod-supernodal",
+    "cholmod+reuse",
+    "superlu",
+    "superlu+reuse",
+    "cholespy",
+    "cg tol=1e-10",
+]
 WIDTH = 60.0  # box width l_x/a: the paper's layers are 45-75 a wide and grow in height with N
 
 
@@ -60,14 +73,16 @@ class SuperLUFresh(_DirectSolver):
     def new_pattern(self, indptr, indices, n):
         self._indptr, self._indices, self._n = indptr, indices, n
 
-    def factor_solve(self, data, rhs):
+    def factor(self, data):
         import scipy.sparse as sp
 
         a = sp.csc_matrix((data, self._indices, self._indptr), shape=(self._n, self._n))
-        lu = spla.splu(
+        self._lu = spla.splu(
             a, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True}
         )
-        return lu.solve(rhs)
+
+    def solve(self, rhs):
+        return self._lu.solve(rhs)
 
 
 def spring_forces(pos, rad, pairs, width, nm, ts):
@@ -185,7 +200,10 @@ def replay(methods, problem, states, refs):
         rows.append(
             dict(
                 method=m,
-                label=m + (f" tol={o['cg_tol']:.0e}" if "cg_tol" in o else ""),
+                label=m
+                + (f" tol={o['cg_tol']:.0e}" if "cg_tol" in o else "")
+                + ("+reuse" if o.get("reuse_factor") else ""),
+                factorisations=s.info.stats["factorisations"],
                 pattern_ms=1e3 * a["t_pattern"],
                 first_step_ms=1e3 * a["t_first"],
                 assembly_ms=1e3 * t_a,
@@ -213,9 +231,13 @@ def main(argv=None):
     args = ap.parse_args(argv)
     has_chol = cholmod_available()
     ref_method = "cholmod" if has_chol else "superlu"
-    methods = [("superlu", {}), ("superlu-fresh", {})]
+    methods = [("superlu", {}), ("superlu", {"reuse_factor": True}), ("superlu-fresh", {})]
     if has_chol:
-        methods += [("cholmod", {}), ("cholmod-supernodal", {})]
+        methods += [
+            ("cholmod", {}),
+            ("cholmod", {"reuse_factor": True}),
+            ("cholmod-supernodal", {}),
+        ]
     try:
         import cholespy  # noqa: F401
 

@@ -15,7 +15,11 @@ unchanged) together with the top wall's vertical velocity as one more unknown of
 system (the Schur complement of appendix A, without forming it), and solves it with a sparse
 Cholesky (CHOLMOD, symbolic analysis reused), SciPy's SuperLU (fill-reducing permutation
 reused) or a block-Jacobi preconditioned conjugate gradient warm-started from the last solution
-that falls back to a direct solve when it stalls.
+that falls back to a direct solve when it stalls. By default the direct solvers also reuse their
+last numerical factorisation as the preconditioner of a warm-started CG (the matrix changes
+little from one step to the next) and refactorise only when that CG needs more than 12
+iterations: at N = 600 this halves the cost of a step at the same accuracy
+(``benchmarks/lubrication_solver.py``).
 
 Particle layout (the engine's): mobile disks ``[0, N)``, bottom-wall disks ``[N, top_start)``
 (fixed, at rest), top-wall disks ``[top_start, n_total)`` (one rigid body: horizontal velocity
@@ -570,13 +574,24 @@ def _csc(indptr, indices, data, n):
 
 
 class _DirectSolver:
+    """A direct solver: ``new_pattern`` once per sparsity pattern, ``factor`` once per matrix
+    (raises :class:`SolverError` unless the matrix is positive definite), ``solve`` per
+    right-hand side with the last factorisation."""
+
     name = ""
 
     def new_pattern(self, indptr, indices, n):
         raise NotImplementedError
 
-    def factor_solve(self, data, rhs):
+    def factor(self, data):
         raise NotImplementedError
+
+    def solve(self, rhs):
+        raise NotImplementedError
+
+    def factor_solve(self, data, rhs):
+        self.factor(data)
+        return self.solve(rhs)
 
 
 class CholmodSolver(_DirectSolver):
@@ -599,7 +614,7 @@ class CholmodSolver(_DirectSolver):
         self._indptr, self._indices, self._n = indptr, indices, n
         self._factor = None
 
-    def factor_solve(self, data, rhs):
+    def factor(self, data):
         a = _csc(self._indptr, self._indices, data, self._n)
         try:
             if self._factor is None:
@@ -610,6 +625,8 @@ class CholmodSolver(_DirectSolver):
         # the simplicial factorisation is L D L^T and accepts indefinite matrices: check D
         if self.mode == "simplicial" and not np.all(self._factor.D() > 0.0):
             raise SolverError("resistance matrix is not positive definite (CHOLMOD pivot <= 0)")
+
+    def solve(self, rhs):
         return self._factor.solve_A(rhs)
 
 
@@ -646,7 +663,7 @@ class SuperLUSolver(_DirectSolver):
         self._bmap = b.data.astype(np.int64) - 1
         self._bind, self._bptr = b.indices, b.indptr
 
-    def factor_solve(self, data, rhs):
+    def factor(self, data):
         if self._perm is None:
             self._setup(data)
         b = sp.csc_matrix((data[self._bmap], self._bind, self._bptr), shape=(self._n, self._n))
@@ -662,8 +679,11 @@ class SuperLUSolver(_DirectSolver):
         # no pivoting on a symmetric matrix: A = L D L^T with D = diag(U); SPD iff D > 0
         if not np.all(lu.U.diagonal() > 0.0):
             raise SolverError("resistance matrix is not positive definite (SuperLU pivot <= 0)")
+        self._lu = lu
+
+    def solve(self, rhs):
         x = np.empty_like(rhs)
-        x[self._perm] = lu.solve(rhs[self._perm])
+        x[self._perm] = self._lu.solve(rhs[self._perm])
         return x
 
 
@@ -682,15 +702,17 @@ class CholespySolver(_DirectSolver):
         self._indices = indices.astype(np.int32)
         self._n = n
 
-    def factor_solve(self, data, rhs):
+    def factor(self, data):
         try:
-            s = self._mod.CholeskySolverD(
+            self._s = self._mod.CholeskySolverD(
                 self._n, self._indptr, self._indices, data, self._mod.MatrixType.CSR
             )
         except (RuntimeError, ValueError) as exc:
             raise SolverError(f"resistance matrix is not positive definite ({exc})") from exc
+
+    def solve(self, rhs):
         x = np.zeros_like(rhs)
-        s.solve(np.ascontiguousarray(rhs), x)
+        self._s.solve(np.ascontiguousarray(rhs), x)
         return x
 
 
@@ -721,7 +743,9 @@ class SolveInfo:
     residual: float = 0.0
     fallback: bool = False
     n_lubricated: int = 0
-    stats: dict = field(default_factory=lambda: {"solves": 0, "fallbacks": 0, "patterns": 0})
+    stats: dict = field(
+        default_factory=lambda: {"solves": 0, "fallbacks": 0, "patterns": 0, "factorisations": 0}
+    )
 
 
 class LubricatedSystem:
@@ -734,6 +758,11 @@ class LubricatedSystem:
     method : str
         ``"auto"`` (CHOLMOD if installed, else SuperLU), ``"cholmod"``, ``"superlu"``,
         ``"cholespy"``, or ``"cg"`` (block-Jacobi PCG, warm-started, direct fallback).
+    reuse_factor, refactor_iterations, reuse_tol :
+        Direct methods only: with ``reuse_factor`` a step first tries a conjugate gradient
+        preconditioned by the last factorisation (of a slightly different matrix), warm-started
+        from the last solution, to the relative residual ``reuse_tol``; when that needs more than
+        ``refactor_iterations`` iterations (or fails) the matrix is factorised afresh.
     delta, gap_cutoff, continuous :
         Lubrication regularisation, cut-off reduced gap and cut-off continuity
         (:mod:`granflow.particles.lubrication`).
@@ -757,6 +786,9 @@ class LubricatedSystem:
         cg_maxiter: int = 2000,
         cg_stall: int = 200,
         check_tol: float = 1e-8,
+        reuse_factor: bool = True,
+        refactor_iterations: int = 12,
+        reuse_tol: float = 1e-12,
     ):
         if not (0 <= n_mobile <= top_start <= n_total):
             raise ValueError("need 0 <= n_mobile <= top_start <= n_total")
@@ -769,6 +801,9 @@ class LubricatedSystem:
         self.direct = make_direct_solver("auto" if self.cg else method)
         self.cg_tol, self.cg_maxiter, self.cg_stall = cg_tol, cg_maxiter, cg_stall
         self.check_tol = check_tol
+        self.reuse_factor = bool(reuse_factor) and not self.cg
+        self.refactor_iterations, self.reuse_tol = int(refactor_iterations), float(reuse_tol)
+        self._factored = False
         self._pairs = None
         self.data = np.zeros(0)
         self.rhs = np.zeros(self.n)
@@ -786,6 +821,7 @@ class LubricatedSystem:
         self.indptr, self.indices, self.slots, self.diag_slots, self.wall_slot = ind
         self.data = np.zeros(self.indices.shape[0])
         self.direct.new_pattern(self.indptr, self.indices, self.n)
+        self._factored = False
         self.info.stats["patterns"] += 1
         return True
 
@@ -822,6 +858,15 @@ class LubricatedSystem:
             force = np.zeros((nm, 2))
         if torque is None:
             torque = np.zeros(nm)
+        drag_t = np.ascontiguousarray(drag_t, dtype=float)
+        drag_r = np.ascontiguousarray(drag_r, dtype=float)
+        if not (np.all(drag_t > 0) and np.all(drag_r > 0) and kappa_lx >= 0):
+            # with positive drags the matrix is SPD by construction (PSD pair blocks)
+            raise SolverError(
+                "resistance: drag coefficients must be positive and kappa*l_x >= 0, got "
+                f"min drag {min(drag_t.min(initial=1.0), drag_r.min(initial=1.0)):.3g}, "
+                f"kappa*l_x {kappa_lx:.3g}"
+            )
         self.info.n_lubricated = assemble_system(
             np.ascontiguousarray(pos, dtype=float),
             radii,
@@ -831,8 +876,8 @@ class LubricatedSystem:
             self.top_start,
             float(shear),
             float(u_top),
-            np.ascontiguousarray(drag_t, dtype=float),
-            np.ascontiguousarray(drag_r, dtype=float),
+            drag_t,
+            drag_r,
             np.ascontiguousarray(force, dtype=float),
             np.ascontiguousarray(torque, dtype=float),
             float(wall_force_y),
@@ -880,7 +925,11 @@ class LubricatedSystem:
 
     # -- solve ----------------------------------------------------------------------------
     def _direct(self):
-        x = self.direct.factor_solve(self.data, self.rhs)
+        self._factored = False
+        self.direct.factor(self.data)
+        self.info.stats["factorisations"] += 1
+        self._factored = True
+        x = self.direct.solve(self.rhs)
         res = self._residual(x)
         if not res <= self.check_tol:
             raise SolverError(
@@ -888,6 +937,42 @@ class LubricatedSystem:
                 f"> {self.check_tol:.3g} (matrix not SPD or singular)"
             )
         return x, res
+
+    def _stale_pcg(self, x0):
+        """CG preconditioned by the last factorisation; ``(x, it, res)`` or None on failure."""
+        b = self.rhs
+        bn = float(np.linalg.norm(b))
+        if bn == 0.0:
+            return np.zeros(self.n), 0, 0.0
+        q = np.empty(self.n)
+        x = np.array(x0, dtype=float)
+        csr_matvec(self.indptr, self.indices, self.data, x, q)
+        r = b - q
+        target = self.reuse_tol * bn
+        z = self.direct.solve(r)
+        d = z.copy()
+        rz = float(r @ z)
+        it = 0
+        while float(np.linalg.norm(r)) > target:
+            if it >= self.refactor_iterations:
+                return None
+            csr_matvec(self.indptr, self.indices, self.data, d, q)
+            dq = float(d @ q)
+            if not (dq > 0.0 and np.isfinite(dq)):
+                return None
+            alpha = rz / dq
+            x += alpha * d
+            r -= alpha * q
+            z = self.direct.solve(r)
+            rz_new = float(r @ z)
+            d *= rz_new / rz
+            d += z
+            rz = rz_new
+            it += 1
+        res = self._residual(x)
+        if not res <= 10.0 * self.reuse_tol:
+            return None
+        return x, it, res
 
     def _residual(self, x):
         q = np.empty(self.n)
@@ -941,8 +1026,16 @@ class LubricatedSystem:
                 x, info.residual = self._direct()
                 info.method = f"cg->{self.direct.name}"
         else:
-            x, info.residual = self._direct()
-            info.method = self.direct.name
+            out = None
+            if self.reuse_factor and self._factored:
+                x_start = x0 if x0 is not None else self._x
+                out = self._stale_pcg(x_start)
+            if out is not None:
+                x, info.iterations, info.residual = out
+                info.method = f"{self.direct.name}+stale-pcg"
+            else:
+                x, info.residual = self._direct()
+                info.method = self.direct.name
         self._x = x
         u = x[: 3 * self.n_mobile].reshape(self.n_mobile, 3)
         vy = float(x[-1]) if self.has_wall else 0.0

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from numba import njit
@@ -25,6 +26,7 @@ from granflow.particles.resistance import (
     _local_dofs,
     build_pattern,
     cholmod_available,
+    make_direct_solver,
     solve_drag_only,
 )
 
@@ -384,9 +386,42 @@ def test_a_non_positive_drag_is_refused_with_a_clear_error_not_a_wrong_velocity(
     s = LubricatedSystem(nm, ts, len(rad), method=method)
     drag = 6 * PI * rad[:nm]
     drag[5] = -1e4
-    s.assemble(pos, rad, pairs, width, drag_t=drag, **kw)
-    with pytest.raises(SolverError, match="resistance"):
-        s.solve()
+    with pytest.raises(SolverError, match="drag coefficients must be positive"):
+        s.assemble(pos, rad, pairs, width, drag_t=drag, **kw)
+
+
+@pytest.mark.parametrize("name", DIRECT)
+def test_direct_solvers_refuse_an_indefinite_matrix(name):
+    # a symmetric matrix with one negative pivot (the factorisations must not accept it)
+    a = sp.csr_matrix(np.array([[4.0, 1.0, 0.0], [1.0, -3.0, 1.0], [0.0, 1.0, 5.0]]))
+    d = make_direct_solver(name)
+    d.new_pattern(a.indptr, a.indices, 3)
+    with pytest.raises(SolverError, match="not positive definite"):
+        d.factor(a.data)
+
+
+def test_reused_factorisation_tracks_the_direct_solve_and_refactors_when_stale(dense600):
+    pos, rad, nm, ts, width, pairs, kw = dense600
+    rng = np.random.default_rng(8)
+    s = LubricatedSystem(nm, ts, len(rad), method=DIRECT[-1], reuse_factor=True)
+    ref = LubricatedSystem(nm, ts, len(rad), method=DIRECT[-1])
+    p = pos.copy()
+    for step in range(8):
+        p[:nm] += rng.normal(scale=2e-5, size=(nm, 2))  # gaps change step to step
+        f = kw["force"] * (1 + 0.01 * step)
+        for sys_ in (s, ref):
+            sys_.assemble(p, rad, pairs, width, **dict(kw, force=f))
+        u, vy = s.solve()
+        u_ref, vy_ref = ref.solve()
+        np.testing.assert_allclose(u, u_ref, rtol=0, atol=1e-10 * np.abs(u_ref).max())
+        assert vy == pytest.approx(vy_ref, rel=1e-9, abs=1e-12)
+    assert s.info.stats["factorisations"] <= 4  # the factor was reused ...
+    assert s.info.method.endswith("+stale-pcg")
+    p[:nm] += rng.normal(scale=3e-2, size=(nm, 2))  # ... until the matrix changed a lot
+    s.assemble(p, rad, pairs, width, **kw)
+    before = s.info.stats["factorisations"]
+    s.solve()
+    assert s.info.stats["factorisations"] == before + 1
 
 
 def test_a_non_finite_position_is_refused_with_a_clear_error():
