@@ -2,17 +2,17 @@
 
 For each N (mobile disks) a random dense bidisperse packing (area fraction 0.78, overlaps up to
 2 % of the diameter, a few gaps of 1e-8) between two frozen-particle walls is advanced for a
-short trajectory (box width 60 a, the paper's geometry: the layer grows in height with N)
-with the pair list fixed (so the sparsity pattern is reused, as between two
-neighbour-list rebuilds of the engine): forces are normal contact springs plus the top-wall
-load, the step moves the fastest disk by 1e-3 a relative to the affine flow. The trajectory is
-made once with a reference solve (CHOLMOD if installed, else SuperLU); every solver then replays
-the same states, interleaved step by step so that all see the same machine load (assembly +
-solve per step, CG warm-started from its own last solution), and is compared with the reference
-velocities. Times are medians over the steps, wall clock (``us/p-step``: assembly + solve per
-mobile disk) and CPU (``cpu us``, the process time: on this shared 2-core machine the wall clock
-of the larger solves is inflated by other processes; the verdict uses CPU time, the measure
-quoted for LF_DEM).
+short trajectory (box width 60 a, the paper's geometry: the layer grows in height with N) with
+the pair list fixed (so the sparsity pattern is reused, as between two neighbour-list rebuilds
+of the engine): forces are normal contact springs plus the top-wall load, the step moves the
+fastest disk by 1e-3 a relative to the affine flow. The trajectory is made once with a
+reference solve (CHOLMOD if installed, else SuperLU, refactorised at every step); every solver
+then replays the same states, interleaved step by step so that all see the same machine load
+(assembly + solve per step, CG warm-started from its own last solution), and is compared with
+the reference velocities. Times are medians over the steps, wall clock (``us/p-step``: assembly
++ solve per mobile disk) and CPU (``cpu us``, the process time: on this shared 2-core machine
+the wall clock of the larger solves is inflated by other processes; the verdict uses CPU time,
+the measure quoted for LF_DEM).
 
 Solvers: SuperLU with its ordering reused (``superlu``) or recomputed (``superlu-fresh``),
 CHOLMOD simplicial/supernodal with the symbolic analysis reused, cholespy (CHOLMOD in a wheel,
@@ -107,7 +107,7 @@ def make_trajectory(n, steps, seed, ref_method):
     pairs = pair_list(pos, rad, nm, width)
     set_extreme_gaps(pos, rad, pairs, nm, width, rng, n_tiny=max(2, n // 100))
     kappa_lx = 6 * np.pi * (len(rad) - ts)
-    s = LubricatedSystem(nm, ts, len(rad), method=ref_method)
+    s = LubricatedSystem(nm, ts, len(rad), method=ref_method, reuse_factor=False)
     states, refs = [], []
     for _ in range(steps):
         force, wall_y = spring_forces(pos, rad, pairs, width, nm, ts)
@@ -231,17 +231,18 @@ def main(argv=None):
     args = ap.parse_args(argv)
     has_chol = cholmod_available()
     ref_method = "cholmod" if has_chol else "superlu"
-    methods = [("superlu", {}), ("superlu", {"reuse_factor": True}), ("superlu-fresh", {})]
+    plain = {"reuse_factor": False}  # refactorise at every step
+    methods = [("superlu", plain), ("superlu", {"reuse_factor": True}), ("superlu-fresh", plain)]
     if has_chol:
         methods += [
-            ("cholmod", {}),
+            ("cholmod", plain),
             ("cholmod", {"reuse_factor": True}),
-            ("cholmod-supernodal", {}),
+            ("cholmod-supernodal", plain),
         ]
     try:
         import cholespy  # noqa: F401
 
-        methods.append(("cholespy", {}))
+        methods.append(("cholespy", plain))
     except ImportError:
         pass
     methods += [("cg", {"cg_tol": 1e-8}), ("cg", {"cg_tol": 1e-10})]
