@@ -193,6 +193,8 @@ class ContinuumEngine:
                     return None
                 dq = -self._tx
                 big = float(np.max(np.abs(dq)))
+                if big < 1e-10:  # converged: a relative change of P below 1e-10
+                    return q + dq
                 if big > 3.0:
                     dq = dq * (3.0 / big)
                     big = 3.0
@@ -204,18 +206,11 @@ class ContinuumEngine:
                     gt = float(np.linalg.norm(Ft))
                     if np.isfinite(gt) and gt <= (1.0 - 1e-4 * alpha) * g:
                         break
-                    if alpha * big < 1e-13:
-                        break
                     alpha *= 0.5
                 else:
                     return None
                 q, F, Fdot, FP = qt, Ft, Fdot_t, FP_t
-                if not (np.isfinite(gt) and gt <= (1.0 - 1e-4 * alpha) * g):
-                    # no decrease possible: converged to round-off, or stuck
-                    return q if alpha * big < 1e-13 and g < 1e-10 else None
                 g = gt
-                if alpha == 1.0 and big < 1e-11:
-                    return q
         return None
 
     def _guess_q(self, v, q_prev, P_prev_ext, Pext, jammed):
