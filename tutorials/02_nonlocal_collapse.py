@@ -5,7 +5,9 @@ layer height H, chosen so that H_i/ell spans four decades) give the bottom press
 the step. Rescaled as DeltaP = (P_p(0)/P_ext - 1)/(J_f/J_i - 1) it collapses on a master curve
 of H_i/ell; the linear theory predicts DeltaP = 1 - 1/cosh(H_i/ell) (with kappa = 0 here).
 Small steps sit on it; large steps depart from it — the linear theory is an oracle for small
-steps only.
+steps only. With kappa = 0 and the power law phi_SS = phi_c - K J^beta the problem in
+y/ell and P/P_i does not depend on J_i, so runs with the same J_f/J_i collapse exactly (the
+three marker sizes overlap).
 
     python tutorials/02_nonlocal_collapse.py [OUTDIR]
 """
@@ -69,8 +71,8 @@ for p in results:
     ell = analytic.nonlocal_length(J_i, gamma0, K, beta, R)
     H_over_ell = p.overrides["layer.height_over_a"] / ell
     dP = analytic.rescaled_bottom_pressure(p.run.at_strain("Pp_bottom_over_Pext", 0.0), J_i, J_f)
-    color = {1e-4: "C0", 1e-3: "C1", 1e-2: "C2"}[J_i]
-    ax.plot(H_over_ell, dP, markers[round(J_f / J_i, 2)], color=color, ms=5, mfc="none")
+    color, size = {1e-4: ("C0", 10), 1e-3: ("C1", 7), 1e-2: ("C2", 4)}[J_i]
+    ax.plot(H_over_ell, dP, markers[round(J_f / J_i, 2)], color=color, ms=size, mfc="none")
 ax.set_xscale("log")
 ax.set_xlabel(r"$H_\mathrm{i}/\ell$")
 ax.set_ylabel(r"$\Delta P$ at strain $0^+$")
