@@ -1,0 +1,361 @@
+"""The continuum solver: steady states, conservation, convergence orders, relaxation, records."""
+
+from __future__ import annotations
+
+import math
+
+import attrs
+import numpy as np
+import pytest
+
+import granflow
+from granflow.continuum.solver import (
+    EXTRA_SERIES,
+    ContinuumEngine,
+    ContinuumSolver,
+    initial_state,
+    record_strains,
+)
+from granflow.errors import SolverError
+from granflow.laws.closures import Closure
+from granflow.runs.hooks import SERIES, MemoryHook
+
+CLOSURES = ["darcy-reynolds", "steady-state"]
+
+
+def run(overrides, scene="dilation"):
+    sc = granflow.load_scene(scene, overrides)
+    hook = MemoryHook()
+    engine = ContinuumEngine(sc)
+    engine.run(hook)
+    return hook, engine
+
+
+def final_only(strain):
+    """Overrides that record only at strain 0 and at the end (clean fixed-step studies)."""
+    return [
+        f"protocol.strain={strain!r}",
+        f"protocol.first_record={strain!r}",
+        f"protocol.record_profiles_at=[0, {strain!r}]",
+    ]
+
+
+def observed_orders(values):
+    """Orders ``log2(|Q_h - Q_h/2| / |Q_h/2 - Q_h/4|)`` from results at halved resolutions."""
+    d = np.abs(np.diff(np.asarray(values), axis=0))
+    return np.log2(d[:-1] / d[1:])
+
+
+# ----------------------------------------------------------------------------- steady states
+
+
+@pytest.mark.parametrize("closure", CLOSURES)
+def test_constant_J_ext_keeps_the_layer_exactly_in_its_steady_state(closure):
+    hook, _ = run(
+        [f"closure.law={closure}", "protocol.J_final=1.6e-3", "engine.cells=40"],
+    )
+    s = hook.series
+    sc = granflow.load_scene("dilation")
+    assert np.all(np.abs(s["Pp_bottom_over_Pext"] - 1) < 1e-12)
+    assert np.all(np.abs(s["Pp_mean_over_Pext"] - 1) < 1e-12)
+    assert np.all(np.abs(s["H_over_a"] / 33.0 - 1) < 1e-12)
+    assert np.all(np.abs(s["phi_mean"] - sc.phi_initial) < 1e-12)
+    for prof in hook.profiles:
+        assert np.all(np.abs(prof.phi - sc.phi_initial) < 1e-12)
+
+
+def test_steady_state_closure_starts_at_the_pressure_ratio_J_f_over_J_i():
+    hook, _ = run(["closure.law=steady-state", "engine.cells=40", "protocol.strain=0.01"])
+    s = hook.series
+    assert s["strain"][0] == 0.0
+    assert s["Pp_bottom_over_Pext"][0] == pytest.approx(0.1 / 1.6e-3, rel=1e-12)
+
+
+# ----------------------------------------------------------------------------- conservation
+
+
+@pytest.mark.parametrize("closure", CLOSURES)
+@pytest.mark.parametrize(
+    "protocol",
+    [
+        ["protocol.J_final=0.1"],
+        ["protocol.J_initial=1e-2", "protocol.J_final=1e-4"],
+        ["protocol.schedule=[{strain=0, J=0.1}, {strain=0.5, J=1e-3}, {strain=2, J=0.03}]"],
+    ],
+)
+def test_particle_content_is_conserved_and_H_is_the_integrated_wall_velocity(closure, protocol):
+    hook, engine = run(
+        [f"closure.law={closure}", "engine.cells=60", "protocol.strain=10", *protocol]
+    )
+    s = hook.series
+    Z = engine.grid.Z
+    # particle content phi_mean * H is the grid's Z in every record
+    assert np.max(np.abs(s["phi_mean"] * s["H_over_a"] / Z - 1)) < 1e-14
+    # H = sum v dz follows the BDF formula of the integrated top-wall velocity to round-off
+    assert np.max(np.abs(s["H_over_a"] / s["H_wall_over_a"] - 1)) < 1e-12
+    # ... and the profiles hold the same content: sum phi dy = Z
+    for prof in hook.profiles:
+        y = prof.y_over_a
+        widths = np.empty_like(y)
+        widths[0] = 2 * y[0]
+        for i in range(1, y.size):
+            widths[i] = 2 * (y[i] - y[i - 1]) - widths[i - 1]
+        assert np.sum(prof.phi * widths) == pytest.approx(Z, rel=1e-12)
+
+
+# ----------------------------------------------------------------------------- convergence
+
+
+@pytest.mark.parametrize("closure", CLOSURES)
+def test_space_discretisation_converges_at_second_order(closure):
+    values = []
+    for cells in (25, 50, 100, 200):
+        hook, _ = run(
+            [
+                f"closure.law={closure}",
+                f"engine.cells={cells}",
+                "engine.rtol=1e-10",
+                "engine.atol=1e-12",
+                *final_only(1.0),
+            ]
+        )
+        s = hook.series
+        values.append((s["Pp_bottom_over_Pext"][-1], s["H_over_a"][-1]))
+    assert np.all(observed_orders(values) >= 1.9)
+
+
+@pytest.mark.parametrize(
+    ("closure", "cells", "strain", "steps"),
+    [
+        ("darcy-reynolds", 50, 0.4, (0.02, 0.01, 0.005, 0.0025)),
+        # the steady-state step has a fast initial layer: the asymptotic range needs small steps
+        ("steady-state", 10, 0.02, (1e-4, 5e-5, 2.5e-5)),
+    ],
+)
+def test_fixed_strain_steps_converge_at_second_order(closure, cells, strain, steps):
+    values = []
+    for h in steps:
+        hook, _ = run(
+            [
+                f"closure.law={closure}",
+                f"engine.cells={cells}",
+                f"engine.fixed_step={h!r}",
+                *final_only(strain),
+            ]
+        )
+        s = hook.series
+        assert s["strain"][-1] == strain
+        values.append((s["Pp_bottom_over_Pext"][-1], s["H_over_a"][-1]))
+    assert np.all(observed_orders(values) >= 1.9)
+
+
+def test_adaptive_steps_meet_the_tolerance_against_a_converged_run():
+    ref, _ = run(["engine.cells=50", "engine.rtol=1e-9", "engine.atol=1e-11"])
+    loose, _ = run(["engine.cells=50", "engine.rtol=1e-4", "engine.atol=1e-6"])
+    tight, _ = run(["engine.cells=50", "engine.rtol=1e-6", "engine.atol=1e-8"])
+
+    def err(h):
+        return np.max(
+            np.abs(h.series["Pp_bottom_over_Pext"] / ref.series["Pp_bottom_over_Pext"] - 1)
+        )
+
+    assert err(tight) < 1e-4
+    assert err(tight) < 0.2 * err(loose)
+
+
+# ----------------------------------------------------------------------------- relaxation
+
+
+def test_both_closures_agree_at_large_strain_and_relax_to_the_final_steady_height():
+    runs = {
+        c: run([f"closure.law={c}", "engine.cells=50", "protocol.strain=1000"])[0].series
+        for c in CLOSURES
+    }
+    sc = granflow.load_scene("dilation")
+    H_f = sc.phi_initial * sc.layer.height_over_a / float(sc.rheology.phi_ss(0.1))
+    a, b = runs["darcy-reynolds"], runs["steady-state"]
+    np.testing.assert_array_equal(a["strain"], b["strain"])
+    diff = np.abs(a["H_over_a"] - b["H_over_a"]) / H_f
+    gamma0 = sc.closure.gamma0
+    late = a["strain"] > 100 * gamma0
+    assert np.max(diff[late]) < 0.1 * np.max(diff)  # they differ at strains ~ gamma0 only
+    assert diff[-1] < 1e-8
+    for s in (a, b):
+        assert s["H_over_a"][-1] == pytest.approx(H_f, rel=1e-8)
+        assert s["Pp_bottom_over_Pext"][-1] == pytest.approx(1.0, abs=1e-8)
+
+
+# ----------------------------------------------------------------------------- extremes
+
+
+EXTREMES = [(1e-6, 1e-2), (1e-2, 1e-6), (1e-4, 1.0), (1.0, 1e-4)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("closure", CLOSURES)
+@pytest.mark.parametrize(("J_i", "J_f"), EXTREMES)
+def test_extreme_steps_stay_finite_positive_and_converge_in_few_newton_iterations(
+    closure, J_i, J_f, full_checks
+):
+    for cells in (10, 2000) if full_checks else (10, 400):
+        hook, engine = run(
+            [
+                f"closure.law={closure}",
+                f"protocol.J_initial={J_i!r}",
+                f"protocol.J_final={J_f!r}",
+                f"engine.cells={cells}",
+                "protocol.strain=1000",
+                "protocol.record_profiles_at=[0, 1, 1000]",
+            ]
+        )
+        s = hook.series
+        for name in SERIES:
+            assert np.all(np.isfinite(s[name])), name
+        for prof in hook.profiles:
+            assert np.all(prof.Pp_over_Pext > 0) and np.all(np.isfinite(prof.Pp_over_Pext))
+        assert engine.newton_iterations <= 4 * (engine.steps + engine.rejected)
+        assert engine.rejected <= 0.2 * engine.steps
+        sc = engine.scene
+        H_i = sc.layer.height_over_a
+        H_f = sc.phi_initial * H_i / float(sc.rheology.phi_ss(J_f))
+        # the height moves monotonically from H_i towards H_f (dilation up, compaction down)
+        dH = np.diff(s["H_over_a"]) * np.sign(H_f - H_i)
+        assert np.all(dH >= -1e-6 * H_i)  # to the local error tolerance
+        assert min(H_i, H_f) - 1e-9 <= s["H_over_a"][-1] <= max(H_i, H_f) + 1e-9
+
+
+def test_fixed_steps_too_large_for_newton_raise_a_clear_solver_error():
+    with pytest.raises(SolverError, match=r"engine\.fixed_step"):
+        run(
+            [
+                "closure.law=steady-state",
+                "protocol.J_initial=1e-6",
+                "protocol.J_final=1",
+                "engine.fixed_step=5",
+                "engine.max_newton=2",
+                "engine.cells=50",
+            ]
+        )
+
+
+@attrs.frozen
+class _NoSolution(Closure):
+    """A closure whose constraint has no root: ``F = 1 + P`` never vanishes."""
+
+    name = "no-solution"
+
+    def residual(self, phi, phidot, P, rheology):
+        return 1.0 + np.asarray(P) + 0.0 * np.asarray(phidot)
+
+
+def test_a_closure_without_a_consistent_pressure_raises_a_clear_solver_error():
+    sc = attrs.evolve(granflow.load_scene("dilation", ["engine.cells=20"]), closure=_NoSolution())
+    with pytest.raises(SolverError, match="no consistent initial pressure"):
+        initial_state(sc)
+
+
+# ----------------------------------------------------------------------------- plugins
+
+
+@attrs.frozen
+class _PluginDarcyReynolds(Closure):
+    """Darcy–Reynolds with a phi-dependent gamma0, written as a plugin would: residual only."""
+
+    name = "gamma0-phi"
+    gamma0: float = 0.48
+    slope: float = 0.0
+
+    def residual(self, phi, phidot, P, rheology):
+        g = self.gamma0 * (1.0 + self.slope * (np.asarray(phi) - 0.7))
+        return g * phidot + phi - rheology.phi_ss_of_P(P)
+
+
+def test_a_residual_only_plugin_closure_runs_and_matches_the_builtin_it_reproduces():
+    base = granflow.load_scene("dilation", ["engine.cells=60", "protocol.strain=20"])
+    ref = MemoryHook()
+    ContinuumEngine(base).run(ref)
+    plug = MemoryHook()
+    ContinuumEngine(attrs.evolve(base, closure=_PluginDarcyReynolds())).run(plug)
+    np.testing.assert_allclose(plug.series["H_over_a"], ref.series["H_over_a"], rtol=1e-5)
+    np.testing.assert_allclose(
+        plug.series["Pp_bottom_over_Pext"], ref.series["Pp_bottom_over_Pext"], rtol=1e-4
+    )
+    # a genuinely phi-dependent gamma0 runs too, and changes the transient
+    other = MemoryHook()
+    ContinuumEngine(attrs.evolve(base, closure=_PluginDarcyReynolds(slope=5.0))).run(other)
+    assert other.series["H_over_a"][-1] == pytest.approx(ref.series["H_over_a"][-1], rel=0.05)
+    assert np.max(np.abs(other.series["H_over_a"] - ref.series["H_over_a"])) > 1e-3
+
+
+# ----------------------------------------------------------------------------- schedules
+
+
+def test_schedule_with_steps_and_a_ramp_lands_on_every_jump_and_follows_J_ext():
+    table = (
+        "protocol.schedule=[{strain=0, J=0.1}, {strain=1, J=0.01}, "
+        "{strain=3, J=0.05, kind='ramp'}, {strain=5, J=1e-3}]"
+    )
+    hook, engine = run(
+        [
+            table,
+            "engine.cells=60",
+            "protocol.strain=8",
+            "protocol.record_profiles_at=[0, 1, 2, 5, 8]",
+        ]
+    )
+    s = hook.series
+    sched = engine.schedule
+    np.testing.assert_allclose(s["J_ext"], [sched(t) for t in s["strain"]], rtol=1e-15)
+    by_strain = {p.strain: p for p in hook.profiles}
+    assert sorted(by_strain) == [0.0, 1.0, 2.0, 5.0, 8.0]
+    # at a jump the pressure is re-initialised: the top cell is near the new P_ext at once
+    for t in (1.0, 5.0):
+        top = by_strain[t].Pp_over_Pext[-1]
+        assert 0.5 < top < 2.0, (t, top)
+    assert np.max(np.abs(s["H_over_a"] / s["H_wall_over_a"] - 1)) < 1e-12
+
+
+# ----------------------------------------------------------------------------- records
+
+
+def test_records_have_the_schema_names_and_land_on_every_requested_strain():
+    hook, engine = run(["engine.cells=30", "protocol.strain=5"])
+    s = hook.series
+    assert set(s) == set(SERIES) | set(EXTRA_SERIES)
+    assert hook.info.extra_series == EXTRA_SERIES
+    assert hook.info.profile_length == 30
+    proto = engine.scene.protocol
+    expected = sorted(
+        {0.0}
+        | set(record_strains(proto.first_record, proto.records_per_decade, 5.0))
+        | set(proto.record_profiles_at)
+    )
+    np.testing.assert_array_equal(s["strain"], expected)
+    assert [p.strain for p in hook.profiles] == list(proto.record_profiles_at)
+    assert all(p.phi.shape == (30,) for p in hook.profiles)
+
+
+def test_solver_class_runs_through_its_hooks_and_never_calls_finish():
+    hook = MemoryHook()
+    ContinuumSolver().run(
+        granflow.load_scene("dilation", ["engine.cells=20", "protocol.strain=1"]), [hook]
+    )
+    assert hook.status is None
+    assert hook.series["strain"][-1] == 1.0
+
+
+def test_bottom_pressure_uses_the_second_order_extrapolation_to_the_wall():
+    sc = granflow.load_scene("dilation", ["protocol.J_initial=1e-2", "protocol.J_final=1e-4"])
+    y, _, P = initial_state(sc, cells=50)
+    hook, _ = run(
+        [
+            "protocol.J_initial=1e-2",
+            "protocol.J_final=1e-4",
+            "engine.cells=50",
+            "protocol.strain=1e-3",
+        ]
+    )
+    assert hook.series["Pp_bottom_over_Pext"][0] == pytest.approx(
+        (9 * P[0] - P[1]) / 8 * 1e-4, rel=1e-14
+    )
+    assert math.isclose(y[0], 0.5 * 33.0 / 50, rel_tol=1e-12)
