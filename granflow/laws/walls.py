@@ -28,6 +28,40 @@ class Wall(Law, abc.ABC):
         """Replace ``"auto"`` parameters; ``wall_particles_per_length`` is ``N_wall a / l_x``."""
         return self
 
+    # ---- particle side -------------------------------------------------------------------
+
+    #: gap between neighbouring frozen wall disks, as a fraction of their mean diameter
+    wall_gap: ClassVar[float] = 0.02
+
+    def frozen_disks(self, width: float, radii: tuple[float, float], rng):
+        """The particle engine's wall: a rough row of frozen disks along ``[0, width)``.
+
+        Equal numbers of small and large disks (``radii`` in units of ``a``) in random order
+        (from the numpy Generator ``rng``), evenly spaced with a gap of about
+        ``wall_gap`` mean diameters, too narrow for any mobile disk. Returns ``(x, r)``.
+        """
+        import numpy as np
+
+        mean_d = radii[0] + radii[1]
+        n = int(width // (mean_d * (1 + self.wall_gap)))
+        if n < 3:
+            raise SceneError("particles.width_over_a", "a box wide enough for 3 wall disks", width)
+        r = np.where(np.arange(n) % 2 == 0, radii[0], radii[1])
+        rng.shuffle(r)
+        gap = (width - 2 * r.sum()) / n
+        x = np.empty(n)
+        pos = 0.0
+        for k in range(n):
+            x[k] = pos + r[k]
+            pos += 2 * r[k] + gap
+        return x, r
+
+    def particle_kappa(self, wall_particles_per_length: float) -> float:
+        """Hydraulic resistance ``kappa/eta_f`` of the wall as a rigid body in the particle
+        engine (units ``eta_f``; the wall's drag per length is ``kappa (u_wall - u_inf)``).
+        A wall without one (fixed walls) returns 0."""
+        return 0.0
+
 
 @attrs.frozen
 class FixedBottomWall(Wall):
@@ -69,6 +103,11 @@ class PressureTopWall(Wall):
         if self.kappa == "auto":
             return attrs.evolve(self, kappa=6.0 * math.pi * wall_particles_per_length)
         return self
+
+    def particle_kappa(self, wall_particles_per_length):
+        """``kappa`` with ``"auto"`` resolved: ``6 pi N_wall a / l_x``, a Stokes drag on
+        each wall disk (``wall_particles_per_length`` is ``sum_wall a_k / l_x``)."""
+        return self.resolve(wall_particles_per_length).kappa_value
 
     @property
     def kappa_value(self) -> float:

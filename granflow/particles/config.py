@@ -1,0 +1,199 @@
+"""The particle engine's scene sections: ``[particles]`` (the system) and ``[engine]`` (numerics).
+
+Lengths are in units of ``a``, the arithmetic mean of the two radii (``a_s = 2/(1 + ratio)``,
+``a_l = ratio * a_s``); times in ``1/gammadot`` (strain); forces in ``eta_f gammadot a`` per unit
+depth of the monolayer, so that a 2D pressure (force per length) is in ``eta_f gammadot`` and
+the imposed pressure is ``P_ext = 1/J_ext``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import attrs
+
+from granflow.errors import SceneError
+from granflow.laws.base import Law, non_negative, positive, unit_interval
+
+
+def _integer_at_least(lo: int):
+    def check(inst, attribute, value):
+        if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+            raise ValueError(f"an integer >= {lo}|{value!r}")
+
+    return check
+
+
+def _optional_positive(inst, attribute, value):
+    if value is not None:
+        positive(inst, attribute, value)
+
+
+def _stiffness(inst, attribute, value):
+    if value == "auto":
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+        raise ValueError(f'a spring constant > 0 (units eta_f gammadot) or "auto"|{value!r}')
+
+
+def _lubrication(inst, attribute, value):
+    if not isinstance(value, bool):
+        raise ValueError(f"true or false|{value!r}")
+
+
+#: the ``--quick`` size of the particle scenes (see :meth:`ParticleSection.quick_overrides`)
+QUICK = {"count": 150, "width_over_a": 20.0, "preshear_strain": 2.0, "strain": 2.0}
+
+#: smallest mobile-particle count and box width accepted
+MIN_COUNT = 10
+MIN_WIDTH = 10.0
+
+
+@attrs.frozen
+class ParticleSection(Law):
+    """The ``[particles]`` table: the simulated layer.
+
+    Parameters
+    ----------
+    count : int
+        Number of mobile disks ``N`` (>= 10).
+    width_over_a : float or None
+        Box width ``l_x / a`` (periodic in x). Default 66 (with N = 600 this gives the paper's
+        ``H/a`` about 33 at ``J = 1e-4``) unless ``aspect_ratio`` is given.
+    aspect_ratio : float or None
+        ``l_x / H_c`` with ``H_c`` the layer height at the jamming fraction ``phi_c``; an
+        alternative to ``width_over_a``.
+    large_area_share : float
+        Share of the mobile area fraction held by the large disks (0.5: equal area fractions,
+        about 1.96 small disks per large one at ratio 1.4).
+    preshear_strain : float
+        Strain of pre-shear at ``J_initial`` before the step (default 20).
+    seed : int
+        Seed of the random insertion (member ``m`` of a realisation set uses ``seed + m``).
+    realizations : int
+        Independent members (seeds ``seed, seed + 1, ...``).
+    friction : float
+        Coulomb coefficient ``mu_p`` of the contacts (0 turns the tangential springs off).
+    stiffness : float or "auto"
+        Normal spring constant ``k_n`` (units ``eta_f gammadot``, i.e. force per overlap);
+        ``"auto"`` keeps the largest overlap below 2 % of the pair's mean diameter and retunes
+        itself during the run. ``k_t = k_n / 2``.
+    lubrication : bool
+        Pairwise lubrication (issue 4); only ``false`` is available yet.
+    displacement_limit : float
+        Largest non-affine displacement of a particle per time step, in ``a``.
+    max_overlap : float
+        Overlap bound of the ``"auto"`` stiffness, as a fraction of the pair's mean diameter.
+    """
+
+    name = "particles"
+
+    count: int = attrs.field(default=600, validator=_integer_at_least(MIN_COUNT))
+    width_over_a: float | None = attrs.field(default=None, validator=_optional_positive)
+    aspect_ratio: float | None = attrs.field(default=None, validator=_optional_positive)
+    large_area_share: float = attrs.field(default=0.5, validator=unit_interval)
+    preshear_strain: float = attrs.field(default=20.0, validator=non_negative)
+    seed: int = attrs.field(default=1, validator=_integer_at_least(0))
+    realizations: int = attrs.field(default=1, validator=_integer_at_least(1))
+    friction: float = attrs.field(default=0.5, validator=non_negative)
+    stiffness: float | str = attrs.field(default="auto", validator=_stiffness)
+    lubrication: bool = attrs.field(default=False, validator=_lubrication)
+    displacement_limit: float = attrs.field(default=1e-3, validator=positive)
+    max_overlap: float = attrs.field(default=0.02, validator=unit_interval)
+
+    def validate(self):
+        if self.width_over_a is not None and self.aspect_ratio is not None:
+            raise SceneError("aspect_ratio", "either width_over_a or aspect_ratio", "both")
+        if self.width_over_a is not None and self.width_over_a < MIN_WIDTH:
+            raise SceneError(
+                "width_over_a",
+                f"a box width l_x/a >= {MIN_WIDTH:g} (the frozen-particle walls and the "
+                "periodic cell list need at least a few diameters)",
+                self.width_over_a,
+            )
+        if self.lubrication:
+            raise SceneError(
+                "lubrication",
+                "false (lubrication is not available yet in the particle engine, issue 4)",
+                True,
+            )
+        if self.displacement_limit > 0.05:
+            raise SceneError(
+                "displacement_limit", "a displacement per step <= 0.05 a", self.displacement_limit
+            )
+        if self.max_overlap > 0.1:
+            raise SceneError("max_overlap", "an overlap bound <= 0.1", self.max_overlap)
+
+    def box_width(self, radii: tuple[float, float], phi_c: float) -> float:
+        """``l_x / a`` from ``width_over_a`` or ``aspect_ratio``."""
+        if self.width_over_a is not None:
+            return float(self.width_over_a)
+        if self.aspect_ratio is None:
+            return 66.0
+        area = self.count * math.pi * mean_square_radius(radii, self.large_area_share)
+        # l_x H_c phi_c = area and l_x = ratio * H_c
+        return math.sqrt(self.aspect_ratio * area / phi_c)
+
+    @staticmethod
+    def quick_overrides() -> dict[str, float]:
+        """``--set`` overrides giving the ``--quick`` size (about a minute on one core)."""
+        return {
+            "particles.count": QUICK["count"],
+            "particles.width_over_a": QUICK["width_over_a"],
+            "particles.preshear_strain": QUICK["preshear_strain"],
+            "protocol.strain": QUICK["strain"],
+        }
+
+
+def species_fractions(radii: tuple[float, float], large_area_share: float) -> float:
+    """Number fraction of large disks for the given area share of the large disks."""
+    a_s, a_l = radii
+    # n_l a_l^2 / (n_s a_s^2 + n_l a_l^2) = share
+    w_l = large_area_share / a_l**2
+    w_s = (1.0 - large_area_share) / a_s**2
+    return w_l / (w_l + w_s)
+
+
+def mean_square_radius(radii: tuple[float, float], large_area_share: float) -> float:
+    """``<a_i^2>`` over the mobile disks (units ``a^2``)."""
+    x_l = species_fractions(radii, large_area_share)
+    return (1 - x_l) * radii[0] ** 2 + x_l * radii[1] ** 2
+
+
+def _skin(inst, attribute, value):
+    positive(inst, attribute, value)
+    if value > 2.0:
+        raise ValueError(f"a neighbour-list skin in (0, 2] a|{value!r}")
+
+
+@attrs.frozen
+class ParticleOptions(Law):
+    """Numerical options of the particle engine (``[engine]`` minus ``solver``).
+
+    Parameters
+    ----------
+    skin : float
+        Verlet-list skin in ``a``.
+    checkpoint_every : float
+        Strain between checkpoints (pre-shear included); at fixed strains, so that runs with
+        and without resume stay bit-for-bit equal.
+    workers : int
+        Processes running realisation members at once.
+    contact_time_fraction : float
+        Time step bound as a fraction of the contact relaxation time ``c_min / k_n``.
+    """
+
+    name = "particles"
+
+    skin: float = attrs.field(default=0.4, validator=_skin)
+    checkpoint_every: float = attrs.field(default=5.0, validator=positive)
+    workers: int = attrs.field(default=1, validator=_integer_at_least(1))
+    contact_time_fraction: float = attrs.field(default=0.1, validator=positive)
+
+    def validate(self):
+        if self.contact_time_fraction > 1.0:
+            raise SceneError(
+                "contact_time_fraction",
+                "a fraction <= 1 of the contact relaxation time",
+                self.contact_time_fraction,
+            )

@@ -1,0 +1,154 @@
+"""Measurements: layer height, area fraction, particle stresses, profiles.
+
+Conventions (engine units; a 2D stress is a force per length, in ``eta_f gammadot``). For a
+contact with branch vector ``r = x_j - x_i`` and force ``F`` on ``j`` by ``i`` (``fpair``):
+
+- depth-averaged particle pressure ``P_p = (1 / (l_x H)) sum r_y F_y`` and shear stress
+  ``tau = -(1 / (l_x H)) sum r_y F_x`` (the contact stresslets ``r (x) F``; lubrication adds its
+  own once it exists);
+- method of planes: ``P(y) = (1/l_x) sum F_y`` over the contacts crossing the line ``y``, with
+  ``F`` the force on the upper disk by the lower one. Summing the force balance of the disks
+  above ``y`` gives the discrete balance ``P(y) - P(H^-) = -(1/l_x) sum_{y_i > y} f^D_{y,i}``
+  (``f^D`` the drag force *on* disk ``i``; physics.md writes it for the force on the fluid);
+- slab profiles (particle stresslets): each contact's ``r_y F_y`` is shared by radius,
+  ``a_i/(a_i+a_j)`` to ``i``, and binned by the centre of the disk that holds it;
+- ``phi(y)``: exact area of every disk (walls included) inside each slab.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def virial_sums(pos, pairs, fpair, width):
+    """``(sum r_y F_y, sum r_y F_x)`` over the pair list."""
+    syy = 0.0
+    syx = 0.0
+    for p in range(pairs.shape[0]):
+        i = pairs[p, 0]
+        j = pairs[p, 1]
+        ry = pos[j, 1] - pos[i, 1]
+        syy += ry * fpair[p, 1]
+        syx += ry * fpair[p, 0]
+    return syy, syx
+
+
+@njit(cache=True)
+def method_of_planes(pos, pairs, fpair, width, ys):
+    """``P(y)`` for each line in ``ys``: vertical force across it on the upper side, per length."""
+    out = np.zeros(ys.shape[0])
+    for p in range(pairs.shape[0]):
+        i = pairs[p, 0]
+        j = pairs[p, 1]
+        yi = pos[i, 1]
+        yj = pos[j, 1]
+        if yi == yj:
+            continue
+        f = fpair[p, 1] if yj > yi else -fpair[p, 1]
+        lo = min(yi, yj)
+        hi = max(yi, yj)
+        for k in range(ys.shape[0]):
+            if lo < ys[k] < hi:
+                out[k] += f
+    return out / width
+
+
+@njit(cache=True)
+def slab_stress(pos, radii, pairs, fpair, width, edges):
+    """Slab averages of ``P_p``: ``(stresslet, planes)``.
+
+    ``stresslet``: per-particle stresslets shared by radius, binned by disk centre (disks
+    outside the edges go to the end slabs). ``planes``: the exact slab average of the method
+    of planes (each contact's ``r_y F_y`` spread uniformly along its branch).
+    """
+    ns = edges.shape[0] - 1
+    sl = np.zeros(ns)
+    mp = np.zeros(ns)
+    y0 = edges[0]
+    for p in range(pairs.shape[0]):
+        i = pairs[p, 0]
+        j = pairs[p, 1]
+        yi = pos[i, 1]
+        yj = pos[j, 1]
+        w = (yj - yi) * fpair[p, 1]
+        if w == 0.0:
+            continue
+        s = radii[i] + radii[j]
+        for who in range(2):
+            y = yi if who == 0 else yj
+            share = radii[i] / s if who == 0 else radii[j] / s
+            k = 0
+            while k < ns - 1 and y >= edges[k + 1]:
+                k += 1
+            if y < y0:
+                k = 0
+            sl[k] += share * w
+        lo = min(yi, yj)
+        hi = max(yi, yj)
+        per_len = w / (hi - lo)
+        for k in range(ns):
+            a = max(lo, edges[k])
+            b = min(hi, edges[k + 1])
+            if b > a:
+                mp[k] += per_len * (b - a)
+    dy = edges[1:] - edges[:-1]
+    return sl / (width * dy), mp / (width * dy)
+
+
+@njit(cache=True)
+def _disk_area_below(t, a):
+    """Area of a disk of radius ``a`` below the line at height ``t`` above its centre."""
+    if t <= -a:
+        return 0.0
+    if t >= a:
+        return math.pi * a * a
+    return t * math.sqrt(a * a - t * t) + a * a * math.asin(t / a) + 0.5 * math.pi * a * a
+
+
+@njit(cache=True)
+def slab_area_fraction(pos, radii, width, edges):
+    """``phi`` in each slab: exact disk areas inside ``[edges[k], edges[k+1]]`` over its area."""
+    ns = edges.shape[0] - 1
+    out = np.zeros(ns)
+    for i in range(pos.shape[0]):
+        y = pos[i, 1]
+        a = radii[i]
+        for k in range(ns):
+            lo = edges[k] - y
+            hi = edges[k + 1] - y
+            if hi <= -a or lo >= a:
+                continue
+            out[k] += _disk_area_below(hi, a) - _disk_area_below(lo, a)
+    dy = edges[1:] - edges[:-1]
+    return out / (width * dy)
+
+
+def slab_edges(H: float, width_target: float = 3.0) -> np.ndarray:
+    """Slab edges over ``[0, H]``: ``round(H / 3)`` equal slabs (width 2–4 a for ``H >= 2``)."""
+    n = max(1, round(H / width_target))
+    return np.linspace(0.0, H, n + 1)
+
+
+def area_fraction(radii, n_mobile, width, H):
+    """``phi_mean``: mobile disks plus the halves of the wall disks inside ``[0, H]``."""
+    area = math.pi * (np.sum(radii[:n_mobile] ** 2) + 0.5 * np.sum(radii[n_mobile:] ** 2))
+    return float(area / (width * H))
+
+
+def drag_forces(force, pos, c_t, n_mobile, shear=1.0):
+    """Drag force on each mobile disk, ``-c_i (U_i - U_inf)``, from its force balance."""
+    from granflow.particles.resistance import solve_drag_only
+
+    n = pos.shape[0]
+    vel = np.zeros((n, 2))
+    om = np.zeros(n)
+    torque = np.zeros(n)
+    c_r = np.ones(n)
+    solve_drag_only(force, torque, pos, c_t, c_r, n_mobile, shear, vel, om)
+    rel = vel[:n_mobile].copy()
+    rel[:, 0] -= shear * pos[:n_mobile, 1]
+    return -c_t[:n_mobile, None] * rel

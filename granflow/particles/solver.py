@@ -1,0 +1,620 @@
+"""The particle (DEM) engine: preparation, pre-shear, the step in ``J_ext``, records.
+
+A run of one member: random insertion of the bidisperse disks between two rough walls of
+frozen disks, compression under ``P_ext = 1/J_initial`` without shear, pre-shear at
+``J_initial`` for ``particles.preshear_strain``, then the schedule ``J_ext(strain)`` from
+strain 0 (just after the step) to ``protocol.strain``. Engine units: see
+:mod:`granflow.particles.config`.
+
+:class:`Simulation` holds one member's state and advances it; :class:`ParticleSolver` is the
+registered solver (``engine.solver = "particles"``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from granflow.errors import SceneError, SolverError
+from granflow.particles import cells, forces, measure, stepper
+from granflow.particles.config import ParticleOptions, ParticleSection
+from granflow.particles.packing import Layout, initial_state
+from granflow.runs.hooks import SERIES, Hooks, ProfileRecord, RunInfo
+from granflow.solvers import Solver
+
+#: extra series of the particle engine (beside :data:`granflow.runs.hooks.SERIES`)
+EXTRA_SERIES = ("max_overlap", "dt", "stiffness", "Pp_top_over_Pext", "wall_velocity")
+EXTRA_UNITS = {
+    "max_overlap": "dimensionless",  # largest overlap / pair mean diameter since last record
+    "dt": "1/shear_rate",
+    "stiffness": "fluid_viscosity*shear_rate",
+    "Pp_top_over_Pext": "dimensionless",
+    "wall_velocity": "mean_radius*shear_rate",
+}
+
+PHASE_COMPRESS, PHASE_PRESHEAR, PHASE_RUN = 0, 1, 2
+
+#: preparation: displacement limit factor, growth target (largest area fraction), growth
+#: increment of the radii, relaxation per increment (in contact times c_min/k_n)
+COMPRESS_DMAX_FACTOR = 10.0
+GROW_PHI_MAX = 0.8
+GROW_STEP = 0.005
+GROW_RELAX = 5.0
+
+#: "auto" stiffness: start at k = AUTO_K0 * P_ext / max_overlap, stiffen by TUNE_UP when an
+#: overlap passes TUNE_HIGH * bound, soften by TUNE_DOWN after TUNE_WINDOW strain below
+#: TUNE_LOW * bound; a kernel call stops early past ABORT * bound (or past the overlap
+#: left by the last stiffening, during TUNE_COOLDOWN steps after it)
+AUTO_K0 = 2.0
+TUNE_UP, TUNE_DOWN, TUNE_DOWN_MAX = 1.5, 1.3, 4.0
+TUNE_HIGH, TUNE_LOW, TUNE_ABORT = 0.85, 0.3, 0.95
+TUNE_WINDOW = 0.25
+TUNE_COOLDOWN = 50
+
+
+def record_strains(protocol) -> np.ndarray:
+    """Series record strains after the step: 0, log-spaced from ``first_record`` (dense right
+    after the step), the profile strains, the schedule's jumps, and the final strain."""
+    end = protocol.strain
+    lo = math.log10(protocol.first_record)
+    hi = math.log10(end)
+    n = max(1, math.ceil((hi - lo) * protocol.records_per_decade))
+    logs = 10 ** np.linspace(lo, hi, n + 1) if hi > lo else np.array([end])
+    s = np.concatenate([[0.0, end], logs, protocol.record_profiles_at, protocol.schedule.jumps()])
+    s = np.unique(s[(s >= 0) & (s <= end)])
+    return s
+
+
+class Simulation:
+    """One member of a particle run: its state, the stepping loop and the measurements.
+
+    Parameters
+    ----------
+    scene : granflow.scene.Scene
+        A scene with ``engine.solver = "particles"``.
+    member : int
+        Realisation index; the insertion uses ``particles.seed + member``.
+    """
+
+    def __init__(self, scene, member: int = 0, *, _state: dict | None = None):
+        self.scene = scene
+        self.member = int(member)
+        part: ParticleSection = scene.particles
+        opts: ParticleOptions = scene.engine.options
+        self.part, self.opts = part, opts
+        radii_pair = scene.suspension.radii
+        self.cutoff = 2.0 * max(radii_pair)
+        self.pair_forces, self.spring_rates = forces.make_pair_forces(part.friction > 0)
+        self.auto_stiffness = part.stiffness == "auto"
+        self.bound = part.max_overlap
+        self.drag = scene.drag
+        if _state is None:
+            width = part.box_width(radii_pair, scene.rheology.phi_c)
+            phi_t = min(GROW_PHI_MAX, float(scene.rheology.phi_ss(scene.protocol.J_initial)))
+            layout, radii, pos, top_base, H, shrink = initial_state(
+                part.count,
+                width,
+                radii_pair,
+                part.large_area_share,
+                part.seed + self.member,
+                scene.walls.top,
+                scene.walls.bottom,
+                phi_target=phi_t,
+            )
+            self.shrink = shrink
+            radii[: layout.n_mobile] *= shrink  # grown to full size by compress()
+            self.layout, self.radii, self.pos, self.top_base = layout, radii, pos, top_base
+            self.wall = np.zeros(stepper.WALL_STATE_SIZE)
+            self.wall[stepper.W_H] = H
+            self.prm = np.zeros(stepper.PARAM_SIZE)
+            self.phase = PHASE_COMPRESS
+            self.out = np.zeros(stepper.OUT_SIZE)
+            # window max overlap, window start, record max, steps and overlap at the last stiffening
+            self.tune = np.zeros(5)
+            self.pairs = np.zeros((0, 2), np.int64)
+            self.xi = np.zeros((0, 2))
+            self._setup_constants()
+            k0 = AUTO_K0 / (scene.protocol.J_initial * self.bound)
+            self._set_stiffness(k0 if self.auto_stiffness else float(part.stiffness))
+            self.c_t, self.c_r = self._drag_coefficients(None)
+            self.rebuild()
+        else:
+            self._load(_state)
+
+    # ------------------------------------------------------------------ set-up and state
+
+    def _setup_constants(self):
+        lay = self.layout
+        width = lay.width
+        r_top = self.radii[lay.top_start :]
+        self.kappa = float(self.scene.walls.top.particle_kappa(float(r_top.sum()) / width))
+        self.prm[stepper.P_WIDTH] = width
+        self.prm[stepper.P_MU] = self.part.friction
+        self.prm[stepper.P_KAPPA] = self.kappa
+        self.prm[stepper.P_SKIN] = self.opts.skin
+        self.prm[stepper.P_REACH] = self.cutoff
+        self.prm[stepper.P_ABORT] = TUNE_ABORT * self.bound if self.auto_stiffness else np.inf
+
+    def _drag_coefficients(self, local_phi):
+        r = self.radii[: self.layout.n_mobile]
+        c_t, c_r = self.drag.particle_coefficients(r, local_phi)
+        return np.ascontiguousarray(c_t, float), np.ascontiguousarray(c_r, float)
+
+    def _set_stiffness(self, k_n: float):
+        old = self.prm[stepper.P_KN]
+        if old > 0 and self.xi.size:
+            self.xi *= old / k_n  # keep the tangential forces continuous
+        self.prm[stepper.P_KN] = k_n
+        self.prm[stepper.P_KT] = 0.5 * k_n
+        c_min = 6.0 * math.pi * float(self.radii[: self.layout.n_mobile].min())
+        self.prm[stepper.P_DTC] = self.opts.contact_time_fraction * c_min / k_n
+
+    @property
+    def k_n(self) -> float:
+        return float(self.prm[stepper.P_KN])
+
+    @property
+    def H(self) -> float:
+        return float(self.wall[stepper.W_H])
+
+    @property
+    def strain(self) -> float:
+        """Strain (time, in compression) within the current phase."""
+        return float(self.out[stepper.O_STRAIN])
+
+    def rebuild(self):
+        """New pair list (springs carried over), reset the displacement tracking, and the
+        local-phi drag coefficients when the drag law asks for them."""
+        lay = self.layout
+        stepper.set_top_wall(
+            self.pos, lay.top_start, self.top_base, self.wall[stepper.W_OFFSET], self.H, lay.width
+        )
+        new = cells.neighbour_pairs(self.pos, lay.n_mobile, lay.width, self.cutoff + self.opts.skin)
+        self.xi = cells.carry_springs(self.pairs, self.xi, new, lay.n_total)
+        self.pairs = new
+        self.top_pairs = cells.top_wall_pairs(new, lay.top_start)
+        self.na = np.zeros((lay.n_total, 2))
+        self.wall[stepper.W_STRAIN_SINCE_BUILD] = 0.0
+        self.wall[stepper.W_NA_Y] = 0.0
+        if self.drag.needs_local_phi:
+            phi = forces.local_area_fraction(
+                self.pos, self.radii, self.pairs, lay.n_mobile, lay.width, self.cutoff
+            )
+            self.c_t, self.c_r = self._drag_coefficients(phi)
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """Everything needed to continue bit-for-bit (plain numpy arrays)."""
+        lay = self.layout
+        return {
+            "member": np.array(self.member),
+            "phase": np.array(self.phase),
+            "layout": np.array([lay.n_mobile, lay.n_bottom, lay.n_top]),
+            "width": np.array(lay.width),
+            "radii": self.radii.copy(),
+            "pos": self.pos.copy(),
+            "top_base_x": self.top_base.copy(),
+            "wall": self.wall.copy(),
+            "prm": self.prm.copy(),
+            "out": self.out.copy(),
+            "tune": self.tune.copy(),
+            "pairs": self.pairs.copy(),
+            "xi": self.xi.copy(),
+            "na": self.na.copy(),
+            "c_t": self.c_t.copy(),
+            "c_r": self.c_r.copy(),
+        }
+
+    def _load(self, st):
+        self.member = int(st["member"])
+        self.phase = int(st["phase"])
+        nm, nb, nt = (int(v) for v in st["layout"])
+        self.layout = Layout(nm, nb, nt, float(st["width"]))
+        for key in ("radii", "pos", "wall", "prm", "out", "tune", "xi", "na", "c_t", "c_r"):
+            setattr(self, key, np.array(st[key], dtype=float))
+        self.top_base = np.array(st["top_base_x"], dtype=float)
+        self.pairs = np.array(st["pairs"], dtype=np.int64).reshape(-1, 2)
+        self.xi = self.xi.reshape(-1, 2)
+        self.top_pairs = cells.top_wall_pairs(self.pairs, self.layout.top_start)
+        lay = self.layout
+        r_top = self.radii[lay.top_start :]
+        self.kappa = float(self.scene.walls.top.particle_kappa(float(r_top.sum()) / lay.width))
+
+    @classmethod
+    def from_state(cls, scene, state: dict) -> Simulation:
+        """A simulation continuing from :meth:`state_dict` (bit-for-bit)."""
+        return cls(scene, int(state["member"]), _state=state)
+
+    # ------------------------------------------------------------------ stepping
+
+    def advance_to(self, goal: float, J_ext: float, shear: float = 1.0, dmax=None, pressure=None):
+        """Advance the current phase to strain (time) ``goal`` at constant ``J_ext``
+        (``pressure`` overrides ``P_ext = 1/J_ext`` on the top wall)."""
+        self.prm[stepper.P_PEXT] = 1.0 / J_ext if pressure is None else pressure
+        self.prm[stepper.P_SHEAR] = shear
+        self.prm[stepper.P_DMAX] = self.part.displacement_limit if dmax is None else dmax
+        lay = self.layout
+        while self.out[stepper.O_STRAIN] < goal:
+            self.out[stepper.O_OVERLAP] = 0.0
+            stepper.advance(
+                self.pair_forces,
+                self.spring_rates,
+                self.pos,
+                self.radii,
+                self.c_t,
+                self.c_r,
+                lay.n_mobile,
+                lay.top_start,
+                self.top_base,
+                self.wall,
+                self.pairs,
+                self.top_pairs,
+                self.xi,
+                self.na,
+                self.prm,
+                goal,
+                200_000,
+                self.out,
+            )
+            if not (np.isfinite(self.wall[stepper.W_H]) and np.isfinite(self.out[stepper.O_DT])):
+                raise SolverError(
+                    f"particle run diverged at strain {self.strain:.6g} (phase {self.phase})"
+                )
+            ov = float(self.out[stepper.O_OVERLAP])
+            self.tune[2] = max(self.tune[2], ov)
+            self._retune(ov)
+            if self.out[stepper.O_STATUS] in (stepper.STATUS_REBUILD, stepper.STATUS_OVERLAP):
+                self.rebuild()
+
+    def _retune(self, ov: float):
+        """The "auto" stiffness: stiffen when the largest overlap grows past
+        ``TUNE_HIGH * bound`` (at once to the stiffness that holds the present largest force
+        at 60 % of the bound), soften after ``TUNE_WINDOW`` strain below ``TUNE_LOW * bound``.
+        An overlap left over from a softer spring relaxes by itself and is not stiffened
+        again (``tune[4]``: the overlap at the last stiffening)."""
+        if not self.auto_stiffness:
+            return
+        t = self.tune
+        t[0] = max(t[0], ov)
+        steps = self.out[stepper.O_STEPS]
+        high = TUNE_HIGH * self.bound
+        if ov < high:
+            t[4] = 0.0
+        growing = ov > 1.02 * t[4] and steps - t[3] >= TUNE_COOLDOWN
+        stuck = ov > self.bound and steps - t[3] >= 10 * TUNE_COOLDOWN
+        if ov > high and (growing or stuck):
+            factor = min(4.0, max(TUNE_UP, ov / (0.6 * self.bound)))
+            self._set_stiffness(self.k_n * factor)
+            t[0], t[1], t[3], t[4] = 0.0, self.strain, steps, ov
+        elif self.strain - t[1] >= TUNE_WINDOW:
+            if t[0] < TUNE_LOW * self.bound:
+                # soften towards the stiffness holding the window's largest overlap at 60 %
+                factor = max(1.0 / TUNE_DOWN_MAX, t[0] / (0.6 * self.bound))
+                self._set_stiffness(self.k_n * min(factor, 1.0 / TUNE_DOWN))
+            t[0], t[1] = 0.0, self.strain
+        self.prm[stepper.P_ABORT] = max(TUNE_ABORT * self.bound, 1.1 * ov)
+
+    def start_phase(self, phase: int):
+        self.phase = phase
+        self.out[stepper.O_STRAIN] = 0.0
+        self.tune[0], self.tune[1] = 0.0, 0.0
+
+    def compress(self):
+        """Preparation: grow the inserted disks to full size between fixed walls (no shear,
+        no friction, fixed stiffness), each size increment relaxed for ``GROW_RELAX`` contact
+        times; the pre-shear that follows frees the top wall under ``P_ext``."""
+        lay = self.layout
+        r_full = self.radii[: lay.n_mobile] / self.shrink
+        kappa, mu = self.prm[stepper.P_KAPPA], self.prm[stepper.P_MU]
+        self.prm[stepper.P_KAPPA] = 1e300  # the wall stays put while the disks grow,
+        self.prm[stepper.P_MU] = 0.0  # frictionless (no frictional jamming below phi_target)
+        auto, self.auto_stiffness = self.auto_stiffness, False
+        J = self.scene.protocol.J_initial
+        dmax = min(0.02, COMPRESS_DMAX_FACTOR * self.part.displacement_limit)
+        s = self.shrink
+        t = 0.0
+        while True:
+            s = min(1.0, s * (1.0 + GROW_STEP))
+            self.radii[: lay.n_mobile] = r_full * s
+            t += GROW_RELAX * self.prm[stepper.P_DTC] / self.opts.contact_time_fraction
+            self.advance_to(t, J, shear=0.0, dmax=dmax, pressure=0.0)
+            if s == 1.0:
+                break
+        self.radii[: lay.n_mobile] = r_full
+        self.prm[stepper.P_KAPPA], self.prm[stepper.P_MU] = kappa, mu
+        self.auto_stiffness = auto
+        self.start_phase(PHASE_PRESHEAR)
+
+    # ------------------------------------------------------------------ measurements
+
+    def contact_forces(self):
+        """``(force, fpair)`` at the current state (springs untouched)."""
+        lay = self.layout
+        n = lay.n_total
+        force = np.zeros((n, 2))
+        torque = np.zeros(n)
+        fpair = np.zeros((self.pairs.shape[0], 2))
+        self.pair_forces(
+            self.pos,
+            self.radii,
+            self.pairs,
+            self.xi.copy(),
+            lay.width,
+            self.prm[stepper.P_KN],
+            self.prm[stepper.P_KT],
+            self.prm[stepper.P_MU],
+            force,
+            torque,
+            fpair,
+        )
+        return force, fpair
+
+    def measure(self, J_ext: float) -> dict[str, float]:
+        """Series values at the current state (``P_ext = 1/J_ext``)."""
+        lay = self.layout
+        P_ext = 1.0 / J_ext
+        _, fpair = self.contact_forces()
+        H = self.H
+        syy, syx = measure.virial_sums(self.pos, self.pairs, fpair, lay.width)
+        area = lay.width * H
+        ymob = self.pos[: lay.n_mobile, 1]
+        lines = np.array([0.5 * ymob.min(), 0.5 * (H + ymob.max())])
+        p_bot, p_top = measure.method_of_planes(self.pos, self.pairs, fpair, lay.width, lines)
+        rec = {
+            "strain": self.strain,
+            "J_ext": J_ext,
+            "H_over_a": H,
+            "phi_mean": measure.area_fraction(self.radii, lay.n_mobile, lay.width, H),
+            "Pp_bottom_over_Pext": p_bot / P_ext,
+            "Pp_mean_over_Pext": syy / area / P_ext,
+            "tau_mean_over_Pext": -syx / area / P_ext,
+            "max_overlap": float(self.tune[2]),
+            "dt": float(self.out[stepper.O_DT]),
+            "stiffness": self.k_n,
+            "Pp_top_over_Pext": p_top / P_ext,
+            "wall_velocity": float(self.wall[stepper.W_VY]),
+        }
+        self.tune[2] = 0.0
+        return rec
+
+    def profiles(self, J_ext: float):
+        """``(y_over_a, phi, Pp_over_Pext, Pp_planes_over_Pext)`` in slabs of about 3 a."""
+        lay = self.layout
+        _, fpair = self.contact_forces()
+        edges = measure.slab_edges(self.H)
+        phi = measure.slab_area_fraction(self.pos, self.radii, lay.width, edges)
+        sl, mp = measure.slab_stress(self.pos, self.radii, self.pairs, fpair, lay.width, edges)
+        y = 0.5 * (edges[1:] + edges[:-1])
+        return y, phi, sl * J_ext, mp * J_ext
+
+    def check_inside(self):
+        """Raise :class:`SolverError` if a mobile disk left the layer."""
+        y = self.pos[: self.layout.n_mobile, 1]
+        if not (np.all(y > 0.0) and np.all(y < self.H)):
+            raise SolverError(f"a particle escaped the walls at strain {self.strain:.6g}")
+
+
+# ---------------------------------------------------------------------- the solver
+
+
+def _events(scene):
+    """Run-phase events: (strain, record, profile, checkpoint), sorted."""
+    p = scene.protocol
+    rec = record_strains(p)
+    every = scene.engine.options.checkpoint_every
+    cps = np.arange(every, p.strain, every)
+    sched = list(p.schedule.kinks()) + list(p.schedule.jumps())
+    fine = []
+    for i, g in enumerate(p.schedule.segments):  # resolve ramps in 100 pieces
+        if g.kind == "ramp":
+            fine.extend(np.linspace(p.schedule.segments[i - 1].strain, g.strain, 101)[1:-1])
+    all_s = np.unique(np.concatenate([rec, cps, sched, fine]))
+    prof = set(np.asarray(p.record_profiles_at, float).tolist())
+    recs = set(rec.tolist())
+    cpset = set(cps.tolist())
+    return [(float(s), s in recs, s in prof, s in cpset) for s in all_s if s <= p.strain]
+
+
+def run_member(scene, hooks=(), member: int = 0, state: dict | None = None) -> Simulation:
+    """Run one member (``particles.seed + member``) to the end, or continue from ``state``
+    (a checkpoint dict, see :meth:`Simulation.state_dict`)."""
+    hk = hooks if isinstance(hooks, Hooks) else Hooks(hooks)
+    sim = Simulation(scene, member) if state is None else Simulation.from_state(scene, state)
+    p = scene.protocol
+    hk.start(_run_info(scene))
+    J_i = p.J_initial
+    if sim.phase == PHASE_COMPRESS:
+        sim.compress()
+    if sim.phase == PHASE_PRESHEAR:
+        every = scene.engine.options.checkpoint_every
+        marks = [*np.arange(every, scene.particles.preshear_strain, every).tolist()]
+        marks.append(scene.particles.preshear_strain)
+        for s in marks:
+            if s <= sim.strain:
+                continue
+            sim.advance_to(s, J_i)
+            if s < scene.particles.preshear_strain:
+                hk.checkpoint(sim.state_dict())
+        sim.check_inside()
+        sim.start_phase(PHASE_RUN)
+        sim.tune[2] = 0.0
+        resumed_at = -1.0
+    else:
+        resumed_at = sim.strain
+    for s, is_rec, is_prof, is_cp in _events(scene):
+        if s <= resumed_at:
+            continue
+        J_here = p.schedule(s)
+        # J over the interval ending at s: the schedule just before s (steps are events)
+        J_int = p.schedule(0.5 * (sim.strain + s)) if s > 0 else p.schedule(0.0)
+        if s > sim.strain:
+            sim.advance_to(s, J_int)
+        if is_rec or is_prof:
+            sim.check_inside()
+        if is_rec:
+            rec = sim.measure(J_here)
+            rec["strain"] = s
+            hk.record(rec)
+        if is_prof:
+            y, phi, pp, _ = sim.profiles(J_here)
+            hk.profile(ProfileRecord(strain=s, y_over_a=y, phi=phi, Pp_over_Pext=pp))
+        if is_cp:
+            hk.checkpoint(sim.state_dict())
+    return sim
+
+
+class ParticleSolver(Solver):
+    """The numba DEM engine of the paper's pressure-imposed sheared layer (issue 3)."""
+
+    name = "particles"
+    Options = ParticleOptions
+    particle_section = ParticleSection
+    sections = ()
+
+    @classmethod
+    def check_scene(cls, scene):
+        part = scene.particles
+        radii = scene.suspension.radii
+        width = part.box_width(radii, scene.rheology.phi_c)
+        reach = 2 * max(radii) + scene.engine.options.skin
+        if width < 3 * reach:
+            key = (
+                "particles.aspect_ratio"
+                if part.aspect_ratio is not None
+                else ("particles.width_over_a")
+            )
+            raise SceneError(
+                key,
+                f"a box width l_x/a >= {3 * reach:.3g} (three pair-list cells at this size "
+                "ratio and skin)",
+                round(width, 4),
+            )
+        from granflow.particles.config import mean_square_radius
+
+        area = part.count * math.pi * mean_square_radius(radii, part.large_area_share)
+        H_c = area / (width * scene.rheology.phi_c)
+        if H_c < 4.0 * max(radii):
+            raise SceneError(
+                "particles.count",
+                f"enough disks for a layer >= {4 * max(radii):.3g} a thick in a box "
+                f"{width:.4g} a wide (here {H_c:.3g} a at phi_c)",
+                part.count,
+            )
+        if scene.protocol.J_initial <= 0:
+            raise SceneError(
+                "protocol.J_initial",
+                "a viscous number > 0 for the particle engine (it pre-shears at J_initial)",
+                scene.protocol.J_initial,
+            )
+
+    def run(
+        self,
+        scene,
+        hooks: Sequence = (),
+        *,
+        resume: dict | None = None,
+        quick: bool = False,
+        member: int | None = None,
+    ):
+        """Run ``scene`` and call ``hooks`` at its record points.
+
+        Parameters
+        ----------
+        resume : dict, optional
+            A checkpoint (:meth:`Simulation.state_dict`) to continue from bit-for-bit; for a
+            run with realisations, ``{"members": {k: checkpoint or None}, "member_status":
+            {k: status}}`` as the run store gives it.
+        quick : bool
+            Shrink the scene to the ``--quick`` size
+            (:meth:`ParticleSection.quick_overrides`).
+        member : int, optional
+            Run only this realisation (seed ``particles.seed + member``) on ``hooks``.
+        """
+        if quick:
+            scene = quick_scene(scene)
+        n = scene.particles.realizations
+        if member is not None or n == 1:
+            state = resume
+            if resume is not None and "members" in resume:
+                state = resume["members"].get(0)
+            run_member(scene, hooks, member=member or 0, state=state)
+            return
+        run_members(scene, hooks, resume)
+
+
+def quick_scene(scene):
+    """The ``--quick`` size of a particle scene (about a minute on one core)."""
+    over = dict(ParticleSection.quick_overrides())
+    end = over["protocol.strain"]
+    rpa = [s for s in scene.protocol.record_profiles_at if s < end] + [end]
+    over["protocol.record_profiles_at"] = sorted(set(rpa))
+    return scene.with_overrides(over)
+
+
+def _member_job(scene, member_hooks_list, k, state):
+    hk = Hooks(member_hooks_list)
+    try:
+        run_member(scene, hk, member=k, state=state)
+    except KeyboardInterrupt:
+        hk.finish("interrupted", "interrupted")
+        raise
+    except Exception as exc:
+        hk.finish("failed", str(exc))
+        raise
+    hk.finish("complete")
+    return k
+
+
+def run_members(scene, hooks=(), resume: dict | None = None):
+    """Realisations ``0 .. n-1`` with seeds ``particles.seed + k``, each on its own member
+    hooks (:func:`granflow.runs.hooks.member_hooks`; the run store averages them), in up to
+    ``engine.workers`` processes. With ``resume``, members marked complete are skipped and
+    the others continue from their checkpoints."""
+    from granflow.runs.hooks import member_hooks
+
+    hk = hooks if isinstance(hooks, Hooks) else Hooks(hooks)
+    hk.start(_run_info(scene))
+    jobs = []
+    for k in range(scene.particles.realizations):
+        state = None
+        if resume is not None:
+            if resume.get("member_status", {}).get(k) == "complete":
+                continue
+            state = resume.get("members", {}).get(k)
+        jobs.append((k, member_hooks(hk, k), state))
+    workers = min(scene.engine.options.workers, max(1, len(jobs)))
+    if workers == 1:
+        for k, mh, state in jobs:
+            _member_job(scene, mh, k, state)
+        return
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = [pool.submit(_member_job, scene, mh, k, state) for k, mh, state in jobs]
+        for f in futures:
+            f.result()
+
+
+def _run_info(scene, length: int | None = None) -> RunInfo:
+    p = scene.protocol
+    if length is None:
+        from granflow.particles.config import mean_square_radius
+
+        part = scene.particles
+        width = part.box_width(scene.suspension.radii, scene.rheology.phi_c)
+        area = (
+            part.count * math.pi * mean_square_radius(scene.suspension.radii, part.large_area_share)
+        )
+        length = round(area / (width * 0.3) / 3.0) + 4
+    return RunInfo(
+        solver="particles",
+        scene=scene.to_dict(),
+        profile_length=length,
+        extra_series=EXTRA_SERIES,
+        profile_strains=tuple(p.record_profiles_at),
+        extra_units=dict(EXTRA_UNITS),
+    )
+
+
+__all__ = ["SERIES", "ParticleSolver", "Simulation", "run_member"]
