@@ -154,15 +154,18 @@ class ContinuumEngine:
             a = np.broadcast_to(a, (self.n,))
         return np.ascontiguousarray(a)
 
-    def closure_terms(self, v, q, f, partials=True):
-        """``F`` and (optionally) its partials at ``phi = 1/v``, ``phidot = -phi^2 f``, ``P``."""
-        phi = 1.0 / v
-        pd = -phi * phi * f
-        P = np.exp(q)
-        F = self._vec(self.closure.residual(phi, pd, P, self.rheology))
-        if not partials:
-            return F, None, None, None
-        Fphi, Fdot, FP = self.closure.partials(phi, pd, P, self.rheology)
+    def closure_terms(self, v, q, f):
+        """``F`` and its partials at ``phi = 1/v``, ``phidot = -phi^2 f``, ``P = e^q``.
+
+        Floating-point errors of a wild Newton iterate give non-finite values here (not an
+        exception); the callers treat them as a failed iteration.
+        """
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            phi = 1.0 / v
+            pd = -phi * phi * f
+            P = np.exp(q)
+            F = self._vec(self.closure.residual(phi, pd, P, self.rheology))
+            Fphi, Fdot, FP = self.closure.partials(phi, pd, P, self.rheology)
         return F, self._vec(Fphi), self._vec(Fdot), self._vec(FP)
 
     def flux(self, v, q, Pext, dz=None):
@@ -313,6 +316,8 @@ class ContinuumEngine:
             m, dm = self.mobility(v)
             kernels.flux_divergence(v, q, m, dm, self.dz, Pext, self.kappa, self.f, *self.bands)
             F, Fphi, Fdot, FP = self.closure_terms(v, q, self.f)
+            if not (np.all(np.isfinite(F)) and np.all(np.isfinite(FP))):
+                raise _NewtonFailure("the closure is not finite at a Newton iterate")
             kernels.assemble_step(
                 v, q, psi, c, self.f, *self.bands, F, Fphi, Fdot, FP, self.A, self.B, self.C, self.r
             )
@@ -404,8 +409,14 @@ class ContinuumEngine:
         records = record_strains(proto.first_record, proto.records_per_decade, final)
         profiles = {float(s) for s in proto.record_profiles_at}
         jumps = {float(s) for s in sched.jumps() if 0 < s < final}
-        records = set(records) | profiles | {final}
-        targets = sorted((records | jumps | {float(s) for s in sched.kinks()}) - {0.0})
+        # log-spaced record strains snap onto a profile strain, a jump or the end within 1e-9
+        exact = sorted(profiles | jumps | {final} | {float(s) for s in sched.kinks()})
+        snapped = set()
+        for r in records:
+            near = [e for e in exact if abs(e - r) <= 1e-9 * max(e, r)]
+            snapped.add(near[0] if near else r)
+        records = snapped | profiles | {final}
+        targets = sorted((records | set(exact)) - {0.0})
         targets = [s for s in targets if 0 < s <= final]
 
         steps = rejected = 0
@@ -529,7 +540,7 @@ class ContinuumEngine:
             psi = a * v_n - b * hv[-2]
             psiW = a * W_n - b * hW[-2]
             c = h * (1.0 + w) / (1.0 + 2.0 * w)
-            if k == 2:
+            if k == 2 or hh[-2] < 1e-3 * h:
                 vp = v_n + w * (v_n - hv[-2])
                 qp = q_n + w * (q_n - hq[-2])
                 h2 = h1
