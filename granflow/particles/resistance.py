@@ -554,6 +554,177 @@ def pcg(indptr, indices, data, b, x, inv_blocks, inv_wall, tol, maxiter, stall_w
     return status, it, rel
 
 
+@njit(cache=True)
+def ldl_symbolic(n, indptr, indices, perm, iperm):
+    """Elimination tree and column counts of ``L`` for ``P A P^T = L D L^T`` (Davis' LDL).
+
+    ``A`` symmetric with both triangles stored (CSR = CSC); ``perm[k]`` is the row/column of
+    ``A`` eliminated ``k``-th and ``iperm`` its inverse. Returns ``(Lp, parent)``.
+    """
+    parent = np.empty(n, dtype=np.int64)
+    flag = np.empty(n, dtype=np.int64)
+    lnz = np.zeros(n, dtype=np.int64)
+    for k in range(n):
+        parent[k] = -1
+        flag[k] = k
+        kk = perm[k]
+        for p in range(indptr[kk], indptr[kk + 1]):
+            i = iperm[indices[p]]
+            if i < k:
+                while flag[i] != k:
+                    if parent[i] == -1:
+                        parent[i] = k
+                    lnz[i] += 1
+                    flag[i] = k
+                    i = parent[i]
+    lp = np.zeros(n + 1, dtype=np.int64)
+    for k in range(n):
+        lp[k + 1] = lp[k] + lnz[k]
+    return lp, parent
+
+
+@njit(cache=True)
+def ldl_numeric(n, indptr, indices, data, perm, iperm, lp, parent, li, lx, d):
+    """Numerical ``L D L^T`` of ``P A P^T`` (up-looking, Davis' LDL) into ``li, lx, d``.
+
+    Returns ``n`` on success, else the first step ``k`` with a pivot ``d[k] <= 0`` (the matrix
+    is not positive definite) or a non-finite one.
+    """
+    y = np.zeros(n)
+    pattern = np.empty(n, dtype=np.int64)
+    flag = np.empty(n, dtype=np.int64)
+    lnz = np.zeros(n, dtype=np.int64)
+    for k in range(n):
+        top = n
+        flag[k] = k
+        lnz[k] = 0
+        kk = perm[k]
+        for p in range(indptr[kk], indptr[kk + 1]):
+            i = iperm[indices[p]]
+            if i <= k:
+                y[i] += data[p]
+                length = 0
+                while flag[i] != k:
+                    pattern[length] = i
+                    length += 1
+                    flag[i] = k
+                    i = parent[i]
+                while length > 0:
+                    top -= 1
+                    length -= 1
+                    pattern[top] = pattern[length]
+        dk = y[k]
+        y[k] = 0.0
+        for t in range(top, n):
+            i = pattern[t]
+            yi = y[i]
+            y[i] = 0.0
+            p2 = lp[i] + lnz[i]
+            for p in range(lp[i], p2):
+                y[li[p]] -= lx[p] * yi
+            l_ki = yi / d[i]
+            dk -= l_ki * yi
+            li[p2] = k
+            lx[p2] = l_ki
+            lnz[i] += 1
+        if not (dk > 0.0 and math.isfinite(dk)):
+            return k
+        d[k] = dk
+    return n
+
+
+@njit(cache=True)
+def ldl_solve(n, lp, li, lx, d, perm, b, x):
+    """``x = A^{-1} b`` from ``P A P^T = L D L^T`` (``x`` may not alias ``b``)."""
+    for k in range(n):
+        x[k] = b[perm[k]]
+    y = x.copy()
+    for j in range(n):
+        yj = y[j]
+        for p in range(lp[j], lp[j + 1]):
+            y[li[p]] -= lx[p] * yj
+    for j in range(n):
+        y[j] /= d[j]
+    for j in range(n - 1, -1, -1):
+        acc = y[j]
+        for p in range(lp[j], lp[j + 1]):
+            acc -= lx[p] * y[li[p]]
+        y[j] = acc
+    for k in range(n):
+        x[perm[k]] = y[k]
+
+
+@njit(cache=True)
+def pcg_ldl(indptr, indices, data, b, x, lp, li, lx, d, perm, tol, maxiter):
+    """CG on ``A x = b`` preconditioned by an ``L D L^T`` factorisation (of a nearby matrix).
+
+    In place on the initial guess ``x``. Returns ``(status, iterations, relative_residual)``:
+    status 0 converged (true residual ``<= 10 tol``), 1 not within ``maxiter``, 3 broke down.
+    """
+    n = b.shape[0]
+    r = np.empty(n)
+    q = np.empty(n)
+    z = np.empty(n)
+    csr_matvec(indptr, indices, data, x, q)
+    bnorm = 0.0
+    for k in range(n):
+        r[k] = b[k] - q[k]
+        bnorm += b[k] * b[k]
+    bnorm = math.sqrt(bnorm)
+    if bnorm == 0.0:
+        x[:] = 0.0
+        return 0, 0, 0.0
+    target = tol * bnorm
+    ldl_solve(n, lp, li, lx, d, perm, r, z)
+    dd = z.copy()
+    rz = 0.0
+    rr = 0.0
+    for k in range(n):
+        rz += r[k] * z[k]
+        rr += r[k] * r[k]
+    it = 0
+    status = 1
+    while True:
+        if math.sqrt(rr) <= target:
+            status = 0
+            break
+        if it >= maxiter:
+            break
+        csr_matvec(indptr, indices, data, dd, q)
+        dq = 0.0
+        for k in range(n):
+            dq += dd[k] * q[k]
+        if not (dq > 0.0 and math.isfinite(dq)):
+            status = 3
+            break
+        alpha = rz / dq
+        rr = 0.0
+        for k in range(n):
+            x[k] += alpha * dd[k]
+            r[k] -= alpha * q[k]
+            rr += r[k] * r[k]
+        it += 1
+        ldl_solve(n, lp, li, lx, d, perm, r, z)
+        rz_new = 0.0
+        for k in range(n):
+            rz_new += r[k] * z[k]
+        beta = rz_new / rz
+        rz = rz_new
+        for k in range(n):
+            dd[k] = z[k] + beta * dd[k]
+    csr_matvec(indptr, indices, data, x, q)
+    rr = 0.0
+    for k in range(n):
+        rk = b[k] - q[k]
+        rr += rk * rk
+    rel = math.sqrt(rr) / bnorm
+    if status == 0 and not rel <= 10.0 * tol:
+        status = 1
+    if not math.isfinite(rel):
+        status = 3
+    return status, it, rel
+
+
 # ---------------------------------------------------------------------------------------------
 # linear solvers (object layer)
 # ---------------------------------------------------------------------------------------------
@@ -716,13 +887,72 @@ class CholespySolver(_DirectSolver):
         return x
 
 
-def make_direct_solver(name: str = "auto") -> _DirectSolver:
-    """A direct solver by name: ``"cholmod"``, ``"superlu"``, ``"cholespy"`` or ``"auto"``.
+class NumbaLDLSolver(_DirectSolver):
+    """Sparse ``L D L^T`` in numba (Davis' up-looking LDL): no dependency beyond SciPy.
 
-    ``"auto"`` is CHOLMOD when scikit-sparse is installed, SuperLU otherwise.
+    The fill-reducing ordering is SuperLU's minimum degree on ``A + A^T`` (computed once per
+    pattern, from the first matrix), then the elimination tree; each step is one numerical
+    factorisation (:func:`ldl_numeric`), whose kernels can also be called from a numba loop.
+    """
+
+    name = "ldl"
+
+    def new_pattern(self, indptr, indices, n):
+        self._indptr, self._indices, self._n = indptr, indices, n
+        self.perm = None
+
+    def _setup(self, data):
+        a = _csc(self._indptr, self._indices, data, self._n)
+        lu = spla.splu(
+            a, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True}
+        )
+        # SuperLU factorises A[:, q] with q[perm_c] = arange: the k-th eliminated is q[k]
+        self.iperm = np.ascontiguousarray(lu.perm_c, dtype=np.int64)
+        self.perm = np.empty_like(self.iperm)
+        self.perm[self.iperm] = np.arange(self._n)
+        self.lp, self.parent = ldl_symbolic(
+            self._n, self._indptr, self._indices, self.perm, self.iperm
+        )
+        nnz = int(self.lp[-1])
+        self.li = np.empty(nnz, dtype=np.int64)
+        self.lx = np.empty(nnz)
+        self.d = np.empty(self._n)
+
+    def factor(self, data):
+        if self.perm is None:
+            self._setup(data)
+        k = ldl_numeric(
+            self._n,
+            self._indptr,
+            self._indices,
+            data,
+            self.perm,
+            self.iperm,
+            self.lp,
+            self.parent,
+            self.li,
+            self.lx,
+            self.d,
+        )
+        if k < self._n:
+            raise SolverError(
+                f"resistance matrix is not positive definite (LDL pivot {k} <= 0 or not finite)"
+            )
+
+    def solve(self, rhs):
+        x = np.empty(self._n)
+        ldl_solve(self._n, self.lp, self.li, self.lx, self.d, self.perm, rhs, x)
+        return x
+
+
+def make_direct_solver(name: str = "auto") -> _DirectSolver:
+    """A direct solver by name: ``"cholmod"``, ``"superlu"``, ``"ldl"``, ``"cholespy"``, ``"auto"``.
+
+    ``"auto"`` is CHOLMOD when scikit-sparse is installed, the numba LDL otherwise (faster than
+    SuperLU here: ``benchmarks/lubrication_solver.py``).
     """
     if name == "auto":
-        name = "cholmod" if cholmod_available() else "superlu"
+        name = "cholmod" if cholmod_available() else "ldl"
     if name == "cholmod":
         return CholmodSolver()
     if name == "cholmod-supernodal":
@@ -731,6 +961,8 @@ def make_direct_solver(name: str = "auto") -> _DirectSolver:
         return SuperLUSolver()
     if name == "cholespy":
         return CholespySolver()
+    if name == "ldl":
+        return NumbaLDLSolver()
     raise ValueError(f"unknown direct solver {name!r}")
 
 
@@ -756,8 +988,9 @@ class LubricatedSystem:
     n_mobile, top_start, n_total : int
         The engine's layout (module docstring). ``top_start == n_total``: no top wall unknown.
     method : str
-        ``"auto"`` (CHOLMOD if installed, else SuperLU), ``"cholmod"``, ``"superlu"``,
-        ``"cholespy"``, or ``"cg"`` (block-Jacobi PCG, warm-started, direct fallback).
+        ``"auto"`` (CHOLMOD if installed, else the numba LDL), ``"cholmod"``, ``"ldl"``,
+        ``"superlu"``, ``"cholespy"``, or ``"cg"`` (block-Jacobi PCG, warm-started, with a
+        direct fallback).
     reuse_factor, refactor_iterations, reuse_tol :
         Direct methods only: with ``reuse_factor`` a step first tries a conjugate gradient
         preconditioned by the last factorisation (of a slightly different matrix), warm-started
@@ -974,6 +1207,26 @@ class LubricatedSystem:
             return None
         return x, it, res
 
+    def _stale_pcg_ldl(self, x0):
+        """As :meth:`_stale_pcg`, all in numba (:func:`pcg_ldl`)."""
+        d = self.direct
+        x = np.array(x0, dtype=float)
+        status, it, res = pcg_ldl(
+            self.indptr,
+            self.indices,
+            self.data,
+            self.rhs,
+            x,
+            d.lp,
+            d.li,
+            d.lx,
+            d.d,
+            d.perm,
+            self.reuse_tol,
+            self.refactor_iterations,
+        )
+        return (x, it, res) if status == 0 else None
+
     def _residual(self, x):
         q = np.empty(self.n)
         csr_matvec(self.indptr, self.indices, self.data, x, q)
@@ -1029,7 +1282,10 @@ class LubricatedSystem:
             out = None
             if self.reuse_factor and self._factored:
                 x_start = x0 if x0 is not None else self._x
-                out = self._stale_pcg(x_start)
+                if isinstance(self.direct, NumbaLDLSolver):
+                    out = self._stale_pcg_ldl(x_start)
+                else:
+                    out = self._stale_pcg(x_start)
             if out is not None:
                 x, info.iterations, info.residual = out
                 info.method = f"{self.direct.name}+stale-pcg"

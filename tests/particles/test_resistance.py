@@ -34,7 +34,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from lubrication_packings import dense_packing, pair_list, set_extreme_gaps
 
 PI = math.pi
-DIRECT = ["superlu"] + (["cholmod"] if cholmod_available() else [])
+DIRECT = ["superlu", "ldl"] + (["cholmod"] if cholmod_available() else [])
 
 
 def packing_problem(n, phi, seed, *, tiny_gaps=0, big_overlap=False):
@@ -400,11 +400,12 @@ def test_direct_solvers_refuse_an_indefinite_matrix(name):
         d.factor(a.data)
 
 
-def test_reused_factorisation_tracks_the_direct_solve_and_refactors_when_stale(dense600):
+@pytest.mark.parametrize("method", sorted({DIRECT[-1], "ldl"}))
+def test_reused_factorisation_tracks_the_direct_solve_and_refactors_when_stale(method, dense600):
     pos, rad, nm, ts, width, pairs, kw = dense600
     rng = np.random.default_rng(8)
-    s = LubricatedSystem(nm, ts, len(rad), method=DIRECT[-1], reuse_factor=True)
-    ref = LubricatedSystem(nm, ts, len(rad), method=DIRECT[-1])
+    s = LubricatedSystem(nm, ts, len(rad), method=method, reuse_factor=True)
+    ref = LubricatedSystem(nm, ts, len(rad), method=DIRECT[0], reuse_factor=False)
     p = pos.copy()
     for step in range(8):
         p[:nm] += rng.normal(scale=2e-5, size=(nm, 2))  # gaps change step to step
