@@ -634,19 +634,16 @@ def ldl_numeric(n, indptr, indices, data, perm, iperm, lp, parent, li, lx, d):
 
 
 @njit(cache=True)
-def ldl_solve(n, lp, li, lx, d, perm, b, x):
-    """``x = A^{-1} b`` from ``P A P^T = L D L^T`` (``x`` may not alias ``b``)."""
+def ldl_solve(n, lp, li, lx, d, perm, b, x, y):
+    """``x = A^{-1} b`` from ``P A P^T = L D L^T`` (``y``: work array of size ``n``)."""
     for k in range(n):
-        x[k] = b[perm[k]]
-    y = x.copy()
+        y[k] = b[perm[k]]
     for j in range(n):
         yj = y[j]
         for p in range(lp[j], lp[j + 1]):
             y[li[p]] -= lx[p] * yj
-    for j in range(n):
-        y[j] /= d[j]
     for j in range(n - 1, -1, -1):
-        acc = y[j]
+        acc = y[j] / d[j]
         for p in range(lp[j], lp[j + 1]):
             acc -= lx[p] * y[li[p]]
         y[j] = acc
@@ -665,6 +662,7 @@ def pcg_ldl(indptr, indices, data, b, x, lp, li, lx, d, perm, tol, maxiter):
     r = np.empty(n)
     q = np.empty(n)
     z = np.empty(n)
+    work = np.empty(n)
     csr_matvec(indptr, indices, data, x, q)
     bnorm = 0.0
     for k in range(n):
@@ -675,7 +673,7 @@ def pcg_ldl(indptr, indices, data, b, x, lp, li, lx, d, perm, tol, maxiter):
         x[:] = 0.0
         return 0, 0, 0.0
     target = tol * bnorm
-    ldl_solve(n, lp, li, lx, d, perm, r, z)
+    ldl_solve(n, lp, li, lx, d, perm, r, z, work)
     dd = z.copy()
     rz = 0.0
     rr = 0.0
@@ -704,7 +702,7 @@ def pcg_ldl(indptr, indices, data, b, x, lp, li, lx, d, perm, tol, maxiter):
             r[k] -= alpha * q[k]
             rr += r[k] * r[k]
         it += 1
-        ldl_solve(n, lp, li, lx, d, perm, r, z)
+        ldl_solve(n, lp, li, lx, d, perm, r, z, work)
         rz_new = 0.0
         for k in range(n):
             rz_new += r[k] * z[k]
@@ -914,9 +912,10 @@ class NumbaLDLSolver(_DirectSolver):
             self._n, self._indptr, self._indices, self.perm, self.iperm
         )
         nnz = int(self.lp[-1])
-        self.li = np.empty(nnz, dtype=np.int64)
+        self.li = np.empty(nnz, dtype=np.int32)
         self.lx = np.empty(nnz)
         self.d = np.empty(self._n)
+        self._work = np.empty(self._n)
 
     def factor(self, data):
         if self.perm is None:
@@ -941,7 +940,7 @@ class NumbaLDLSolver(_DirectSolver):
 
     def solve(self, rhs):
         x = np.empty(self._n)
-        ldl_solve(self._n, self.lp, self.li, self.lx, self.d, self.perm, rhs, x)
+        ldl_solve(self._n, self.lp, self.li, self.lx, self.d, self.perm, rhs, x, self._work)
         return x
 
 
