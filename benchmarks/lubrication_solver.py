@@ -15,7 +15,8 @@ the wall clock of the larger solves is inflated by other processes; the verdict 
 the measure quoted for LF_DEM).
 
 Solvers: SuperLU with its ordering reused (``superlu``) or recomputed (``superlu-fresh``),
-CHOLMOD simplicial/supernodal with the symbolic analysis reused, cholespy (CHOLMOD in a wheel,
+granflow's numba LDL^T (``ldl``, SuperLU's ordering), CHOLMOD simplicial/supernodal with the
+symbolic analysis reused, cholespy (CHOLMOD in a wheel,
 analysis at every step), block-Jacobi CG at two tolerances, and ``+reuse``: CG preconditioned
 by the last factorisation, refactorised only when that takes more than 12 iterations.
 
@@ -57,6 +58,8 @@ PREFERENCE = [
     "cholmod",
     "cholmod-supernodal",
     "cholmod+reuse",
+    "ldl",
+    "ldl+reuse",
     "superlu",
     "superlu+reuse",
     "cholespy",
@@ -233,6 +236,7 @@ def main(argv=None):
     ref_method = "cholmod" if has_chol else "superlu"
     plain = {"reuse_factor": False}  # refactorise at every step
     methods = [("superlu", plain), ("superlu", {"reuse_factor": True}), ("superlu-fresh", plain)]
+    methods += [("ldl", plain), ("ldl", {"reuse_factor": True})]
     if has_chol:
         methods += [
             ("cholmod", plain),
