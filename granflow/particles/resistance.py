@@ -723,6 +723,141 @@ def pcg_ldl(indptr, indices, data, b, x, lp, li, lx, d, perm, tol, maxiter):
     return status, it, rel
 
 
+#: slots of the parameter array of a numba solve state (:meth:`LubricatedSystem.numba_state`)
+(
+    L_DELTA,
+    L_CUTOFF,
+    L_CONTINUOUS,
+    L_REUSE,
+    L_REUSE_TOL,
+    L_REFACTOR_IT,
+    L_WALL_SLOT,
+    L_CHECK_TOL,
+    L_FACTORED,
+    L_ITERATIONS,
+    L_FACTORISATIONS,
+    L_RESIDUAL,
+) = range(12)
+LUB_PARAM_SIZE = 12
+
+
+@njit(cache=True)
+def solve_lubricated(
+    force,
+    torque,
+    pos,
+    radii,
+    pairs,
+    width,
+    c_t,
+    c_r,
+    n_mobile,
+    top_start,
+    shear,
+    u_top,
+    wall_force_y,
+    kappa_lx,
+    state,
+    vel,
+    omega,
+):
+    """Lubricated velocity solve callable from a numba time loop (the drop-in for
+    :func:`solve_drag_only`, plus the top wall).
+
+    ``state`` is :meth:`LubricatedSystem.numba_state` for the current pair list (its numba LDL
+    factorisation is reused as a CG preconditioner while that converges within
+    ``refactor_iterations``). Writes the full velocities ``vel (>=N, 2)`` and ``omega (>=N,)``
+    of the mobile disks. Returns ``(vmax, v_y, status)``: the largest non-affine speed, the top
+    wall's vertical velocity, and 0 (solved), 1 (matrix not positive definite) or 2 (residual
+    above ``check_tol``): on a non-zero status nothing is written and the caller must stop.
+    """
+    (indptr, indices, slots, diag_slots, perm, iperm, lp, parent, li, lx, d, data, rhs, x, prm) = (
+        state
+    )
+    assemble_system(
+        pos,
+        radii,
+        pairs,
+        width,
+        n_mobile,
+        top_start,
+        shear,
+        u_top,
+        c_t,
+        c_r,
+        force,
+        torque,
+        wall_force_y,
+        kappa_lx,
+        prm[L_DELTA],
+        prm[L_CUTOFF],
+        prm[L_CONTINUOUS] != 0.0,
+        slots,
+        diag_slots,
+        np.int64(prm[L_WALL_SLOT]),
+        data,
+        rhs,
+    )
+    n = rhs.shape[0]
+    done = False
+    if prm[L_REUSE] != 0.0 and prm[L_FACTORED] != 0.0:
+        xs = x.copy()
+        status, it, res = pcg_ldl(
+            indptr,
+            indices,
+            data,
+            rhs,
+            xs,
+            lp,
+            li,
+            lx,
+            d,
+            perm,
+            prm[L_REUSE_TOL],
+            np.int64(prm[L_REFACTOR_IT]),
+        )
+        if status == 0:
+            x[:] = xs
+            prm[L_ITERATIONS] = it
+            prm[L_RESIDUAL] = res
+            done = True
+    if not done:
+        prm[L_FACTORED] = 0.0
+        k = ldl_numeric(n, indptr, indices, data, perm, iperm, lp, parent, li, lx, d)
+        if k < n:
+            return 0.0, 0.0, 1
+        prm[L_FACTORED] = 1.0
+        prm[L_FACTORISATIONS] += 1.0
+        prm[L_ITERATIONS] = 0.0
+        xs = np.empty(n)
+        work = np.empty(n)
+        ldl_solve(n, lp, li, lx, d, perm, rhs, xs, work)
+        q = np.empty(n)
+        csr_matvec(indptr, indices, data, xs, q)
+        rr = 0.0
+        bb = 0.0
+        for k in range(n):
+            rr += (rhs[k] - q[k]) ** 2
+            bb += rhs[k] * rhs[k]
+        res = math.sqrt(rr / bb) if bb > 0.0 else math.sqrt(rr)
+        if not res <= prm[L_CHECK_TOL]:
+            return 0.0, 0.0, 2
+        prm[L_RESIDUAL] = res
+        x[:] = xs
+    vmax = 0.0
+    for i in range(n_mobile):
+        ux = x[3 * i]
+        uy = x[3 * i + 1]
+        vel[i, 0] = shear * pos[i, 1] + ux
+        vel[i, 1] = uy
+        omega[i] = x[3 * i + 2] - 0.5 * shear
+        sp_ = math.sqrt(ux * ux + uy * uy)
+        if sp_ > vmax:
+            vmax = sp_
+    vy = x[n - 1] if top_start < pos.shape[0] else 0.0
+    return vmax, vy, 0
+
+
 # ---------------------------------------------------------------------------------------------
 # linear solvers (object layer)
 # ---------------------------------------------------------------------------------------------
@@ -1150,6 +1285,50 @@ class LubricatedSystem:
             tpair,
         )
         return fpair, tpair
+
+    def numba_state(self, pairs=None) -> tuple:
+        """The arrays :func:`solve_lubricated` needs, for ``pairs`` (or the current pair list).
+
+        Build it again after every pair-list rebuild (cost: the pattern, SuperLU's ordering of
+        a surrogate SPD matrix with the same pattern, and the elimination tree: a few ms at
+        N = 600). The last element is the parameter array (``L_*`` slots), where
+        ``solve_lubricated`` also counts iterations and factorisations.
+        """
+        if pairs is not None:
+            self.set_pairs(pairs)
+        n = self.n
+        lengths = np.diff(self.indptr)
+        rows = np.repeat(np.arange(n), lengths)
+        surrogate = np.where(self.indices == rows, lengths[rows] + 1.0, -1.0)  # SPD, same pattern
+        ldl = NumbaLDLSolver()
+        ldl.new_pattern(self.indptr, self.indices, n)
+        ldl._setup(surrogate)
+        prm = np.zeros(LUB_PARAM_SIZE)
+        prm[L_DELTA] = self.delta
+        prm[L_CUTOFF] = self.gap_cutoff
+        prm[L_CONTINUOUS] = 1.0 if self.continuous else 0.0
+        prm[L_REUSE] = 1.0 if self.reuse_factor else 0.0
+        prm[L_REUSE_TOL] = self.reuse_tol
+        prm[L_REFACTOR_IT] = self.refactor_iterations
+        prm[L_WALL_SLOT] = self.wall_slot
+        prm[L_CHECK_TOL] = self.check_tol
+        return (
+            self.indptr,
+            self.indices,
+            self.slots,
+            self.diag_slots,
+            ldl.perm,
+            ldl.iperm,
+            ldl.lp,
+            ldl.parent,
+            ldl.li,
+            ldl.lx,
+            ldl.d,
+            np.zeros(self.indices.shape[0]),
+            np.zeros(n),
+            np.zeros(n),
+            prm,
+        )
 
     def matrix(self) -> sp.csr_matrix:
         """The assembled matrix ``A`` as a SciPy CSR matrix (a copy)."""

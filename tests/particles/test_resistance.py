@@ -22,12 +22,15 @@ from granflow.particles.lubrication import (
     pair_strain_force,
 )
 from granflow.particles.resistance import (
+    L_FACTORISATIONS,
+    L_ITERATIONS,
     LubricatedSystem,
     _local_dofs,
     build_pattern,
     cholmod_available,
     make_direct_solver,
     solve_drag_only,
+    solve_lubricated,
 )
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -344,6 +347,43 @@ def test_blockwise_pattern_equals_the_sorted_key_reference_for_any_pair_order(de
         ref = pattern_by_sorting_keys(nm, ts, len(rad), pl)
         for a, b in zip(got, ref):
             np.testing.assert_array_equal(a, b)
+
+
+def test_numba_callable_solve_matches_the_object_solve_and_reuses_its_factor(dense600):
+    pos, rad, nm, ts, width, pairs, kw = dense600
+    s = LubricatedSystem(nm, ts, len(rad), method=DIRECT[0], reuse_factor=False)
+    state = LubricatedSystem(nm, ts, len(rad)).numba_state(pairs)
+    n = len(rad)
+    force = np.zeros((n, 2))
+    torque = np.zeros(n)
+    rng = np.random.default_rng(4)
+    p = pos.copy()
+    for step in range(3):
+        p[:nm] += rng.normal(scale=1e-5, size=(nm, 2))
+        force[:nm] = kw["force"] * (1 + 0.01 * step)
+        torque[:nm] = kw["torque"]
+        s.assemble(p, rad, pairs, width, **dict(kw, force=force[:nm]))
+        u_ref, vy_ref = s.solve()
+        vel, omega = np.zeros((n, 2)), np.zeros(n)
+        c_t, c_r = 6 * PI * rad[:nm], 8 * PI * rad[:nm] ** 3
+        vmax, vy, status = solve_lubricated(
+            force, torque, p, rad, pairs, width, c_t, c_r, nm, ts, kw["shear"], kw["u_top"],
+            kw["wall_force_y"], kw["kappa_lx"], state, vel, omega,
+        )  # fmt: skip
+        assert status == 0
+        u = np.column_stack([vel[:nm, 0] - p[:nm, 1], vel[:nm, 1], omega[:nm] + 0.5])
+        np.testing.assert_allclose(u, u_ref, rtol=0, atol=1e-10 * np.abs(u_ref).max())
+        assert vy == pytest.approx(vy_ref, rel=1e-9)
+        assert vmax == pytest.approx(np.hypot(u_ref[:, 0], u_ref[:, 1]).max(), rel=1e-9)
+    prm = state[-1]
+    assert prm[L_FACTORISATIONS] == 1 and prm[L_ITERATIONS] > 0  # factor reused, CG ran
+    c_t[0] = -1e3  # not positive definite: a status, no velocities
+    _, _, status = solve_lubricated(
+        force, torque, p, rad, pairs, width, c_t, c_r, nm, ts, 1.0, kw["u_top"],
+        kw["wall_force_y"], kw["kappa_lx"], LubricatedSystem(nm, ts, n).numba_state(pairs),
+        vel, omega,
+    )  # fmt: skip
+    assert status == 1
 
 
 # --- solver behaviour ----------------------------------------------------------------------
