@@ -16,7 +16,8 @@ the measure quoted for LF_DEM).
 
 Solvers: SuperLU with its ordering reused (``superlu``) or recomputed (``superlu-fresh``),
 granflow's numba LDL^T (``ldl``, SuperLU's ordering), CHOLMOD simplicial/supernodal with the
-symbolic analysis reused, cholespy (CHOLMOD in a wheel,
+symbolic analysis reused, ``numba``: ``solve_lubricated`` (assembly, numba LDL and factor
+reuse in one numba call, what a numba time loop would call), cholespy (CHOLMOD in a wheel,
 analysis at every step), block-Jacobi CG at two tolerances, and ``+reuse``: CG preconditioned
 by the last factorisation, refactorised only when that takes more than 12 iterations.
 
@@ -45,10 +46,13 @@ sys.path.insert(0, str(ROOT / "tests" / "particles"))
 from lubrication_packings import dense_packing, pair_list, set_extreme_gaps  # noqa: E402
 
 from granflow.particles.resistance import (  # noqa: E402
+    L_FACTORISATIONS,
+    L_ITERATIONS,
     LubricatedSystem,
     _DirectSolver,
     build_pattern,
     cholmod_available,
+    solve_lubricated,
 )
 
 K_N = 1.0e4  # contact stiffness (engine units): overlaps ~1e-2 at pressures ~1e2
@@ -60,6 +64,7 @@ PREFERENCE = [
     "cholmod+reuse",
     "ldl",
     "ldl+reuse",
+    "numba",
     "superlu",
     "superlu+reuse",
     "cholespy",
@@ -151,8 +156,48 @@ def _gaps(pos, rad, pairs, width):
     return 2 * np.sqrt(np.sum(d * d, axis=1)) / (rad[i] + rad[j]) - 2
 
 
+class NumbaPath:
+    """``solve_lubricated`` (assembly + numba LDL + factor reuse in one numba call), with the
+    interface of :class:`LubricatedSystem` that ``replay`` uses; its assembly time is inside
+    the solve column."""
+
+    def __init__(self, nm, ts, n):
+        self.sys = LubricatedSystem(nm, ts, n)
+        self.nm, self.ts, self.n = nm, ts, n
+        self.info = self.sys.info
+        self.state = None
+
+    def set_pairs(self, pairs):
+        self.state = self.sys.numba_state(pairs)
+
+    def assemble(self, pos, rad, pairs, width, **kw):
+        self._args = (pos, rad, pairs, width, kw)
+
+    def solve(self):
+        pos, rad, pairs, width, kw = self._args
+        nm, n = self.nm, self.n
+        force = np.zeros((n, 2))
+        force[:nm] = kw["force"]
+        vel, omega = np.zeros((n, 2)), np.zeros(n)
+        _, vy, status = solve_lubricated(
+            force, np.zeros(n), pos, rad, pairs, width, 6 * np.pi * rad[:nm],
+            8 * np.pi * rad[:nm] ** 3, nm, self.ts, kw["shear"], kw["u_top"],
+            kw["wall_force_y"], kw["kappa_lx"], self.state, vel, omega,
+        )  # fmt: skip
+        assert status == 0
+        prm = self.state[-1]
+        self.info.iterations = int(prm[L_ITERATIONS])
+        self.info.stats["factorisations"] = int(prm[L_FACTORISATIONS])
+        u = np.column_stack(
+            [vel[:nm, 0] - kw["shear"] * pos[:nm, 1], vel[:nm, 1], omega[:nm] + 0.5 * kw["shear"]]
+        )
+        return u, vy
+
+
 def _make(method, problem, opts):
     rad, nm, ts = problem[:3]
+    if method == "numba":
+        return NumbaPath(nm, ts, len(rad))
     if method == "superlu-fresh":
         s = LubricatedSystem(nm, ts, len(rad), method="superlu", **opts)
         s.direct = SuperLUFresh()
@@ -236,7 +281,7 @@ def main(argv=None):
     ref_method = "cholmod" if has_chol else "superlu"
     plain = {"reuse_factor": False}  # refactorise at every step
     methods = [("superlu", plain), ("superlu", {"reuse_factor": True}), ("superlu-fresh", plain)]
-    methods += [("ldl", plain), ("ldl", {"reuse_factor": True})]
+    methods += [("ldl", plain), ("ldl", {"reuse_factor": True}), ("numba", {})]
     if has_chol:
         methods += [
             ("cholmod", plain),
