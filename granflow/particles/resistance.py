@@ -13,13 +13,15 @@ particle inside the time-step kernel (the fast path). With lubrication
 :class:`LubricatedSystem` assembles it (numba, sparsity pattern reused while the pair list is
 unchanged) together with the top wall's vertical velocity as one more unknown of the same SPD
 system (the Schur complement of appendix A, without forming it), and solves it with a sparse
-Cholesky (CHOLMOD, symbolic analysis reused), SciPy's SuperLU (fill-reducing permutation
-reused) or a block-Jacobi preconditioned conjugate gradient warm-started from the last solution
-that falls back to a direct solve when it stalls. By default the direct solvers also reuse their
-last numerical factorisation as the preconditioner of a warm-started CG (the matrix changes
-little from one step to the next) and refactorise only when that CG needs more than 12
-iterations: at N = 600 this halves the cost of a step at the same accuracy
-(``benchmarks/lubrication_solver.py``).
+Cholesky (CHOLMOD through scikit-sparse, symbolic analysis reused), a numba ``L D L^T``
+(:func:`ldl_numeric`, SciPy's ordering once per pattern; the fallback without scikit-sparse),
+SciPy's SuperLU (fill-reducing permutation reused) or a block-Jacobi preconditioned conjugate
+gradient warm-started from the last solution that falls back to a direct solve when it stalls.
+By default the direct solvers also reuse their last numerical factorisation as the
+preconditioner of a warm-started CG (the matrix changes little from one step to the next) and
+refactorise only when that CG needs more than 12 iterations: at N = 600 this halves the cost of
+a step at the same accuracy (``benchmarks/lubrication_solver.py``). :func:`solve_lubricated`
+does the whole step (assembly, numba LDL, factor reuse) inside numba, for a numba time loop.
 
 Particle layout (the engine's): mobile disks ``[0, N)``, bottom-wall disks ``[N, top_start)``
 (fixed, at rest), top-wall disks ``[top_start, n_total)`` (one rigid body: horizontal velocity
