@@ -43,6 +43,13 @@ def flux_divergence(v, q, m, dm, dz, Pext, kappa, f, fvL, fvD, fvU, fqL, fqD, fq
     float
         ``u_top``, the velocity of the top wall (``dH/dt``).
     """
+    P = np.exp(q)
+    return flux_divergence_p(v, P, m, dm, dz, Pext, kappa, f, fvL, fvD, fvU, fqL, fqD, fqU)
+
+
+@njit(cache=True)
+def flux_divergence_p(v, P, m, dm, dz, Pext, kappa, f, fvL, fvD, fvU, fqL, fqD, fqU):
+    """:func:`flux_divergence` with ``P = exp(q)`` given (the derivatives are still in q)."""
     n = v.size
     inv = 1.0 / dz
     for i in range(n):
@@ -53,9 +60,9 @@ def flux_divergence(v, q, m, dm, dz, Pext, kappa, f, fvL, fvD, fvU, fqL, fqD, fq
         fqL[i] = 0.0
         fqD[i] = 0.0
         fqU[i] = 0.0
-    Plo = np.exp(q[0])
+    Plo = P[0]
     for k in range(1, n):
-        Phi = np.exp(q[k])
+        Phi = P[k]
         mf = 0.5 * (m[k - 1] + m[k])
         dP = Phi - Plo
         u = -mf * dP * inv
@@ -95,12 +102,20 @@ def assemble_step(v, q, psi, c, f, fvL, fvD, fvU, fqL, fqD, fqU, F, Fphi, Fdot, 
     ``A[i]``, ``B[i]``, ``C[i]`` couple cell ``i`` to ``i-1``, ``i``, ``i+1``; rows are
     ``(R1, R2)``, columns ``(v, q)``. ``r`` gets the residual. Returns the max-norm of ``R2``.
     """
+    return assemble_step_p(
+        v, np.exp(q), psi, c, f, fvL, fvD, fvU, fqL, fqD, fqU, F, Fphi, Fdot, FP, A, B, C, r
+    )
+
+
+@njit(cache=True)
+def assemble_step_p(v, Pc, psi, c, f, fvL, fvD, fvU, fqL, fqD, fqU, F, Fphi, Fdot, FP, A, B, C, r):
+    """:func:`assemble_step` with ``P = exp(q)`` given."""
     n = v.size
     g = 0.0
     for i in range(n):
         phi = 1.0 / v[i]
         phi2 = phi * phi
-        P = np.exp(q[i])
+        P = Pc[i]
         r[i, 0] = v[i] - psi[i] - c * f[i]
         r[i, 1] = F[i]
         if abs(F[i]) > g:
@@ -128,8 +143,13 @@ def block_thomas(A, B, C, r, x):
     result is not finite (the caller then falls back to a pivoting banded solve).
     """
     n = B.shape[0]
-    Cp = np.empty((n, 2, 2))
-    dp = np.empty((n, 2))
+    return block_thomas_work(A, B, C, r, x, np.empty((n, 2, 2)), np.empty((n, 2)))
+
+
+@njit(cache=True)
+def block_thomas_work(A, B, C, r, x, Cp, dp):
+    """:func:`block_thomas` with its work arrays ``Cp (N, 2, 2)``, ``dp (N, 2)`` given."""
+    n = B.shape[0]
     p00 = 0.0
     p01 = 0.0
     p10 = 0.0

@@ -41,6 +41,10 @@ class ContinuumOptions(Law):
         Newton stops when its update, in the weighted RMS norm of the error control
         (``atol + rtol |y|``), is below this (exact Jacobian: the remaining error is about its
         square).
+    jit : bool
+        Run the whole step loop in numba when the scene's laws have kernels for it (the
+        built-in closures, the power law, a constant drag); ``False`` forces the generic
+        Python path that any plugin law takes (same algorithm, same results).
     """
 
     name = "continuum"
@@ -53,6 +57,7 @@ class ContinuumOptions(Law):
     fixed_step: float | None = attrs.field(default=None, validator=_optional_positive)
     max_newton: int = attrs.field(default=8)
     newton_tol: float = attrs.field(default=1e-2, validator=positive)
+    jit: bool = attrs.field(default=True, validator=attrs.validators.instance_of(bool))
 
     def validate(self):
         if (

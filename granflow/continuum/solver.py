@@ -51,10 +51,12 @@ from collections.abc import Sequence
 import numpy as np
 import scipy.linalg
 
-from granflow.continuum import kernels
+from granflow.continuum import kernels, stepper
 from granflow.continuum.grid import LagrangianGrid
 from granflow.continuum.options import ContinuumOptions
 from granflow.errors import SceneError, SolverError
+from granflow.laws.closures import DarcyReynolds, SteadyState
+from granflow.laws.rheology import PowerLaw
 from granflow.runs.hooks import SERIES, Hook, Hooks, ProfileRecord, RunInfo
 from granflow.solvers import Solver
 
@@ -75,6 +77,9 @@ EXTRA_UNITS = {
     "H_wall_over_a": "dimensionless",
     "solver_seconds": "s",
 }
+
+#: landing strains per call of the numba loop (records are emitted after each call)
+CHUNK = 24
 
 #: one touching layer of mean-size wall disks per unit length (``kappa = "auto"`` -> 3 pi)
 WALL_PARTICLES_PER_LENGTH = 0.5
@@ -419,138 +424,241 @@ class ContinuumEngine:
         targets = sorted((records | set(exact)) - {0.0})
         targets = [s for s in targets if 0 < s <= final]
 
-        steps = rejected = 0
-        last_h = 0.0
+        counters = np.zeros(3, dtype=np.int64)  # accepted, rejected, Newton iterations
+        n = self.n
+        hv, hq = np.zeros((3, n)), np.zeros((3, n))
+        hW, hh = np.zeros(3), np.zeros(2)
 
-        def emit(t, v, q, W):
-            J = sched(t)
-            if t in records or t == 0.0:
-                rec = self.observables(t, v, q, J)
-                rec.update(
-                    step=last_h,
-                    steps=float(steps),
-                    rejected_steps=float(rejected),
-                    newton_iterations=float(self.newton_iterations),
-                    H_wall_over_a=W,
-                    solver_seconds=time.perf_counter() - t_wall,
-                )
-                hooks.record(rec)
-            if t in profiles:
-                P = np.exp(q)
-                hooks.profile(ProfileRecord(t, self.grid.y_centres(v), 1.0 / v, P * J))
+        def restart(v, q, W, J):
+            hv[0], hq[0], hW[0] = v, q, W
+            hh[:] = 0.0
+            h0 = o.fixed_step if o.fixed_step is not None else o.first_step
+            return self._rate(v, q, 1.0 / J), h0
 
-        t = 0.0
         v, q = self.initial()
         W = self.grid.height(v)
-        emit(0.0, v, q, W)
-        hist_v, hist_q, hist_W, hist_h = [v], [q], [W], []
-        f_n = self._rate(v, q, 1.0 / sched(0.0))
-        h = o.fixed_step if o.fixed_step is not None else o.first_step
-        h_min = 1e-14
-        for target in targets:
-            while t < target:
-                rem = target - t
-                adaptive = o.fixed_step is None
-                if o.max_step is not None:
-                    h = min(h, o.max_step)
-                if rem <= h * (1.0 + 1e-9):
-                    h_try, t_new = rem, target
-                elif adaptive and rem < 2.0 * h:
-                    h_try = 0.5 * rem
-                    t_new = t + h_try
-                else:
-                    h_try, t_new = h, t + h
-                # the value of J_ext at the end of the step (left limit at a jump)
-                t_eval = math.nextafter(t_new, -math.inf) if t_new in jumps else t_new
-                Pext = 1.0 / sched(t_eval)
-                try:
-                    v_new, q_new, W_new, err, p = self._bdf_step(
-                        hist_v, hist_q, hist_W, hist_h, h_try, Pext, f_n
-                    )
-                except _NewtonFailure as exc:
-                    rejected += 1
-                    if not adaptive:
-                        raise SolverError(
-                            f"continuum solver: Newton failed with engine.fixed_step = "
-                            f"{o.fixed_step:g} at strain {t:.6g} ({exc}); use a smaller step"
-                        ) from None
-                    h = 0.25 * h_try
-                    if h < h_min * max(1.0, t):
-                        raise SolverError(
-                            f"continuum solver: the strain step fell below {h:.3g} at strain "
-                            f"{t:.6g} ({exc}); try more engine.cells or a smaller "
-                            "engine.first_step"
-                        ) from None
-                    continue
-                if adaptive and err > 1.0:
-                    rejected += 1
-                    h = h_try * max(0.1, 0.9 * err ** (-1.0 / (p + 1)))
-                    if h < h_min * max(1.0, t):
-                        raise SolverError(
-                            f"continuum solver: the strain step fell below {h:.3g} at strain "
-                            f"{t:.6g} (local error {err:.3g} x tolerance); loosen engine.rtol"
-                        )
-                    continue
-                # accept
-                steps += 1
-                t = t_new
-                last_h = h_try
-                hist_v.append(v_new)
-                hist_q.append(q_new)
-                hist_W.append(W_new)
-                hist_h.append(h_try)
-                if len(hist_v) > 3:
-                    del hist_v[0], hist_q[0], hist_W[0], hist_h[0]
-                if adaptive:
-                    fac = 0.9 * err ** (-1.0 / (p + 1)) if err > 0 else 2.0
-                    h = h_try * min(2.0, max(0.2, fac))
-                else:
-                    h = o.fixed_step
-            v, q, W = hist_v[-1], hist_q[-1], hist_W[-1]
-            if t in jumps:
-                J_before = sched(math.nextafter(t, -math.inf))
+        J0 = sched(0.0)
+        self._emit(
+            hooks,
+            t_wall,
+            [0.0],
+            v[None],
+            q[None],
+            [W],
+            [J0],
+            [0.0],
+            counters[None],
+            records,
+            profiles,
+        )
+        f_n, h = restart(v, q, W, J0)
+        nh, t = 1, 0.0
+        jit = self.jit_law()
+        targets = np.asarray(targets, dtype=float)
+        lo = np.concatenate([[0.0], targets[:-1]])
+        la, lb = _log_J_coefficients(sched, lo, targets)
+        is_jump = np.array([s in jumps for s in targets], dtype=bool)
+        opts = (o.rtol, o.atol, o.newton_tol, o.max_newton, o.fixed_step or 0.0, o.max_step or 0.0)
+        k0 = 0
+        while k0 < targets.size:
+            # a chunk ends at a jump (re-initialised in Python) or after CHUNK targets
+            k1 = min(k0 + CHUNK, targets.size)
+            jj = np.flatnonzero(is_jump[k0:k1])
+            if jj.size:
+                k1 = k0 + int(jj[0]) + 1
+            m_ = k1 - k0
+            out_v, out_q = np.empty((m_, n)), np.empty((m_, n))
+            out_W, out_h = np.empty(m_), np.empty(m_)
+            out_c = np.empty((m_, 3), dtype=np.int64)
+            args = (t, targets[k0:k1], la[k0:k1], lb[k0:k1], h, hv, hq, hW, hh, nh, f_n)
+            if jit is not None:
+                m, dm = self.mobility(hv[0])
+                status, done, t_r, h, nh = stepper.advance_targets(
+                    *args, self.dz, self.kappa, m, dm, jit, opts, counters,
+                    out_v, out_q, out_W, out_h, out_c,
+                )  # fmt: skip
+            else:
+                status, done, t_r, h, nh = self._advance_targets(
+                    *args, counters, out_v, out_q, out_W, out_h, out_c
+                )
+            ts = targets[k0 : k0 + done]
+            Js = np.exp(la[k0 : k0 + done] + lb[k0 : k0 + done] * ts)
+            if status != stepper.REACHED:
+                self._emit(
+                    hooks, t_wall, ts, out_v, out_q, out_W, Js, out_h, out_c, records, profiles
+                )
+                raise SolverError(_failure_message(status, t_r, h, o))
+            t = float(targets[k1 - 1])
+            if is_jump[k1 - 1]:
+                v, q, W = out_v[-1].copy(), out_q[-1].copy(), float(out_W[-1])
                 J_after = sched(t)
                 if self.closure.uses_rate:
-                    q = self.consistent_q(v, q, 1.0 / J_before, 1.0 / J_after)
-                hist_v, hist_q, hist_W, hist_h = [v], [q], [W], []
-                f_n = self._rate(v, q, 1.0 / J_after)
-                h = o.fixed_step if o.fixed_step is not None else o.first_step
-            emit(t, v, q, W)
-        self.steps, self.rejected = steps, rejected
+                    q = self.consistent_q(v, q, 1.0 / Js[-1], 1.0 / J_after)
+                out_q[-1] = q
+                Js[-1] = J_after
+                f_n, h = restart(v, q, W, J_after)
+                nh = 1
+            self._emit(hooks, t_wall, ts, out_v, out_q, out_W, Js, out_h, out_c, records, profiles)
+            k0 = k1
+        self.steps, self.rejected = int(counters[0]), int(counters[1])
+        self.newton_iterations += int(counters[2])
+
+    def _emit(self, hooks, t_wall, ts, vs, qs, Ws, Js, hs, cs, records, profiles):
+        """Series records and profiles for the landed strains ``ts`` (states ``vs, qs``)."""
+        keep = [k for k, t in enumerate(ts) if t in records or t == 0.0 or t in profiles]
+        if not keep:
+            return
+        vs = np.asarray(vs)[keep]
+        P = np.exp(np.asarray(qs)[keep])
+        dz = self.dz
+        vsum = vs.sum(axis=1)
+        with np.errstate(divide="ignore"):
+            mu = np.asarray(self.rheology.mu(1.0 / P), dtype=float)
+        P_mean = np.einsum("ij,ij->i", P, vs) / vsum
+        tau_mean = np.einsum("ij,ij->i", mu * P, vs) / vsum
+        P0 = (9.0 * P[:, 0] - P[:, 1]) / 8.0
+        base = self.newton_iterations
+        for j, k in enumerate(keep):
+            t, J = float(ts[k]), float(Js[k])
+            if t in records or t == 0.0:
+                H = float(vsum[j] * dz)
+                c = cs[k]
+                hooks.record(
+                    {
+                        "strain": t,
+                        "J_ext": J,
+                        "H_over_a": H,
+                        "phi_mean": self.grid.Z / H,
+                        "Pp_bottom_over_Pext": float(P0[j] * J),
+                        "Pp_mean_over_Pext": float(P_mean[j] * J),
+                        "tau_mean_over_Pext": float(tau_mean[j] * J),
+                        "step": float(hs[k]),
+                        "steps": float(c[0]),
+                        "rejected_steps": float(c[1]),
+                        "newton_iterations": float(c[2] + base),
+                        "H_wall_over_a": float(Ws[k]),
+                        "solver_seconds": time.perf_counter() - t_wall,
+                    }
+                )
+            if t in profiles:
+                hooks.profile(ProfileRecord(t, self.grid.y_centres(vs[j]), 1.0 / vs[j], P[j] * J))
+
+    def _advance_targets(
+        self, t, targets, la, lb, h, hv, hq, hW, hh, nh, f_n, counters, ov, oq, oW, oh, oc
+    ):
+        """The Python path of :func:`granflow.continuum.stepper.advance_targets`."""
+        done, last_h = 0, 0.0
+        for k in range(targets.size):
+            status, t, h, nh, lh = self._advance(
+                t, float(targets[k]), h, hv, hq, hW, hh, nh, f_n, la[k], lb[k], counters
+            )
+            if status != stepper.REACHED:
+                return status, done, t, h, nh
+            t = float(targets[k])
+            if lh > 0:
+                last_h = lh
+            ov[k], oq[k], oW[k], oh[k], oc[k] = hv[0], hq[0], hW[0], last_h, counters
+            done += 1
+        return stepper.REACHED, done, t, h, nh
+
+    def jit_law(self):
+        """The numba law tuple of :mod:`granflow.continuum.stepper` if the scene's laws have
+        kernels there (built-in closures, power law, constant drag) and ``engine.jit`` is on;
+        else None (the generic Python path)."""
+        if not self.options.jit or not self._const_drag:
+            return None
+        rh = self.rheology
+        if type(rh) is not PowerLaw:
+            return None
+        if type(self.closure) is SteadyState:
+            return (stepper.STEADY_STATE, 0.0, rh.phi_c, rh.K, rh.beta)
+        if type(self.closure) is DarcyReynolds:
+            return (stepper.DARCY_REYNOLDS, float(self.closure.gamma0), rh.phi_c, rh.K, rh.beta)
+        return None
 
     def _rate(self, v, q, Pext):
         self.flux(v, q, Pext)
         return self.f.copy()
 
-    def _bdf_step(self, hv, hq, hW, hh, h, Pext, f_n):
-        """One BDF step of size ``h`` from the history; returns
-        ``(v, q, W, error_norm, order)``."""
+    def _advance(self, t, target, h, hv, hq, hW, hh, nh, f_n, logJ_a, logJ_b, counters):
+        """The Python path of :func:`granflow.continuum.stepper.advance` (same algorithm, the
+        closure called through its Python methods)."""
         o = self.options
-        v_n, q_n, W_n = hv[-1], hq[-1], hW[-1]
-        k = len(hv)
+        adaptive = o.fixed_step is None
+        h_min = 1e-14
+        last_h = 0.0
+        while t < target:
+            rem = target - t
+            if o.max_step is not None:
+                h = min(h, o.max_step)
+            if rem <= h * (1.0 + 1e-9):
+                h_try, t_new = rem, target
+            elif adaptive and rem < 2.0 * h:
+                h_try = 0.5 * rem
+                t_new = t + h_try
+            else:
+                h_try, t_new = h, t + h
+            Pext = math.exp(-(logJ_a + logJ_b * t_new))
+            try:
+                v, q, W, err, p = self._bdf_step(hv, hq, hW, hh, nh, h_try, Pext, f_n)
+            except _NewtonFailure:
+                counters[1] += 1
+                if not adaptive:
+                    return stepper.NEWTON_FAILED_FIXED, t, h_try, nh, last_h
+                h = 0.25 * h_try
+                if h < h_min * max(1.0, t):
+                    return stepper.STEP_TOO_SMALL_NEWTON, t, h, nh, last_h
+                continue
+            if adaptive and err > 1.0:
+                counters[1] += 1
+                h = h_try * max(0.1, 0.9 * err ** (-1.0 / (p + 1)))
+                if h < h_min * max(1.0, t):
+                    return stepper.STEP_TOO_SMALL_ERROR, t, h, nh, last_h
+                continue
+            counters[0] += 1
+            t = t_new
+            last_h = h_try
+            hv[2], hv[1], hv[0] = hv[1], hv[0], v
+            hq[2], hq[1], hq[0] = hq[1], hq[0], q
+            hW[2], hW[1], hW[0] = hW[1], hW[0], W
+            hh[1], hh[0] = hh[0], h_try
+            nh = min(nh + 1, 3)
+            if adaptive:
+                fac = 0.9 * err ** (-1.0 / (p + 1)) if err > 0 else 2.0
+                h = h_try * min(2.0, max(0.2, fac))
+            else:
+                h = o.fixed_step
+        return stepper.REACHED, t, h, nh, last_h
+
+    def _bdf_step(self, hv, hq, hW, hh, k, h, Pext, f_n):
+        """One BDF step of size ``h`` from the history (row 0 newest, ``k`` valid rows);
+        returns ``(v, q, W, error_norm, order)``."""
+        o = self.options
+        v_n, q_n, W_n = hv[0], hq[0], hW[0]
         if k == 1:  # backward Euler, predictor v_n + h v'_n
-            psi, psiW, c = v_n, W_n, h
+            psi, psiW, c = v_n.copy(), W_n, h
             vp = v_n + h * f_n
-            qp = q_n
+            qp = q_n.copy()
+            h1 = h2 = 0.0
         else:
-            h1 = hh[-1]
+            h1 = hh[0]
             w = h / h1
             a = (1.0 + w) ** 2 / (1.0 + 2.0 * w)
             b = w * w / (1.0 + 2.0 * w)
-            psi = a * v_n - b * hv[-2]
-            psiW = a * W_n - b * hW[-2]
+            psi = a * v_n - b * hv[1]
+            psiW = a * W_n - b * hW[1]
             c = h * (1.0 + w) / (1.0 + 2.0 * w)
-            if k == 2 or hh[-2] < 1e-3 * h:
-                vp = v_n + w * (v_n - hv[-2])
-                qp = q_n + w * (q_n - hq[-2])
+            h2 = hh[1]
+            if k == 2 or h2 < 1e-3 * h:
+                vp = v_n + w * (v_n - hv[1])
+                qp = q_n + w * (q_n - hq[1])
                 h2 = h1
             else:
-                h2 = hh[-2]
                 L2 = (h + h1 + h2) * (h + h1) / ((h1 + h2) * h1)
                 L1 = -(h + h1 + h2) * h / (h2 * h1)
                 L0 = (h + h1) * h / (h2 * (h1 + h2))
-                vp = L2 * v_n + L1 * hv[-2] + L0 * hv[-3]
-                qp = L2 * q_n + L1 * hq[-2] + L0 * hq[-3]
+                vp = L2 * v_n + L1 * hv[1] + L0 * hv[2]
+                qp = L2 * q_n + L1 * hq[1] + L0 * hq[2]
         v, q, ut, _ = self.newton(vp, qp, psi, c, Pext)
         W = psiW + c * ut
         if o.fixed_step is not None:
@@ -561,6 +669,41 @@ class ContinuumEngine:
         e = c / (h + h1 + h2)
         err = kernels.weighted_rms(e * (v - vp), e * (q - qp), v, o.rtol, o.atol)
         return v, q, W, err, 2
+
+
+def _log_J_coefficients(schedule, lo, hi):
+    """``(a, b)`` with ``ln J_ext(s) = a + b s`` on each interval ``(lo_k, hi_k]`` (no jump
+    or kink inside: constant, or the log-linear ramp of :mod:`granflow.protocol`)."""
+    segs = schedule.segments
+    starts = np.array([g.strain for g in segs])
+    logJ = np.log([g.J for g in segs])
+    mid = 0.5 * (lo + hi)
+    i = np.searchsorted(starts, mid, side="right") - 1
+    a = logJ[i].copy()
+    b = np.zeros_like(a)
+    for k, seg in enumerate(i):
+        if seg + 1 < len(segs) and segs[seg + 1].kind == "ramp":
+            b[k] = (logJ[seg + 1] - logJ[seg]) / (starts[seg + 1] - starts[seg])
+            a[k] = logJ[seg] - b[k] * starts[seg]
+    return a, b
+
+
+def _failure_message(status, t, h, o):
+    where = f"at strain {t:.6g}"
+    if status == stepper.NEWTON_FAILED_FIXED:
+        return (
+            f"continuum solver: Newton failed with engine.fixed_step = {o.fixed_step:g} {where}; "
+            "use a smaller step"
+        )
+    if status == stepper.STEP_TOO_SMALL_ERROR:
+        return (
+            f"continuum solver: the strain step fell below {h:.3g} {where} (the local error "
+            "stays above the tolerance); loosen engine.rtol"
+        )
+    return (
+        f"continuum solver: the strain step fell below {h:.3g} {where} (Newton does not "
+        "converge); try more engine.cells or a smaller engine.first_step"
+    )
 
 
 def record_strains(first: float, per_decade: int, final: float) -> list[float]:
@@ -607,13 +750,15 @@ class ContinuumSolver(Solver):
                 None,
             )
 
-    def run(self, scene, hooks: Sequence[Hook] | Hook = ()):
-        """Run ``scene`` to ``protocol.strain`` (see :meth:`ContinuumEngine.run`)."""
-        if isinstance(hooks, Hook):
-            hk = hooks
-        else:
-            hk = Hooks(hooks)
-        ContinuumEngine(scene).run(hk)
+    def run(self, scene, hooks: Sequence[Hook] | Hook = (), quick: bool = False):
+        """Run ``scene`` to ``protocol.strain`` (see :meth:`ContinuumEngine.run`).
+
+        ``quick=True`` (tests, demos) caps the grid at 50 cells. The continuum engine does not
+        checkpoint (a run of the default scene takes milliseconds), so it takes no ``resume``.
+        """
+        hk = hooks if isinstance(hooks, Hook) else Hooks(hooks)
+        cells = min(scene.engine.options.cells, 50) if quick else None
+        ContinuumEngine(scene, cells=cells).run(hk)
 
 
 __all__ = ["SERIES", "ContinuumEngine", "ContinuumSolver", "initial_state", "record_strains"]

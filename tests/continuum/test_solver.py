@@ -359,3 +359,21 @@ def test_bottom_pressure_uses_the_second_order_extrapolation_to_the_wall():
         (9 * P[0] - P[1]) / 8 * 1e-4, rel=1e-14
     )
     assert math.isclose(y[0], 0.5 * 33.0 / 50, rel_tol=1e-12)
+
+
+# ----------------------------------------------------------------------------- numba path
+
+
+@pytest.mark.parametrize("closure", CLOSURES)
+def test_numba_step_loop_reproduces_the_generic_python_path(closure):
+    schedule = (
+        "protocol.schedule=[{strain=0, J=0.1}, {strain=1, J=0.01}, "
+        "{strain=2, J=0.05, kind='ramp'}, {strain=3, J=2e-3}]"
+    )
+    common = [f"closure.law={closure}", "engine.cells=40", "protocol.strain=6", schedule]
+    fast, eng_fast = run([*common, "engine.jit=true"])
+    slow, eng_slow = run([*common, "engine.jit=false"])
+    assert eng_fast.jit_law() is not None and eng_slow.jit_law() is None
+    assert eng_fast.steps == eng_slow.steps
+    for name in SERIES:
+        np.testing.assert_allclose(fast.series[name], slow.series[name], rtol=1e-10, err_msg=name)

@@ -1,0 +1,361 @@
+"""The whole variable-step BDF2 loop in numba, for scenes whose laws have numba kernels.
+
+The generic path of :mod:`granflow.continuum.solver` calls the closure (a Python object) at
+every Newton iteration; that costs tens of microseconds per iteration, more than the numba
+kernels themselves. For the built-in laws (steady-state and Darcy–Reynolds closures, power-law
+rheology, a constant drag resistance) the closure residual and its partials are written out
+here, and :func:`advance` runs the same algorithm as the Python path (same predictor, Newton
+damping, error estimate, step control and landing rule: the two paths agree to round-off, see
+tests/continuum/test_stepper.py) from one landing strain to the next without leaving numba.
+
+Closure codes: ``STEADY_STATE`` (``F = phi - phi_SS(1/P)``) and ``DARCY_REYNOLDS``
+(``F = gamma0 phidot + phi - phi_SS(1/P)``), with ``phi_SS(1/P) = phi_c - K P^-beta``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from granflow.continuum.kernels import (
+    assemble_step_p,
+    block_thomas_work,
+    flux_divergence_p,
+    weighted_rms,
+)
+
+STEADY_STATE = 0
+DARCY_REYNOLDS = 1
+
+#: status codes of :func:`advance`
+REACHED = 0
+NEWTON_FAILED_FIXED = 1
+STEP_TOO_SMALL_NEWTON = 2
+STEP_TOO_SMALL_ERROR = 3
+SINGULAR = 4
+
+
+@njit(cache=True)
+def closure_terms(kind, gamma0, phi_c, K, beta, v, q, P, f, F, Fphi, Fdot, FP):
+    """Residual and partials of a built-in closure at ``phi = 1/v``, ``phidot = -phi^2 f``,
+    ``P = exp(q)``."""
+    n = v.size
+    ok = True
+    for i in range(n):
+        phi = 1.0 / v[i]
+        Pb = math.exp(-beta * q[i])
+        F[i] = phi - (phi_c - K * Pb)
+        Fphi[i] = 1.0
+        FP[i] = -K * beta * Pb / P[i]
+        if kind == DARCY_REYNOLDS:
+            F[i] += gamma0 * (-phi * phi * f[i])
+            Fdot[i] = gamma0
+        else:
+            Fdot[i] = 0.0
+        if not (math.isfinite(F[i]) and math.isfinite(FP[i])):
+            ok = False
+    return ok
+
+
+@njit(cache=True)
+def newton(v, q, psi, c, Pext, dz, kappa, m, dm, law, rtol, atol, newton_tol, max_newton, w):
+    """Newton for ``v - psi - c f = 0, F = 0`` from the predictor in ``(v, q)`` (overwritten).
+
+    ``law = (kind, gamma0, phi_c, K, beta)``; ``w`` is the work tuple. Returns
+    ``(converged, iterations, u_top)``.
+    """
+    kind, gamma0, phi_c, K, beta = law
+    f, fvL, fvD, fvU, fqL, fqD, fqU, F, Fphi, Fdot, FP, A, B, C, r, x, P, Cp, dp = w
+    n = v.size
+    prev = np.inf
+    for it in range(1, max_newton + 1):
+        for i in range(n):
+            P[i] = math.exp(q[i])
+        flux_divergence_p(v, P, m, dm, dz, Pext, kappa, f, fvL, fvD, fvU, fqL, fqD, fqU)
+        if not closure_terms(kind, gamma0, phi_c, K, beta, v, q, P, f, F, Fphi, Fdot, FP):
+            return False, it, 0.0
+        assemble_step_p(
+            v, P, psi, c, f, fvL, fvD, fvU, fqL, fqD, fqU, F, Fphi, Fdot, FP, A, B, C, r
+        )
+        if not block_thomas_work(A, B, C, r, x, Cp, dp):
+            return False, it, 0.0
+        s = 1.0
+        big = 0.0
+        for i in range(n):
+            a = abs(x[i, 1])
+            if a > big:
+                big = a
+        if big > 2.0:
+            s = 2.0 / big
+        for i in range(n):
+            dv = -x[i, 0]
+            if dv < -0.5 * v[i]:
+                s = min(s, -0.5 * v[i] / dv)
+        acc = 0.0
+        wq = atol + rtol
+        for i in range(n):
+            dv = -s * x[i, 0]
+            dq = -s * x[i, 1]
+            v[i] += dv
+            q[i] += dq
+            e = dv / (atol + rtol * abs(v[i]))
+            acc += e * e
+            e = dq / wq
+            acc += e * e
+        nrm = math.sqrt(acc / (2 * n))
+        if not math.isfinite(nrm):
+            return False, it, 0.0
+        if nrm <= newton_tol and s == 1.0:
+            for i in range(n):
+                P[i] = math.exp(q[i])
+            ut = flux_divergence_p(v, P, m, dm, dz, Pext, kappa, f, fvL, fvD, fvU, fqL, fqD, fqU)
+            for i in range(n):
+                v[i] = psi[i] + c * f[i]
+                if not v[i] > 0:
+                    return False, it, 0.0
+            return True, it, ut
+        if it >= 3 and nrm > prev:
+            return False, it, 0.0
+        prev = nrm
+    return False, max_newton, 0.0
+
+
+@njit(cache=True)
+def advance(
+    t,
+    target,
+    h,
+    hv,
+    hq,
+    hW,
+    hh,
+    nh,
+    f_n,
+    logJ_a,
+    logJ_b,
+    dz,
+    kappa,
+    m,
+    dm,
+    law,
+    opts,
+    counters,
+):
+    """Advance the BDF2 history from ``t`` to ``target`` (landed on exactly).
+
+    Parameters
+    ----------
+    t, target, h : float
+        Current strain, landing strain, proposed step.
+    hv, hq : (3, N) arrays
+        History of ``v`` and ``q``: row 0 the newest state, rows 1, 2 the older ones.
+    hW : (3,) array
+        History of the integrated wall position ``H_wall``.
+    hh : (2,) array
+        The last two accepted steps (``hh[0]`` the last).
+    nh : int
+        Number of valid history states (1 after a (re)start).
+    f_n : (N,) array
+        ``dv/dt`` at the newest state (the backward-Euler predictor after a restart).
+    logJ_a, logJ_b : float
+        ``ln J_ext(t) = logJ_a + logJ_b t`` on ``(t, target]`` (log-linear ramps, constants).
+    law : tuple
+        ``(kind, gamma0, phi_c, K, beta)``.
+    opts : tuple
+        ``(rtol, atol, newton_tol, max_newton, fixed_step (0: adaptive), max_step (0: none))``.
+    counters : (3,) int64 array
+        Accepted steps, rejected steps, Newton iterations (incremented).
+
+    Returns
+    -------
+    (status, t, h, nh, last_h)
+    """
+    rtol, atol, newton_tol, max_newton, fixed, max_step = opts
+    n = hv.shape[1]
+    adaptive = fixed == 0.0
+    h_min = 1e-14
+    w = (
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty((n, 2, 2)),
+        np.empty((n, 2, 2)),
+        np.empty((n, 2, 2)),
+        np.empty((n, 2)),
+        np.empty((n, 2)),
+        np.empty(n),
+        np.empty((n, 2, 2)),
+        np.empty((n, 2)),
+    )
+    psi = np.empty(n)
+    vp = np.empty(n)
+    qp = np.empty(n)
+    v = np.empty(n)
+    q = np.empty(n)
+    last_h = 0.0
+    while t < target:
+        rem = target - t
+        if max_step > 0.0 and h > max_step:
+            h = max_step
+        if rem <= h * (1.0 + 1e-9):
+            h_try = rem
+            t_new = target
+        elif adaptive and rem < 2.0 * h:
+            h_try = 0.5 * rem
+            t_new = t + h_try
+        else:
+            h_try = h
+            t_new = t + h
+        Pext = math.exp(-(logJ_a + logJ_b * t_new))
+        k = nh
+        h1 = hh[0]
+        h2 = hh[1]
+        if k == 1:
+            c = h_try
+            psiW = hW[0]
+            for i in range(n):
+                psi[i] = hv[0, i]
+                vp[i] = hv[0, i] + h_try * f_n[i]
+                qp[i] = hq[0, i]
+        else:
+            om = h_try / h1
+            a = (1.0 + om) ** 2 / (1.0 + 2.0 * om)
+            b = om * om / (1.0 + 2.0 * om)
+            c = h_try * (1.0 + om) / (1.0 + 2.0 * om)
+            psiW = a * hW[0] - b * hW[1]
+            linear = k == 2 or h2 < 1e-3 * h_try
+            if linear:
+                h2 = h1
+                for i in range(n):
+                    psi[i] = a * hv[0, i] - b * hv[1, i]
+                    vp[i] = hv[0, i] + om * (hv[0, i] - hv[1, i])
+                    qp[i] = hq[0, i] + om * (hq[0, i] - hq[1, i])
+            else:
+                L2 = (h_try + h1 + h2) * (h_try + h1) / ((h1 + h2) * h1)
+                L1 = -(h_try + h1 + h2) * h_try / (h2 * h1)
+                L0 = (h_try + h1) * h_try / (h2 * (h1 + h2))
+                for i in range(n):
+                    psi[i] = a * hv[0, i] - b * hv[1, i]
+                    vp[i] = L2 * hv[0, i] + L1 * hv[1, i] + L0 * hv[2, i]
+                    qp[i] = L2 * hq[0, i] + L1 * hq[1, i] + L0 * hq[2, i]
+        for i in range(n):
+            v[i] = vp[i]
+            q[i] = qp[i]
+        ok, its, ut = newton(
+            v, q, psi, c, Pext, dz, kappa, m, dm, law, rtol, atol, newton_tol, max_newton, w
+        )
+        counters[2] += its
+        if not ok:
+            counters[1] += 1
+            if not adaptive:
+                return NEWTON_FAILED_FIXED, t, h_try, nh, last_h
+            h = 0.25 * h_try
+            if h < h_min * max(1.0, t):
+                return STEP_TOO_SMALL_NEWTON, t, h, nh, last_h
+            continue
+        err = 0.0
+        p = 2 if k > 1 else 1
+        if adaptive:
+            if k == 1:
+                for i in range(n):
+                    w[0][i] = 0.5 * (v[i] - vp[i])
+                    w[1][i] = 0.0
+                err = weighted_rms(w[0], w[1], v, rtol, atol) * math.sqrt(2.0)
+            else:
+                e = c / (h_try + h1 + h2)
+                for i in range(n):
+                    w[0][i] = e * (v[i] - vp[i])
+                    w[1][i] = e * (q[i] - qp[i])
+                err = weighted_rms(w[0], w[1], v, rtol, atol)
+            if err > 1.0:
+                counters[1] += 1
+                h = h_try * max(0.1, 0.9 * err ** (-1.0 / (p + 1)))
+                if h < h_min * max(1.0, t):
+                    return STEP_TOO_SMALL_ERROR, t, h, nh, last_h
+                continue
+        # accept: shift the history
+        counters[0] += 1
+        t = t_new
+        last_h = h_try
+        for i in range(n):
+            hv[2, i] = hv[1, i]
+            hv[1, i] = hv[0, i]
+            hv[0, i] = v[i]
+            hq[2, i] = hq[1, i]
+            hq[1, i] = hq[0, i]
+            hq[0, i] = q[i]
+        hW[2] = hW[1]
+        hW[1] = hW[0]
+        hW[0] = psiW + c * ut
+        hh[1] = hh[0]
+        hh[0] = h_try
+        if nh < 3:
+            nh += 1
+        if adaptive:
+            fac = 0.9 * err ** (-1.0 / (p + 1)) if err > 0 else 2.0
+            h = h_try * min(2.0, max(0.2, fac))
+        else:
+            h = fixed
+    return REACHED, t, h, nh, last_h
+
+
+@njit(cache=True)
+def advance_targets(
+    t,
+    targets,
+    logJ_a,
+    logJ_b,
+    h,
+    hv,
+    hq,
+    hW,
+    hh,
+    nh,
+    f_n,
+    dz,
+    kappa,
+    m,
+    dm,
+    law,
+    opts,
+    counters,
+    out_v,
+    out_q,
+    out_W,
+    out_h,
+    out_c,
+):
+    """:func:`advance` through the landing strains ``targets`` in turn (no jump inside: a
+    jump may only be the last one), storing the state at each in the ``out_*`` rows.
+
+    Returns ``(status, done, t, h, nh)``: ``done`` targets were reached.
+    """
+    done = 0
+    last_h = 0.0
+    for k in range(targets.size):
+        status, t, h, nh, lh = advance(
+            t, targets[k], h, hv, hq, hW, hh, nh, f_n, logJ_a[k], logJ_b[k], dz, kappa, m, dm,
+            law, opts, counters,
+        )  # fmt: skip
+        if status != REACHED:
+            return status, done, t, h, nh
+        t = targets[k]
+        if lh > 0.0:
+            last_h = lh
+        out_v[k] = hv[0]
+        out_q[k] = hq[0]
+        out_W[k] = hW[0]
+        out_h[k] = last_h
+        out_c[k] = counters
+        done += 1
+    return REACHED, done, t, h, nh
