@@ -347,6 +347,15 @@ def test_blockwise_pattern_equals_the_sorted_key_reference_for_any_pair_order(de
         ref = pattern_by_sorting_keys(nm, ts, len(rad), pl)
         for a, b in zip(got, ref):
             np.testing.assert_array_equal(a, b)
+    # and the assembled system does not depend on the order or orientation of the pairs
+    pos, _, _, _, width, _, kw = dense600
+    systems = [LubricatedSystem(nm, ts, len(rad), method="superlu") for _ in range(2)]
+    for sys_, pl in zip(systems, (pairs, shuffled)):
+        sys_.assemble(pos, rad, pl, width, **kw)
+    a0, a1 = systems[0].matrix(), systems[1].matrix()
+    assert abs(a0 - a1).max() <= 1e-12 * abs(a0).max()
+    b0 = systems[0].rhs
+    np.testing.assert_allclose(systems[1].rhs, b0, rtol=0, atol=1e-12 * np.abs(b0).max())
 
 
 def test_numba_callable_solve_matches_the_object_solve_and_reuses_its_factor(dense600):
