@@ -7,7 +7,7 @@ Public API: :func:`load_scene`, :func:`run`, :func:`open_run`, and the base clas
 from importlib.metadata import PackageNotFoundError, version
 
 from granflow import units as units  # sets the pint application registry
-from granflow.errors import GranflowError, SceneError
+from granflow.errors import GranflowError, SceneError, SolverError
 from granflow.laws import Closure, Drag, Law, SteadyRheology, Wall
 from granflow.runs.run import run
 from granflow.runs.store import Run, open_run
@@ -28,10 +28,19 @@ __all__ = [
     "Scene",
     "SceneError",
     "Solver",
+    "SolverError",
     "SteadyRheology",
     "Wall",
     "__version__",
     "load_scene",
     "open_run",
+    "plot_runs",
     "run",
 ]
+
+
+def plot_runs(runs, out=None, **kwargs):
+    """Figures of the paper's kinds from run stores: see :func:`granflow.plot.plot_runs`."""
+    from granflow.plot import plot_runs as _plot_runs
+
+    return _plot_runs(runs, out, **kwargs)

@@ -26,6 +26,9 @@ def _parser() -> argparse.ArgumentParser:
         prog="granflow",
         description="Transient flows of dense granular suspensions (continuum and particles).",
     )
+    from granflow import __version__
+
+    p.add_argument("--version", action="version", version=f"granflow {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 
@@ -166,6 +169,11 @@ def _demo(args) -> int:
     from granflow.runs.run import run
     from granflow.scene import load_scene
 
+    if any(o.split("=", 1)[0].strip().startswith("closure") for o in args.overrides):
+        raise GranflowError(
+            "the demo runs both closures: --set closure.* is not allowed here "
+            "(run a scene instead: granflow run dilation --set closure.law=...)"
+        )
     folder = Path(args.out) if args.out else Path(DEMO_OUT)
     if folder.exists() and not folder.is_dir():
         raise GranflowError(f"demo output {str(folder)!r} exists and is not a folder")
@@ -188,9 +196,7 @@ def _demo(args) -> int:
     for scene, store in zip(scenes, stores):
         if not args.quiet:
             print(f"granflow: running {DEMO_SCENE} with the {scene.closure.name} closure")
-        runs.append(
-            run(scene, store, overwrite=True, quick=args.quick, progress=not args.quiet)
-        )
+        runs.append(run(scene, store, overwrite=True, quick=args.quick, progress=not args.quiet))
     fig_path = folder / f"{DEMO_SCENE}.png"
     plot_runs(runs, fig_path)
     if not args.quiet:
@@ -205,6 +211,15 @@ def cmd_plot(args) -> int:
 
     runs = [open_run(p) for p in args.runs]
     out = Path(args.out) if args.out else Path(args.runs[0].rstrip("/")).with_suffix(".png")
+    if out.is_dir():
+        out = out / (Path(args.runs[0].rstrip("/")).stem + ".png")
+    if not out.suffix:
+        out = out.with_suffix(".png")
+    formats = ("png", "pdf", "svg", "jpg", "jpeg", "eps", "ps", "tif", "tiff", "webp")
+    if out.suffix.lower().lstrip(".") not in formats:
+        raise GranflowError(
+            f"-o {str(out)!r}: expected a figure file ending in .{', .'.join(formats)}"
+        )
     plot_runs(runs, out)
     print(f"granflow: wrote {out}")
     return 0
@@ -242,6 +257,17 @@ def cmd_plugins(args) -> int:
             except Exception as exc:
                 state = f"broken: {type(exc).__name__}: {exc}"
             rows.append([group, name, entry.distribution, entry.version, state])
+        for entry in registry.shadowed(kind):
+            winner = registry.available(kind)[entry.name].distribution
+            rows.append(
+                [
+                    group,
+                    entry.name,
+                    entry.distribution,
+                    entry.version,
+                    f"shadowed by {winner} (not used)",
+                ]
+            )
     print(_table(rows, ["group", "name", "distribution", "version", "status"]))
     return 0
 
@@ -255,11 +281,30 @@ COMMANDS = {
 }
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (``kill``, ``timeout``, batch schedulers): handled like Ctrl-C, so the run store
+    is finished as ``interrupted`` with everything recorded so far."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated("terminated (SIGTERM)")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``granflow`` console script; returns the exit status."""
+    import signal
+    import threading
+
     args = _parser().parse_args(argv)
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    else:  # pragma: no cover - main() called from a worker thread
+        previous = None
     try:
         return COMMANDS[args.command](args)
+    except Terminated:
+        print("granflow: terminated (SIGTERM)", file=sys.stderr)
+        return 143
     except GranflowError as exc:
         msg = " ".join(str(exc).split())  # one line
         print(f"granflow: error: {msg}", file=sys.stderr)
@@ -272,6 +317,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         print(f"granflow: error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -100,14 +100,18 @@ def plot_runs(runs, out=None, *, title: str | None = None):
     matplotlib.figure.Figure
     """
     import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # no pyplot: the user's backend is left alone
     from matplotlib.lines import Line2D
 
     runs = _as_runs(runs)
     if not runs:
         raise ValueError("plot_runs needs at least one run")
+    empty = [r for r in runs if not np.size(r.series.get("strain", ()))]
+    if empty:
+        from granflow.errors import GranflowError
+
+        where = empty[0].path if empty[0].path is not None else "<memory>"
+        raise GranflowError(f"run {str(where)!r} has no records to plot ({empty[0].status})")
     labels = _labels(runs)
     colors = [f"C{i % 10}" for i in range(len(runs))]
 
@@ -172,11 +176,14 @@ def plot_runs(runs, out=None, *, title: str | None = None):
             pp_values.append(pp)
     refs = _steady_references(runs)
     if refs is not None:
-        phi_i, phi_f = refs
+        phi_i, phi_f, p_i = refs
         ax_phi.axvline(phi_i, color="tab:red", ls=(0, (2, 2)), lw=1.2)
         ax_phi.axvline(phi_f, color="k", ls=(0, (2, 2)), lw=1.2)
         ax_pp.axvline(1.0, color="k", ls=(0, (2, 2)), lw=1.2)
         pp_values.append(np.array([1.0]))
+        if p_i is not None:  # the steady state at J_i, in units of the new P_ext: J_f/J_i
+            ax_pp.axvline(p_i, color="tab:red", ls=(0, (2, 2)), lw=1.2)
+            pp_values.append(np.array([p_i]))
     _scale_x(ax_pp, pp_values)
     for ax, xlabel, t in (
         (ax_pp, r"$P_\mathrm{p}(y)/P_\mathrm{ext}$", "particle pressure profiles"),
@@ -217,12 +224,14 @@ def plot_runs(runs, out=None, *, title: str | None = None):
     return fig
 
 
-def _steady_references(runs) -> tuple[float, float] | None:
-    """``phi_SS(J_i)`` and ``phi_SS(J_f)`` when every run has the same single step and
+def _steady_references(runs) -> tuple[float, float, float | None] | None:
+    """``phi_SS(J_i)``, ``phi_SS(J_f)`` and ``J_f/J_i`` (the initial steady pressure over the
+    new ``P_ext``; None for a jammed start) when every run has the same single step and
     rheology (the paper's initial and final steady-state profiles), else None."""
     keys = set()
     for r in runs:
-        p = r.scene.get("protocol", {})
+        # resolved J values (the protocol may give the step as pressures or shear rates)
+        p = r.scene.get("derived") or r.scene.get("protocol", {})
         sched = p.get("schedule") or []
         if len(sched) != 1:
             return None
@@ -235,7 +244,7 @@ def _steady_references(runs) -> tuple[float, float] | None:
 
         rheology = registry.build("rheology", runs[0].scene["rheology"], "rheology")
         phi_i = float(rheology.phi_c if not J_i else rheology.phi_ss(J_i))
-        return phi_i, float(rheology.phi_ss(J_f))
+        return phi_i, float(rheology.phi_ss(J_f)), (J_f / J_i if J_i else None)
     except Exception:  # a rheology plugin not installed here: no reference lines
         return None
 

@@ -47,8 +47,11 @@ class Schedule:
     @classmethod
     def from_table(cls, J_initial: float, items: Sequence, key: str = "protocol.schedule"):
         """Build from the scene list ``[{strain = 0, J = 0.1}, {strain = 5, J = 0.01,
-        kind = "ramp"}, ...]``. A ramp segment ramps *to* its ``J`` over
-        ``[its strain, next strain]``; the first segment must start at strain 0."""
+        kind = "ramp"}, ...]``. A ``step`` segment jumps to its ``J`` at its strain; a ``ramp``
+        segment reaches its ``J`` at its strain, log-linearly from the previous segment's
+        strain and value. The first segment must be a step at strain 0."""
+        if not isinstance(items, (list, tuple)):
+            raise SceneError(key, "a list of tables [{strain = ..., J = ...}, ...]", items)
         segs = []
         for n, item in enumerate(items):
             k = f"{key}[{n}]"

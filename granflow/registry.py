@@ -2,7 +2,8 @@
 
 Built-in laws are registered exactly like plugins, in granflow's own ``pyproject.toml``, under
 the groups below. Discovery is cached per group; a plugin that fails to import warns and is
-skipped; a duplicate name warns and the first one found wins. :func:`refresh` clears the cache
+skipped; a duplicate name warns and granflow's built-in (else the first found) wins.
+:func:`refresh` clears the cache
 (tests, or after ``pip install`` in a running session).
 """
 
@@ -54,24 +55,44 @@ def _group(kind_or_group: str) -> str:
 
 
 @functools.cache
-def available(kind: str) -> dict[str, Entry]:
-    """Registered entries of a group (``"closure"`` or ``"granflow.closures"``), by name."""
+def _entries(kind: str) -> dict[str, list[Entry]]:
+    """Every entry point of a group, by name, granflow's own first, then in discovery order."""
     group = _group(kind)
-    found: dict[str, Entry] = {}
+    found: dict[str, list[Entry]] = {}
     for ep in entry_points(group=group):
         dist = getattr(ep, "dist", None)
         dname = dist.metadata["Name"] if dist is not None else "?"
         dver = dist.version if dist is not None else "?"
-        if ep.name in found:
+        found.setdefault(ep.name, []).append(Entry(ep.name, group, ep.value, dname, dver, ep))
+    for entries in found.values():
+        entries.sort(key=lambda e: e.distribution != "granflow")  # stable: built-ins first
+    return found
+
+
+@functools.cache
+def available(kind: str) -> dict[str, Entry]:
+    """Registered entries of a group (``"closure"`` or ``"granflow.closures"``), by name.
+
+    When two distributions register the same name, granflow's built-in wins (then the first
+    found) and a warning names both: a plugin cannot shadow a built-in law.
+    """
+    out: dict[str, Entry] = {}
+    for name, entries in _entries(kind).items():
+        if len(entries) > 1:
+            others = ", ".join(e.distribution for e in entries[1:])
             warnings.warn(
-                f"granflow: '{ep.name}' in {group} is registered twice "
-                f"({found[ep.name].distribution} and {dname}); using the first",
+                f"granflow: '{name}' in {entries[0].group} is registered twice "
+                f"({entries[0].distribution} and {others}); using {entries[0].distribution}'s",
                 RuntimeWarning,
                 stacklevel=2,
             )
-            continue
-        found[ep.name] = Entry(ep.name, group, ep.value, dname, dver, ep)
-    return found
+        out[name] = entries[0]
+    return out
+
+
+def shadowed(kind: str) -> list[Entry]:
+    """Entries hidden by another registration of the same name (see :func:`available`)."""
+    return [e for entries in _entries(kind).values() for e in entries[1:]]
 
 
 @functools.cache
@@ -134,5 +155,6 @@ def build(kind: str, table: dict[str, Any], section: str):
 
 def refresh() -> None:
     """Forget the cached discovery (after installing a plugin, or in tests)."""
+    _entries.cache_clear()
     available.cache_clear()
     get.cache_clear()

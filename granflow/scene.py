@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import copy
 import math
+import re
+import tomllib
 from collections.abc import Mapping, Sequence
 from importlib import resources
 from pathlib import Path
@@ -21,7 +23,6 @@ from typing import Any
 
 import attrs
 import pint
-import tomllib
 
 from granflow import registry, units
 from granflow.errors import GranflowError, SceneError, UnknownKeyError
@@ -43,6 +44,7 @@ SECTIONS = (
     "layer",
     "particles",
     "engine",
+    "derived",
 )
 
 DEFAULT_LAWS = {
@@ -92,6 +94,10 @@ class Protocol:
     records_per_decade: int = 25
     first_record: float = 1e-4
     step_by: str = "pressure"
+    #: the step's keys as the scene gave them (``J_initial`` or ``pressure_initial``, and one
+    #: of ``J_final``, ``pressure_final``, ``shear_rate_final``, ``schedule``): the resolved
+    #: scene keeps them, so overrides of the suspension keep given pressures fixed
+    given: tuple[tuple[str, Any], ...] = attrs.field(default=(), eq=False)
 
     @property
     def J_initial(self) -> float:
@@ -146,8 +152,7 @@ class Scene:
     @property
     def phi_initial(self) -> float:
         """Uniform area fraction of the initial steady state (``phi_c`` for a jammed start)."""
-        J = self.protocol.J_initial
-        return float(self.rheology.phi_c if J == 0 else self.rheology.phi_ss(J))
+        return _phi_initial(self.rheology, self.protocol.J_initial)
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved scene: plain values, quantities as strings, laws as tables."""
@@ -167,8 +172,7 @@ class Scene:
             "walls": {"top": self.walls.top.to_table(), "bottom": self.walls.bottom.to_table()},
             "protocol": {
                 "shear_rate": q(p.shear_rate),
-                "J_initial": p.J_initial,
-                "schedule": p.schedule.to_table(),
+                **(dict(p.given) or {"J_initial": p.J_initial, "schedule": p.schedule.to_table()}),
                 "step_by": p.step_by,
                 "strain": p.strain,
                 "record_profiles_at": list(p.record_profiles_at),
@@ -181,11 +185,22 @@ class Scene:
             out["layer"] = {"height_over_a": self.layer.height_over_a}
         if self.particles is not None:
             out["particles"] = _options_table(self.particles)
+        out["derived"] = {
+            "J_initial": p.J_initial,
+            "J_final": p.J_final,
+            "schedule": p.schedule.to_table(),
+            "phi_initial": self.phi_initial,
+            "note": "output only: recomputed from the keys above when the scene is loaded",
+        }
         return out
 
     def with_overrides(self, overrides: Mapping[str, Any] | Sequence[str]) -> Scene:
         """A new scene with ``section.key`` overrides applied to the resolved scene."""
         return load_scene(self.to_dict(), overrides, source_name=self.source)
+
+
+def _phi_initial(rheology, J_initial: float) -> float:
+    return float(rheology.phi_c if J_initial == 0 else rheology.phi_ss(J_initial))
 
 
 def _options_table(obj) -> dict[str, Any]:
@@ -212,8 +227,10 @@ def read_scene_table(source: str | Path | Mapping) -> tuple[dict[str, Any], str]
     text = str(source)
     path = Path(text)
     builtins = builtin_scenes()
-    if text in builtins and not path.exists():
+    if text in builtins and not path.is_file():
         path = builtins[text]
+    elif path.exists() and not path.is_file():
+        raise GranflowError(f"scene {text!r} is a directory, not a TOML file")
     elif not path.exists():
         import difflib
 
@@ -242,8 +259,14 @@ def parse_override(item: str) -> tuple[str, Any]:
         raise GranflowError(f"--set {item!r}: expected section.key=value")
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
-        value = raw
+    except tomllib.TOMLDecodeError as exc:
+        if re.fullmatch(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?", raw):
+            value = float(raw)  # numbers TOML does not take, such as .05 or 1.
+        elif raw[:1] in ("[", "{", '"', "'"):
+            # meant as a TOML list, table or quoted string
+            raise GranflowError(f"--set {item!r}: the value is not valid TOML ({exc})") from None
+        else:
+            value = raw  # a bare word or a quantity such as 2 mPa*s: a string
     return key, value
 
 
@@ -251,7 +274,13 @@ def apply_overrides(table: dict[str, Any], overrides) -> dict[str, Any]:
     """Apply ``section.key`` overrides (a mapping or ``"k=v"`` strings) to a raw table."""
     if overrides is None:
         return table
-    items = overrides.items() if isinstance(overrides, Mapping) else map(parse_override, overrides)
+    if isinstance(overrides, str):
+        overrides = [overrides]
+    items = list(
+        overrides.items() if isinstance(overrides, Mapping) else map(parse_override, overrides)
+    )
+    # a law change resets that law's parameters: apply it before the parameters given with it
+    items.sort(key=lambda kv: not str(kv[0]).endswith(".law"))
     for key, value in items:
         parts = key.split(".")
         node = table
@@ -262,7 +291,7 @@ def apply_overrides(table: dict[str, Any], overrides) -> dict[str, Any]:
             if not isinstance(nxt, dict):
                 raise SceneError(".".join(parts[: n + 1]), "a table", nxt)
             node = nxt
-        # changing a law resets its parameters unless they are given too
+        # changing a law resets its parameters (those given with the change come after it)
         if parts[-1] == "law" and node.get("law") not in (None, value):
             for k in list(node):
                 if k != "law":
@@ -357,7 +386,7 @@ def build_scene(raw: Mapping[str, Any], source: str = "") -> Scene:
     if not isinstance(title, str):
         raise SceneError("title", "a string", title)
     dimension = raw.get("dimension", 2)
-    if dimension not in (2, 3) or isinstance(dimension, bool):
+    if type(dimension) is not int or dimension not in (2, 3):
         raise SceneError("dimension", "2 or 3", dimension)
 
     # suspension
@@ -383,7 +412,11 @@ def build_scene(raw: Mapping[str, Any], source: str = "") -> Scene:
 
     # laws
     def law(kind, key, table):
-        return registry.build(kind, table if table is not None else DEFAULT_LAWS[key], key)
+        if table is None:
+            table = DEFAULT_LAWS[key]
+        elif isinstance(table, dict) and "law" not in table:
+            table = {"law": DEFAULT_LAWS[key]["law"], **table}  # parameters of the default law
+        return registry.build(kind, table, key)
 
     rheology = law("rheology", "rheology", raw.get("rheology"))
     closure = law("closure", "closure", raw.get("closure"))
@@ -400,9 +433,7 @@ def build_scene(raw: Mapping[str, Any], source: str = "") -> Scene:
         _take(raw.get("protocol"), "protocol", PROTOCOL_KEYS), suspension, dimension, rheology
     )
     closure.check_initial_state(
-        float(rheology.phi_c if protocol.J_initial == 0 else rheology.phi_ss(protocol.J_initial)),
-        protocol.J_initial,
-        rheology,
+        _phi_initial(rheology, protocol.J_initial), protocol.J_initial, rheology
     )
 
     # engine: the solver owns the rest of [engine] and its geometry section
@@ -421,10 +452,21 @@ def build_scene(raw: Mapping[str, Any], source: str = "") -> Scene:
             raise UnknownKeyError(f"engine.{next(iter(eng))}", ["solver"])
         options = None
     else:
-        options = options_cls.from_table(eng, "engine")
+        options = options_cls.from_table(eng, "engine", extra_keys=("solver",))
 
+    uses = set(getattr(solver_cls, "sections", ()))
+    if getattr(solver_cls, "particle_section", None) is not None:
+        uses.add("particles")
+    for section in ("layer", "particles"):
+        if raw.get(section) is not None and section not in uses:
+            raise SceneError(
+                section,
+                f"no [{section}] section for the '{solver_name}' solver "
+                f"(it uses {', '.join(sorted(uses)) or 'no geometry section'})",
+                "a table",
+            )
     layer = None
-    if raw.get("layer") is not None and "layer" in getattr(solver_cls, "sections", ("layer",)):
+    if raw.get("layer") is not None:
         lay = _take(raw["layer"], "layer", ("height_over_a",))
         if "height_over_a" not in lay:
             raise SceneError("layer.height_over_a", "the initial layer height H_i/a (> 0)", None)
@@ -432,7 +474,7 @@ def build_scene(raw: Mapping[str, Any], source: str = "") -> Scene:
     particles = None
     section_cls = getattr(solver_cls, "particle_section", None)
     if section_cls is not None:
-        particles = section_cls.from_table(raw.get("particles") or {}, "particles")
+        particles = section_cls.from_table(raw.get("particles") or {}, "particles", extra_keys=())
 
     scene = Scene(
         dimension=dimension,
@@ -485,7 +527,8 @@ def _protocol(p: dict, suspension: Suspension, dimension: int, rheology) -> Prot
         )
 
     # after the step
-    finals = [k for k in ("J_final", "pressure_final", "shear_rate_final", "schedule") if k in p]
+    initials, final_keys = EXCLUSIVE_PROTOCOL_KEYS
+    finals = [k for k in final_keys if k in p]
     if len(finals) > 1:
         raise SceneError(f"protocol.{finals[1]}", f"only one of {', '.join(finals)}", "both")
     if not finals:
@@ -498,6 +541,18 @@ def _protocol(p: dict, suspension: Suspension, dimension: int, rheology) -> Prot
     if step_by not in ("pressure", "shear_rate"):
         raise SceneError("protocol.step_by", "'pressure' or 'shear_rate'", step_by)
     which = finals[0]
+    implied = {"pressure_final": "pressure", "shear_rate_final": "shear_rate"}.get(which)
+    if implied and "step_by" in p and step_by != implied:
+        raise SceneError(
+            "protocol.step_by", f"'{implied}' (implied by {which}) or no step_by", step_by
+        )
+    if step_by == "shear_rate" and J_i == 0:
+        raise SceneError(
+            "protocol.step_by",
+            "'pressure' for a jammed start (J_initial = 0: no finite initial pressure to keep)",
+            step_by,
+        )
+    given = [(k, p[k]) for k in initials if k in p] + [(which, p[which])]
     if which == "schedule":
         schedule = Schedule.from_table(J_i, p["schedule"])
     else:
@@ -577,4 +632,12 @@ def _protocol(p: dict, suspension: Suspension, dimension: int, rheology) -> Prot
         hi=strain,
         what=f"a strain in (0, {strain:g}]",
     )
-    return Protocol(gd, schedule, strain, rpa, rpd, first, step_by)
+    late = [n for n, g in enumerate(schedule.segments) if g.strain > strain]
+    if late:
+        n = late[0]
+        raise SceneError(
+            f"protocol.schedule[{n}].strain",
+            f"a strain within the run (<= protocol.strain = {strain:g})",
+            schedule.segments[n].strain,
+        )
+    return Protocol(gd, schedule, strain, rpa, rpd, first, step_by, tuple(given))

@@ -19,6 +19,18 @@ class Solver(abc.ABC):
     """
 
     name: ClassVar[str] = ""
+    #: attrs class of the solver's ``[engine]`` options (built with ``Options.from_table``),
+    #: or None if it takes none beside ``solver``
+    Options: ClassVar[type | None] = None
+    #: geometry sections of the scene the solver reads (``"layer"`` for the continuum)
+    sections: ClassVar[tuple[str, ...]] = ()
+    #: attrs class built from the scene's ``[particles]`` table, if the solver uses it
+    particle_section: ClassVar[type | None] = None
+
+    @classmethod
+    def check_scene(cls, scene: Scene) -> None:
+        """Checks across sections, called by :func:`granflow.load_scene`; raise
+        :class:`~granflow.errors.SceneError` naming the key. The default checks nothing."""
 
     @abc.abstractmethod
     def run(self, scene: Scene, hooks: Sequence[Hook] = ()) -> None:

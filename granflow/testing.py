@@ -116,6 +116,14 @@ def check_closure(law: Closure, rheology: SteadyRheology | None = None, J=None) 
         )
     else:
         assert np.all(np.asarray(Fdot) != 0), "a rate closure must depend on phidot"
+        # linearised about a steady state (phidot = 0), F = 0 gives
+        # phidot = -(F_phi/F_phidot) (phi - phi_SS): phi must relax towards the steady state
+        F0phi, F0dot, _ = law.partials(phi, zero, P, rheology)
+        relax = np.broadcast_to(F0phi, J.shape) * np.broadcast_to(F0dot, J.shape)
+        assert np.all(relax > 0), (
+            "dF/dphi and dF/dphidot must have the same sign (phi relaxes towards phi_SS); "
+            f"got dF/dphi * dF/dphidot = {float(np.min(relax))!r}"
+        )
     # an algebraic or rate closure must pin the pressure: dF/dP != 0 (index-1 DAE)
     assert np.all(np.asarray(FP) != 0), "dF/dP must not vanish (the pressure must be determined)"
     scalar = [

@@ -29,25 +29,50 @@ def pressure_dimension(dimension: int) -> str:
     return "[force]/[length]" if dimension == 2 else "[pressure]"
 
 
+#: an example quantity of each dimensionality granflow reads (for error messages)
+EXAMPLES = {
+    VISCOSITY: "1 mPa*s",
+    LENGTH: "50 um",
+    RATE: "10 1/s",
+    "[force]/[length]": "1e-3 N/m",
+    "[pressure]": "10 Pa",
+}
+
+
 def parse_quantity(key: str, value: object, dimensionality: str) -> pint.Quantity:
     """Parse ``value`` (a string such as ``"1 mPa*s"`` or a Quantity) and check its dimension.
 
     Raises :class:`SceneError` naming ``key`` on a parse failure, a bare number, or a wrong
-    dimension.
+    dimension. A Quantity of another pint registry is re-read into granflow's.
     """
-    if isinstance(value, bool) or value is None:
-        raise SceneError(key, f"a quantity with units of {dimensionality}", value)
-    if isinstance(value, (int, float)):
-        raise SceneError(
-            key, f"a quantity with units of {dimensionality} (a string such as '1 mPa*s')", value
-        )
+    example = EXAMPLES.get(dimensionality, "")
+    wanted = f"a quantity with units of {dimensionality}" + (
+        f" (a string such as '{example}')" if example else ""
+    )
+    if isinstance(value, bool) or value is None or isinstance(value, (int, float)):
+        raise SceneError(key, wanted, value)
     try:
+        if isinstance(value, pint.Quantity) and value._REGISTRY is not ureg:
+            value = f"{value.magnitude} {value.units:~}"
         q = value if isinstance(value, pint.Quantity) else Q_(str(value))
     except Exception as exc:  # pint raises several error types on bad strings
-        raise SceneError(key, f"a quantity with units of {dimensionality}", value) from exc
+        raise SceneError(key, wanted, value) from exc
     if not isinstance(q, pint.Quantity) or not q.check(dimensionality):
         dim = q.dimensionality if isinstance(q, pint.Quantity) else "dimensionless"
-        raise SceneError(key, f"units of {dimensionality}", f"{value} ({dim})")
+        hint = ""
+        if (
+            dimensionality == "[force]/[length]"
+            and isinstance(q, pint.Quantity)
+            and q.check("[pressure]")
+        ):
+            hint = "2D pressures are forces per length (N/m); set dimension = 3 for Pa"
+        elif (
+            dimensionality == "[pressure]"
+            and isinstance(q, pint.Quantity)
+            and q.check("[force]/[length]")
+        ):
+            hint = "3D pressures are forces per area (Pa); dimension = 2 takes N/m"
+        raise SceneError(key, f"units of {dimensionality}", f"{value} ({dim})", hint)
     if not math.isfinite(q.magnitude):
         raise SceneError(key, "a finite quantity", value)
     return q

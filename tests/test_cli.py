@@ -295,3 +295,42 @@ def test_the_demo_can_be_run_again_and_replaces_only_its_own_stores(capsys, fake
     assert main(argv) == 2
     assert "is not a run store" in capsys.readouterr().err
     assert (folder / "dilation-steady-state.zarr" / "mine.txt").exists()
+
+
+def test_sigterm_finishes_the_store_as_interrupted_with_its_records(tmp_path):
+    out = tmp_path / "long.zarr"
+    # tiny strain steps make this continuum run last minutes
+    cmd = [
+        sys.executable,
+        "-m",
+        "granflow.cli",
+        "run",
+        "dilation",
+        "-o",
+        str(out),
+        "--quiet",
+        "--set",
+        "engine.max_step=1e-4",
+        "--set",
+        "engine.cells=50",
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        n, deadline = 0, time.time() + 60
+        while time.time() < deadline and n < 20:
+            time.sleep(0.2)
+            try:
+                n = open_run(out).series["strain"].size
+            except Exception:  # the store is being created
+                n = 0
+        assert n >= 20, "no records were flushed"
+        proc.terminate()
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 143, err
+    assert "terminated (SIGTERM)" in err
+    run = open_run(out)
+    assert run.status == "interrupted" and "SIGTERM" in run.message
+    assert run.series["strain"].size >= n

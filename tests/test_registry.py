@@ -61,3 +61,13 @@ def test_a_duplicate_name_warns_and_keeps_the_first(fake_group):
 def test_build_names_the_law_key_when_the_law_is_missing():
     with pytest.raises(SceneError, match=r"closure\.law"):
         registry.build("closure", {"gamma0": 0.3}, "closure")
+
+
+def test_a_plugin_cannot_shadow_a_builtin_law_even_if_it_is_broken(fake_group):
+    # a plugin registering the built-in's name (here: one that cannot even be imported)
+    fake_group(("darcy-reynolds", "granflow_no_such_module:Closure"))
+    with pytest.warns(RuntimeWarning, match="registered twice"):
+        entry = registry.available("closure")["darcy-reynolds"]
+    assert entry.value == "granflow.laws.closures:DarcyReynolds"
+    assert [e.value for e in registry.shadowed("closure")] == ["granflow_no_such_module:Closure"]
+    assert registry.build("closure", {"law": "darcy-reynolds"}, "closure").gamma0 == 0.48

@@ -132,3 +132,102 @@ def test_scales_follow_the_suspension_and_protocol():
     s = load_scene("dilation").scales
     assert s.length.to("um").magnitude == pytest.approx(50)
     assert s.stress.to("N/m").magnitude == pytest.approx(1e-3 * 10 * 50e-6)
+
+
+def test_a_law_change_keeps_the_parameters_given_with_it_in_any_order():
+    a = load_scene("dilation", ["closure.gamma0_c=0.4", "closure.law=darcy-reynolds-phi"])
+    b = load_scene("dilation", ["closure.law=darcy-reynolds-phi", "closure.gamma0_c=0.4"])
+    assert a.closure.gamma0_c == b.closure.gamma0_c == 0.4
+
+
+def test_a_law_table_without_law_takes_the_default_law():
+    scene = load_scene("dilation", ["closure={gamma0=0.3}"])
+    assert scene.closure.name == "darcy-reynolds" and scene.closure.gamma0 == 0.3
+
+
+def test_given_pressures_stay_fixed_when_the_suspension_changes(tmp_path):
+    text = (builtin_scenes()["dilation"]).read_text()
+    text = text.replace("J_initial = 1.6e-3", 'pressure_initial = "3e-4 N/m"')
+    text = text.replace("J_final = 0.1", 'pressure_final = "5e-6 N/m"')
+    path = tmp_path / "p.toml"
+    path.write_text(text)
+    fresh = load_scene(path, ["suspension.fluid_viscosity=2 mPa*s"])
+    via_resolved = load_scene(path).with_overrides(["suspension.fluid_viscosity=2 mPa*s"])
+    # J = eta gammadot a / P doubles with the viscosity at fixed pressures
+    assert fresh.protocol.J_initial == pytest.approx(2 * load_scene(path).protocol.J_initial)
+    assert via_resolved == fresh
+    assert via_resolved.to_dict()["protocol"]["pressure_final"] == "5e-6 N/m"
+
+
+def test_auto_resistance_is_kept_as_auto_in_the_resolved_scene():
+    scene = load_scene("dilation", ['drag.resistance="auto"'])
+    assert scene.to_dict()["drag"]["resistance"] == "auto"
+    wider = scene.with_overrides(["suspension.size_ratio=2.0"])
+    assert float(wider.drag.resistance(0.5)) == pytest.approx(3 * (1.5 + 0.75))
+
+
+def test_the_resolved_scene_reports_the_derived_viscous_numbers():
+    d = load_scene("dilation", ["protocol.shear_rate_final=100 1/s"]).to_dict()
+    assert d["derived"]["J_initial"] == 1.6e-3
+    assert d["derived"]["J_final"] == pytest.approx(1.6e-2)
+    assert d["protocol"]["shear_rate_final"] == "100 1/s"
+
+
+@pytest.mark.parametrize(
+    ("overrides", "key"),
+    [
+        (["particles.count=10"], "particles"),
+        (["protocol.schedule=3"], "protocol.schedule"),
+        (
+            ["protocol.schedule=[{strain=0, J=0.1}, {strain=60, J=0.2}]"],
+            "protocol.schedule[1].strain",
+        ),
+        (["protocol.step_by=shear_rate", "protocol.pressure_final=2e-3 N/m"], "protocol.step_by"),
+        (["drag.resistance=inf"], "drag.resistance"),
+        (["dimension=2.0"], "dimension"),
+        (["closure.gamma0=true"], "closure.gamma0"),
+        (["closure.gamma0=fast"], "closure.gamma0"),
+    ],
+)
+def test_more_bad_inputs_name_their_key(overrides, key):
+    with pytest.raises(SceneError) as info:
+        load_scene("dilation", overrides)
+    assert f"'{key}'" in str(info.value)
+
+
+def test_a_jammed_start_cannot_be_a_shear_rate_step():
+    with pytest.raises(SceneError, match=r"protocol\.step_by"):
+        load_scene("jammed", ["protocol.step_by=shear_rate"])
+
+
+def test_a_malformed_toml_override_says_so():
+    with pytest.raises(GranflowError, match="not valid TOML"):
+        load_scene("dilation", ["protocol.schedule=[{strain=0, J=.1}]"])
+    assert load_scene("dilation", ["protocol.J_final=.05"]).protocol.J_final == 0.05
+
+
+def test_a_single_override_string_is_one_override():
+    assert load_scene("dilation", "closure.law=steady-state").closure.name == "steady-state"
+
+
+def test_a_directory_named_like_a_builtin_does_not_hide_it(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "dilation").mkdir()
+    assert load_scene("dilation").layer.height_over_a == 33
+    (tmp_path / "mine").mkdir()
+    with pytest.raises(GranflowError, match="is a directory"):
+        load_scene("mine")
+
+
+def test_quantities_of_another_pint_registry_are_accepted():
+    import pint
+
+    other = pint.UnitRegistry()
+    scene = load_scene(
+        {
+            "suspension": {"mean_radius": other.Quantity(40, "um")},
+            "protocol": {"J_initial": 1e-3, "J_final": 1e-2},
+            "layer": {"height_over_a": 10},
+        }
+    )
+    assert scene.suspension.mean_radius.to("um").magnitude == pytest.approx(40)

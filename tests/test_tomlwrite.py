@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import math
+import tomllib
 
 import pytest
-import tomllib
 
 from granflow.tomlwrite import dumps
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import attrs
@@ -57,30 +58,51 @@ class Law:
         return tuple(f.alias for f in attrs.fields(cls) if f.init)
 
     @classmethod
-    def from_table(cls, table: dict[str, Any], section: str) -> Law:
+    def from_table(
+        cls, table: Mapping[str, Any], section: str, extra_keys: tuple[str, ...] | None = None
+    ) -> Law:
         """Build the law from a scene table (without its ``law`` key).
 
-        Errors name ``section.key``: unknown keys get a "did you mean", wrong values say
-        what was expected.
+        Errors name ``section.key``: unknown keys get a "did you mean", values of the wrong
+        type (by the field's annotation: a ``float`` field takes a number, not a string or a
+        boolean) or out of range say what was expected and what was given. ``extra_keys``
+        are the other keys the section may hold, named in "known keys" hints (default: the
+        ``law`` key of a law table).
         """
+        if not isinstance(table, Mapping):
+            raise SceneError(section, "a table of parameters", table)
         known = cls.parameter_names()
         for key in table:
             if key not in known:
-                raise UnknownKeyError(f"{section}.{key}", [*known, "law"])
+                extra = cls._extra_keys if extra_keys is None else extra_keys
+                raise UnknownKeyError(f"{section}.{key}", [*known, *extra])
+        kinds = _field_kinds(cls)
+        table = dict(table)
+        for key, value in table.items():
+            expected = _type_problem(kinds.get(key), value)
+            if expected:
+                raise SceneError(f"{section}.{key}", expected, value)
+            k = kinds.get(key, ())
+            if type(value) is int and float in k and int not in k:
+                table[key] = float(value)  # TOML's 3 for a float parameter
+        for f in attrs.fields(cls):
+            if f.init and f.default is attrs.NOTHING and f.alias not in table:
+                raise SceneError(f"{section}.{f.alias}", "a value (no default)", None)
         try:
             law = cls(**table)
-        except ValueError as exc:
+        except (ValueError, TypeError) as exc:
             key, expected, given = _explain(exc, cls, table)
-            raise SceneError(f"{section}.{key}", expected, given) from None
-        except TypeError as exc:  # a required parameter is missing
-            raise SceneError(
-                section, f"the parameters {', '.join(known)}", None, str(exc)
-            ) from None
+            raise SceneError(f"{section}.{key}" if key else section, expected, given) from None
         try:
             law.validate()
         except SceneError as exc:
             raise SceneError(f"{section}.{exc.key}", exc.expected, exc.given) from None
+        except ValueError as exc:
+            raise SceneError(section, "consistent parameters", None, str(exc)) from None
         return law
+
+    #: keys a scene table may hold beside the parameters (laws: their ``law`` name)
+    _extra_keys: ClassVar[tuple[str, ...]] = ("law",)
 
     def validate(self) -> None:
         """Checks across fields; raise :class:`SceneError` with the bare key name."""
@@ -94,16 +116,62 @@ class Law:
         return out
 
 
-def _explain(exc: ValueError, cls, table):
-    """Turn a validator's ``"expected|given"`` message into (key, expected, given)."""
-    text = str(exc)
+def _field_kinds(cls) -> dict[str, tuple[type, ...]]:
+    """The plain types each field's annotation admits (``float | str`` -> (float, str));
+    fields with other annotations are not type-checked here (their validators do it)."""
+    import types
+    import typing
+
+    try:
+        hints = typing.get_type_hints(cls)
+    except Exception:  # an annotation that cannot be evaluated: leave it to the validators
+        return {}
+    out = {}
+    plain = (bool, int, float, str, type(None))
+    for f in attrs.fields(cls):
+        t = hints.get(f.name)
+        args = (
+            typing.get_args(t)
+            if isinstance(t, types.UnionType) or (typing.get_origin(t) is typing.Union)
+            else (t,)
+        )
+        if args and all(a in plain for a in args):
+            out[f.alias] = tuple(args)
+    return out
+
+
+def _type_problem(kinds, value) -> str:
+    """What was expected, if ``value`` does not fit the plain types ``kinds``; else ''."""
+    if not kinds:
+        return ""
+    if isinstance(value, bool):
+        ok = bool in kinds
+    elif isinstance(value, int):
+        ok = int in kinds or float in kinds
+    elif isinstance(value, float):
+        ok = float in kinds
+    else:
+        ok = any(isinstance(value, k) for k in kinds if k not in (bool, int, float))
+    if ok:
+        return ""
+    names = {bool: "true or false", int: "an integer", float: "a number", str: "a string"}
+    return " or ".join(names[k] for k in kinds if k in names)
+
+
+def _explain(exc: Exception, cls, table):
+    """Turn a validator's error into (key, expected, given).
+
+    granflow's validators raise ``ValueError("expected|given")``; attrs' own raise with
+    their own messages, which are kept."""
     # attrs does not say which field failed; find it by re-validating field by field
     for f in attrs.fields(cls):
         if f.alias in table and f.validator is not None:
             try:
                 f.validator(None, f, table[f.alias])
-            except ValueError as sub:
-                exp, _, _ = str(sub).partition("|")
-                return f.alias, exp, table[f.alias]
-    exp, _, given = text.partition("|")
-    return "?", exp, given or None
+            except (ValueError, TypeError) as sub:
+                text = str(sub.args[0]) if sub.args else str(sub)
+                exp, sep, _ = text.partition("|")
+                return f.alias, exp if sep else f"a valid value ({text})", table[f.alias]
+    text = str(exc)
+    exp, sep, given = text.partition("|")
+    return "", exp if sep else f"valid parameters ({text})", given or None

@@ -82,8 +82,12 @@ class Drag(Law, abc.ABC):
 def _resistance_value(inst, attribute, value):
     if value == "auto":
         return
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
-        raise ValueError(f'a number > 0 or "auto"|{value!r}')
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not (math.isfinite(value) and value > 0)
+    ):
+        raise ValueError(f'a finite number > 0 or "auto"|{value!r}')
 
 
 @attrs.frozen
@@ -98,11 +102,21 @@ class Stokes(Drag):
     resistance_: float | str = attrs.field(
         default=6.0, validator=_resistance_value, alias="resistance"
     )
+    #: True for a law resolved from ``resistance = "auto"`` (its table says "auto" again)
+    from_auto: bool = attrs.field(default=False, init=False, eq=False, repr=False)
 
     def resolve(self, size_ratio):
         if self.resistance_ == "auto":
-            return attrs.evolve(self, resistance=stokes_resistance_of_mix(size_ratio))
+            new = attrs.evolve(self, resistance=stokes_resistance_of_mix(size_ratio))
+            object.__setattr__(new, "from_auto", True)
+            return new
         return self
+
+    def to_table(self):
+        table = super().to_table()
+        if self.from_auto:
+            table["resistance"] = "auto"
+        return table
 
     @property
     def is_constant(self):

@@ -167,8 +167,9 @@ def run(
     status, message = "complete", ""
     try:
         solver.run(scene, timed, **opts)
-    except KeyboardInterrupt:
-        status, message = "interrupted", "interrupted by the user (KeyboardInterrupt)"
+    except KeyboardInterrupt as exc:
+        status = "interrupted"
+        message = f"interrupted: {exc}" if str(exc) else "interrupted by the user (Ctrl-C)"
         raise
     except GranflowError as exc:
         status, message = "failed", str(exc)

@@ -48,7 +48,7 @@ class StoreError(GranflowError):
 
 
 def _now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
 
 
 def _version() -> str:
@@ -117,7 +117,8 @@ def external_pressure(scene: Mapping[str, Any], J_ext: np.ndarray) -> np.ndarray
         )
     except (KeyError, TypeError, ValueError, AttributeError):
         return np.full(J.shape, np.nan)
-    J_i = float(prot.get("J_initial", 0.0) or 0.0)
+    # the resolved J_i (the protocol may give the step as pressures or shear rates)
+    J_i = float((scene.get("derived") or prot).get("J_initial", 0.0) or 0.0)
     if prot.get("step_by", "pressure") == "shear_rate" and J_i > 0:
         return np.full(J.shape, stress / J_i)
     with np.errstate(divide="ignore", invalid="ignore"):

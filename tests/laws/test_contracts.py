@@ -52,3 +52,18 @@ def test_a_closure_without_a_steady_fixed_point_fails_the_contract():
 
     with pytest.raises(AssertionError, match="steady state"):
         testing.check_closure(Shifted())
+
+
+def test_a_closure_that_drives_phi_away_from_the_steady_state_fails_the_contract():
+    from granflow.laws.closures import DarcyReynolds
+
+    class Unstable(DarcyReynolds):
+        def residual(self, phi, phidot, P, rheology):
+            return self.gamma0 * phidot - (phi - rheology.phi_ss_of_P(P))
+
+        def partials(self, phi, phidot, P, rheology):
+            a, b, c = super().partials(phi, phidot, P, rheology)
+            return -a, b, -c
+
+    with pytest.raises(AssertionError, match="relaxes towards phi_SS"):
+        testing.check_closure(Unstable())

@@ -114,7 +114,8 @@ def test_existing_store_is_refused_unless_overwrite(fake_scene, tmp_path):
     with pytest.raises(GranflowError, match="already exists"):
         run(fake_scene(), out, progress=False)
     r = run(fake_scene("fake", "protocol.J_final=0.05"), out, progress=False, overwrite=True)
-    assert r.scene["protocol"]["schedule"][0]["J"] == 0.05
+    assert r.scene["protocol"]["J_final"] == 0.05
+    assert r.scene["derived"]["schedule"][0]["J"] == 0.05
 
 
 def test_overwrite_never_deletes_a_folder_that_is_not_a_store(fake_scene, tmp_path):
