@@ -99,6 +99,26 @@ class Protocol:
     #: scene keeps them, so overrides of the suspension keep given pressures fixed
     given: tuple[tuple[str, Any], ...] = attrs.field(default=(), eq=False)
 
+    def record_strains(self) -> tuple[float, ...]:
+        """The strains of the series records, the same for every engine: 0 (just after the
+        step), log-spaced from ``first_record`` with ``records_per_decade`` (dense right
+        after the step), the grid started again after every later jump of ``J_ext`` (each
+        transient is resolved alike), the jumps and kinks themselves, the profile strains
+        and the final strain. Sorted, unique, within ``[0, strain]``."""
+        end = self.strain
+        starts = [0.0, *self.schedule.jumps()]
+        out = {0.0, end, *self.record_profiles_at, *self.schedule.jumps(), *self.schedule.kinks()}
+        for n, s0 in enumerate(starts):
+            s1 = starts[n + 1] if n + 1 < len(starts) else end
+            k = 0
+            while True:
+                s = s0 + self.first_record * 10.0 ** (k / self.records_per_decade)
+                if s >= s1 * (1 - 1e-12) and s1 > 0:
+                    break
+                out.add(float(s))
+                k += 1
+        return tuple(sorted(x for x in out if 0.0 <= x <= end))
+
     @property
     def J_initial(self) -> float:
         return self.schedule.J_initial

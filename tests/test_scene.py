@@ -231,3 +231,16 @@ def test_quantities_of_another_pint_registry_are_accepted():
         }
     )
     assert scene.suspension.mean_radius.to("um").magnitude == pytest.approx(40)
+
+
+def test_records_are_dense_after_every_jump_of_the_schedule():
+    p = load_scene(
+        "dilation",
+        ["protocol.schedule=[{strain=0, J=0.1}, {strain=20, J=1e-3}]", "protocol.strain=30"],
+    ).protocol
+    r = p.record_strains()
+    assert r[0] == 0.0 and r[-1] == 30.0 and list(r) == sorted(set(r))
+    after_first = [s for s in r if 0 < s <= 0.01]
+    after_second = [s - 20 for s in r if 20 < s <= 20.01]
+    assert len(after_second) == len(after_first) > 10
+    assert 20.0 in r and set(p.record_profiles_at) <= set(r)
