@@ -234,3 +234,25 @@ def pair_strain_force(
     out = np.zeros(6)
     pair_strain_forces(ai, aj, dx / r, dy / r, *strain_rate, xa, ya, yb_i, yb_j, out)
     return out
+
+
+def contact_dashpot(
+    ai,
+    aj,
+    *,
+    delta: float = DELTA,
+    gap_cutoff: float = GAP_CUTOFF,
+    continuous: bool = True,
+):
+    """Normal dashpot coefficient of a contact: the squeeze resistance frozen at zero gap.
+
+    ``12 pi a_i^2 a_j^2 / (a_i + a_j)^3 * L(0)`` in ``eta_f a`` (numpy-vectorised). Two disks
+    with drags ``d_i, d_j`` and a normal spring ``k_n`` then relax their overlap on the time
+    ``(d_i d_j / (d_i + d_j) + contact_dashpot) / k_n`` instead of ``d_i d_j / ((d_i + d_j) k_n)``
+    with drag only (about 500 times longer for equal disks at ``delta = 1e-3``): the contact
+    limit of the time step is that much looser with lubrication.
+    """
+    ai = np.asarray(ai, dtype=float)
+    aj = np.asarray(aj, dtype=float)
+    lub0 = 1.0 / delta - (1.0 / (gap_cutoff + delta) if continuous else 0.0)
+    return 12.0 * np.pi * ai**2 * aj**2 / (ai + aj) ** 3 * lub0

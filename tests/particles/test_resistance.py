@@ -18,6 +18,7 @@ from granflow.errors import SolverError
 from granflow.particles.lubrication import (
     DELTA,
     GAP_CUTOFF,
+    contact_dashpot,
     pair_resistance,
     pair_strain_force,
 )
@@ -115,6 +116,32 @@ def test_two_spheres_pushed_together_close_the_gap_as_the_integrated_lubrication
     sol = solve_ivp(rhs, (0, times[-1]), x0, t_eval=times, rtol=1e-11, atol=1e-13)
     xi = 2 * (sol.y[1] - sol.y[0]) / c - 2
     np.testing.assert_allclose(xi, targets, rtol=1e-6, atol=1e-9)
+
+
+@pytest.mark.parametrize("a2", [1.0, 1.4])
+def test_a_contact_spring_relaxes_on_the_dashpot_time_not_the_drag_time(a2):
+    # overlap delta pushed apart by k_n delta: d(delta)/dt = -k_n delta / (mu + X^A(0))
+    a1, k_n, ov0 = 1.0, 1e3, 0.02
+    c = a1 + a2
+    s = LubricatedSystem(2, 2, 2, method=DIRECT[-1])
+    radii = np.array([a1, a2])
+
+    def rhs(t, x):
+        ov = c - (x[1] - x[0])
+        pos = np.array([[x[0], 0.0], [x[1], 0.0]])
+        f = k_n * max(ov, 0.0)
+        s.assemble(pos, radii, np.array([[0, 1]]), 1e3, shear=0.0,
+                   force=np.array([[-f, 0.0], [f, 0.0]]))  # fmt: skip
+        u, _ = s.solve()
+        return [u[0, 0], u[1, 0]]
+
+    d1, d2 = 6 * PI * a1, 6 * PI * a2
+    tau = (d1 * d2 / (d1 + d2) + contact_dashpot(a1, a2)) / k_n
+    times = tau * np.array([0.5, 1.0, 2.0])
+    sol = solve_ivp(rhs, (0, times[-1]), [0.0, c - ov0], t_eval=times, rtol=1e-10, atol=1e-13)
+    ov = c - (sol.y[1] - sol.y[0])
+    np.testing.assert_allclose(ov, ov0 * np.exp(-times / tau), rtol=1e-7)
+    assert tau > 200 * d1 * d2 / (d1 + d2) / k_n  # far slower than with drag only
 
 
 def test_two_equal_spheres_sliding_past_feel_the_log_shear_resistance():
