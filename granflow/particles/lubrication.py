@@ -2,8 +2,11 @@
 
 The particles are spheres of radius ``a_i`` whose centres move in the x-y plane and which rotate
 about z, so a pair has six degrees of freedom ``(u_ix, u_iy, omega_i, u_jx, u_jy, omega_j)``.
-Engine units: length ``a`` (mean radius), ``eta_f = 1``, time ``1/gammadot``; a force is in
-``eta_f gammadot a^2``, a torque in ``eta_f gammadot a^3`` (paper, appendix A; Mari et al. 2014).
+Engine units: length ``a`` (mean radius), ``eta_f = 1``, time ``1/gammadot``; resistances are
+those of spheres (Stokes drag ``6 pi a_i``), so they share the engine's force unit whatever
+name it is given (``eta_f gammadot a^2`` for a sphere; the engine's 2-D "per unit depth" reading
+divides every force, drag and lubrication alike, by the same ``a``). Paper appendix A; Mari et
+al. 2014.
 
 Resistance functions (Jeffrey & Onishi 1984; Jeffrey 1992), leading order in the reduced gap
 ``xi = 2 r / (a_i + a_j) - 2``, regularised as in Mari et al. (2014) with ``delta = 1e-3``:
