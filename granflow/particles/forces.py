@@ -34,7 +34,7 @@ def contact_pair(rx, ry, ai, aj, k_n, k_t, mu, xi, p, with_friction):
     """
     d2 = rx * rx + ry * ry
     s = ai + aj
-    if d2 >= s * s:
+    if d2 >= s * s or d2 == 0.0:  # apart (or coincident centres: no direction)
         if with_friction:
             xi[p, 0] = 0.0
             xi[p, 1] = 0.0
@@ -144,7 +144,7 @@ def spring_rates_frictional(pos, radii, pairs, vel, omega, width, rate):
         ry = pos[j, 1] - pos[i, 1]
         d2 = rx * rx + ry * ry
         s = radii[i] + radii[j]
-        if d2 >= s * s:
+        if d2 >= s * s or d2 == 0.0:
             rate[p, 0] = 0.0
             rate[p, 1] = 0.0
             continue

@@ -97,7 +97,7 @@ def wall_terms(pos, radii, pairs, top_pairs, fpair, vel, width, k_n, u_wall_x):
         ry = pos[j, 1] - pos[i, 1]
         d2 = rx * rx + ry * ry
         s = radii[i] + radii[j]
-        if d2 >= s * s:
+        if d2 >= s * s or d2 == 0.0:
             continue
         d = math.sqrt(d2)
         nx = rx / d

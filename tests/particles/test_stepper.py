@@ -1,0 +1,130 @@
+"""Time-step kernel: background flow, top-wall force balance, second order."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from granflow.particles import cells, forces, stepper
+
+
+def lone_particle_system(y=5.0, kappa=0.0, P_ext=0.0, H=10.0, width=20.0):
+    n_wall = 10
+    radii = np.ones(1 + 2 * n_wall)
+    pos = np.zeros((1 + 2 * n_wall, 2))
+    pos[0] = (7.0, y)
+    xw = np.arange(n_wall) * 2.0 + 1.0
+    pos[1 : 1 + n_wall, 0] = xw
+    pos[1 + n_wall :, 0] = xw
+    pos[1 + n_wall :, 1] = H
+    pairs = cells.neighbour_pairs(pos, 1, width, 2.4)
+    prm = np.zeros(stepper.PARAM_SIZE)
+    prm[[stepper.P_WIDTH, stepper.P_KN, stepper.P_KT, stepper.P_MU]] = (width, 1e3, 5e2, 0.5)
+    prm[[stepper.P_PEXT, stepper.P_KAPPA, stepper.P_DMAX]] = (P_ext, kappa, 1e-3)
+    prm[[stepper.P_DTC, stepper.P_SHEAR, stepper.P_SKIN]] = (1e-3, 1.0, 0.4)
+    prm[[stepper.P_REACH, stepper.P_ABORT]] = (2.0, np.inf)
+    wall = np.zeros(stepper.WALL_STATE_SIZE)
+    wall[stepper.W_H] = H
+    return dict(
+        pos=pos,
+        radii=radii,
+        c_t=np.array([6 * math.pi]),
+        c_r=np.array([8 * math.pi]),
+        top_base_x=xw.copy(),
+        wall=wall,
+        pairs=pairs,
+        top_pairs=cells.top_wall_pairs(pairs, 1 + n_wall),
+        xi=np.zeros((len(pairs), 2)),
+        na=np.zeros((len(pos), 2)),
+        prm=prm,
+    )
+
+
+def advance(s, goal, max_steps=10**6, friction=True):
+    pf, sr = forces.make_pair_forces(friction)
+    out = np.zeros(stepper.OUT_SIZE)
+    n_mob = 1
+    top = (len(s["pos"]) - n_mob) // 2 + n_mob
+    while True:
+        stepper.advance(
+            pf, sr, s["pos"], s["radii"], s["c_t"], s["c_r"], n_mob, top, s["top_base_x"],
+            s["wall"], s["pairs"], s["top_pairs"], s["xi"], s["na"], s["prm"], goal, max_steps,
+            out,
+        )  # fmt: skip
+        if out[stepper.O_STATUS] != stepper.STATUS_REBUILD:
+            return out
+        s["na"][:] = 0.0  # the pairs of these small systems never change
+        s["wall"][stepper.W_STRAIN_SINCE_BUILD] = 0.0
+        s["wall"][stepper.W_NA_Y] = 0.0
+
+
+def test_lone_particle_is_carried_by_the_background_shear_flow():
+    s = lone_particle_system(y=5.0)
+    out = advance(s, 0.05)
+    assert out[stepper.O_STATUS] == stepper.STATUS_GOAL
+    assert s["pos"][0] == pytest.approx([7.0 + 5.0 * 0.05, 5.0], abs=1e-12)
+    assert not s["na"][0].any()
+
+
+def test_top_wall_moves_with_the_shear_rate_times_H_and_keeps_its_height_without_load():
+    s = lone_particle_system(kappa=3.0)
+    advance(s, 0.05)
+    assert s["wall"][stepper.W_OFFSET] == pytest.approx(10.0 * 0.05)
+    assert s["wall"][stepper.W_H] == 10.0
+
+
+def test_loaded_wall_without_contact_falls_with_its_own_drag_P_ext_over_kappa():
+    s = lone_particle_system(y=2.0, kappa=4.0, P_ext=2.0)
+    advance(s, 0.1)
+    assert s["wall"][stepper.W_H] == pytest.approx(10.0 - 0.1 * 2.0 / 4.0, rel=1e-12)
+
+
+def test_unresisted_wall_falls_at_most_one_displacement_limit_per_step():
+    s = lone_particle_system(y=2.0, kappa=0.0, P_ext=2.0)
+    out = advance(s, 1e-2, max_steps=5)
+    assert s["wall"][stepper.W_H] == pytest.approx(10.0 - 5 * 1e-3, rel=1e-9)
+    assert out[stepper.O_CAPPED] == 5
+
+
+def test_top_wall_force_balance_holds_at_every_step(sheared_sim):
+    """kappa l_x v_y = F_w + dt (G - K_w v_y) - P_ext l_x, the wall's linearised end-of-step
+    force balance, to round-off, step after step."""
+    sim = sheared_sim
+    lay = sim.layout
+    lx = lay.width
+    for _ in range(20):
+        sim.out[stepper.O_OVERLAP] = 0.0
+        stepper.advance(
+            sim.pair_forces, sim.spring_rates, sim.pos, sim.radii, sim.c_t, sim.c_r,
+            lay.n_mobile, lay.top_start, sim.top_base, sim.wall, sim.pairs, sim.top_pairs,
+            sim.xi, sim.na, sim.prm, 10.0, 1, sim.out,
+        )  # fmt: skip
+        o = sim.out
+        dt, vy = o[stepper.O_DT], o[stepper.O_VY]
+        lhs = sim.kappa * lx * vy
+        rhs = o[stepper.O_FW] + dt * (o[stepper.O_G] - o[stepper.O_KW] * vy) - 100.0 * lx
+        assert lhs == pytest.approx(rhs, abs=1e-9 * 100.0 * lx)
+        assert o[stepper.O_FW] > 0
+        if o[stepper.O_STATUS] == stepper.STATUS_REBUILD:
+            sim.rebuild()
+
+
+def test_heun_steps_are_second_order_in_dt():
+    """Halving dt divides the error of a relaxing contact by about 4."""
+
+    def final(dt):
+        s = lone_particle_system(y=1.7)  # overlaps the bottom-wall disk below it by 0.3
+        s["pos"][0, 0] = 7.0
+        s["prm"][stepper.P_SHEAR] = 0.0
+        s["prm"][stepper.P_DTC] = dt
+        s["prm"][stepper.P_DMAX] = 1.0
+        advance(s, 0.02, friction=False)
+        return s["pos"][0].copy()
+
+    ref = final(1e-5)
+    assert ref[1] > 1.7 + 0.1  # it was pushed out
+    e1 = np.linalg.norm(final(4e-4) - ref)
+    e2 = np.linalg.norm(final(2e-4) - ref)
+    assert 3.0 < e1 / e2 < 5.0
