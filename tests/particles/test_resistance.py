@@ -466,6 +466,21 @@ def test_a_non_positive_drag_is_refused_with_a_clear_error_not_a_wrong_velocity(
         s.assemble(pos, rad, pairs, width, drag_t=drag, **kw)
 
 
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10**6), n=st.integers(1, 60), density=st.floats(0.0, 0.3))
+def test_numba_ldl_solves_random_sparse_spd_systems_like_a_dense_solve(seed, n, density):
+    rng = np.random.default_rng(seed)
+    b = sp.random(n, n, density=density, random_state=rng).toarray()
+    a = b @ b.T + np.diag(rng.uniform(0.1, 2.0, n))  # SPD with a random sparsity
+    m = sp.csr_matrix(a)
+    m.sort_indices()
+    d = make_direct_solver("ldl")
+    d.new_pattern(m.indptr.astype(np.int64), m.indices, n)
+    rhs = rng.normal(size=n)
+    x = d.factor_solve(m.data, rhs)
+    np.testing.assert_allclose(x, np.linalg.solve(a, rhs), rtol=1e-9, atol=1e-9)
+
+
 @pytest.mark.parametrize("name", DIRECT)
 def test_direct_solvers_refuse_an_indefinite_matrix(name):
     # a symmetric matrix with one negative pivot (the factorisations must not accept it)
