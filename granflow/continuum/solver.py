@@ -416,10 +416,18 @@ class ContinuumEngine:
         jumps = {float(s) for s in sched.jumps() if 0 < s < final}
         # log-spaced record strains snap onto a profile strain, a jump or the end within 1e-9
         exact = sorted(profiles | jumps | {final} | {float(s) for s in sched.kinks()})
-        snapped = set()
-        for r in records:
-            near = [e for e in exact if abs(e - r) <= 1e-9 * max(e, r)]
-            snapped.add(near[0] if near else r)
+        ex = np.asarray(exact)
+        rec = np.asarray(records)
+        j = (
+            np.clip(np.searchsorted(ex, rec), 1, ex.size - 1)
+            if ex.size > 1
+            else np.zeros(rec.size, dtype=int)
+        )
+        snapped = set(rec.tolist())
+        for jj in (j - 1, j):
+            near = np.abs(ex[jj] - rec) <= 1e-9 * np.maximum(ex[jj], rec)
+            snapped -= set(rec[near].tolist())
+            snapped |= set(ex[jj][near].tolist())
         records = snapped | profiles | {final}
         targets = sorted((records | set(exact)) - {0.0})
         targets = [s for s in targets if 0 < s <= final]
@@ -517,30 +525,34 @@ class ContinuumEngine:
         P_mean = np.einsum("ij,ij->i", P, vs) / vsum
         tau_mean = np.einsum("ij,ij->i", mu * P, vs) / vsum
         P0 = (9.0 * P[:, 0] - P[:, 1]) / 8.0
-        base = self.newton_iterations
-        for j, k in enumerate(keep):
-            t, J = float(ts[k]), float(Js[k])
+        J = np.asarray(Js, dtype=float)[keep]
+        H = vsum * dz
+        c = np.asarray(cs, dtype=float)[keep]
+        seconds = time.perf_counter() - t_wall
+        columns = zip(
+            np.asarray(ts, dtype=float)[keep].tolist(),
+            J.tolist(),
+            H.tolist(),
+            (self.grid.Z / H).tolist(),
+            (P0 * J).tolist(),
+            (P_mean * J).tolist(),
+            (tau_mean * J).tolist(),
+            np.asarray(hs, dtype=float)[keep].tolist(),
+            c[:, 0].tolist(),
+            c[:, 1].tolist(),
+            (c[:, 2] + self.newton_iterations).tolist(),
+            np.asarray(Ws, dtype=float)[keep].tolist(),
+            strict=True,
+        )
+        names = (*SERIES, *EXTRA_SERIES[:-1])
+        for j, row in enumerate(columns):
+            t = row[0]
             if t in records or t == 0.0:
-                H = float(vsum[j] * dz)
-                c = cs[k]
-                hooks.record(
-                    {
-                        "strain": t,
-                        "J_ext": J,
-                        "H_over_a": H,
-                        "phi_mean": self.grid.Z / H,
-                        "Pp_bottom_over_Pext": float(P0[j] * J),
-                        "Pp_mean_over_Pext": float(P_mean[j] * J),
-                        "tau_mean_over_Pext": float(tau_mean[j] * J),
-                        "step": float(hs[k]),
-                        "steps": float(c[0]),
-                        "rejected_steps": float(c[1]),
-                        "newton_iterations": float(c[2] + base),
-                        "H_wall_over_a": float(Ws[k]),
-                        "solver_seconds": time.perf_counter() - t_wall,
-                    }
-                )
+                rec = dict(zip(names, row, strict=True))
+                rec["solver_seconds"] = seconds
+                hooks.record(rec)
             if t in profiles:
+                J = row[1]
                 hooks.profile(ProfileRecord(t, self.grid.y_centres(vs[j]), 1.0 / vs[j], P[j] * J))
 
     def _advance_targets(

@@ -123,6 +123,34 @@ def newton(v, q, psi, c, Pext, dz, kappa, m, dm, law, rtol, atol, newton_tol, ma
 
 
 @njit(cache=True)
+def work_arrays(n):
+    """The work arrays of :func:`advance` for ``n`` cells (allocated once per call of
+    :func:`advance_targets`)."""
+    w = (
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+        np.empty((n, 2, 2)),
+        np.empty((n, 2, 2)),
+        np.empty((n, 2, 2)),
+        np.empty((n, 2)),
+        np.empty((n, 2)),
+        np.empty(n),
+        np.empty((n, 2, 2)),
+        np.empty((n, 2)),
+    )
+    return w, np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+
+
+@njit(cache=True)
 def advance(
     t,
     target,
@@ -142,6 +170,7 @@ def advance(
     law,
     opts,
     counters,
+    work,
 ):
     """Advance the BDF2 history from ``t`` to ``target`` (landed on exactly).
 
@@ -167,6 +196,8 @@ def advance(
         ``(rtol, atol, newton_tol, max_newton, fixed_step (0: adaptive), max_step (0: none))``.
     counters : (3,) int64 array
         Accepted steps, rejected steps, Newton iterations (incremented).
+    work : tuple
+        Work arrays (:func:`work_arrays`).
 
     Returns
     -------
@@ -176,32 +207,7 @@ def advance(
     n = hv.shape[1]
     adaptive = fixed == 0.0
     h_min = 1e-14
-    w = (
-        np.empty(n),
-        np.empty(n),
-        np.empty(n),
-        np.empty(n),
-        np.empty(n),
-        np.empty(n),
-        np.empty(n),
-        np.empty(n),
-        np.empty(n),
-        np.empty(n),
-        np.empty(n),
-        np.empty((n, 2, 2)),
-        np.empty((n, 2, 2)),
-        np.empty((n, 2, 2)),
-        np.empty((n, 2)),
-        np.empty((n, 2)),
-        np.empty(n),
-        np.empty((n, 2, 2)),
-        np.empty((n, 2)),
-    )
-    psi = np.empty(n)
-    vp = np.empty(n)
-    qp = np.empty(n)
-    v = np.empty(n)
-    q = np.empty(n)
+    w, psi, vp, qp, v, q = work
     last_h = 0.0
     while t < target:
         rem = target - t
@@ -342,10 +348,11 @@ def advance_targets(
     """
     done = 0
     last_h = 0.0
+    work = work_arrays(hv.shape[1])
     for k in range(targets.size):
         status, t, h, nh, lh = advance(
             t, targets[k], h, hv, hq, hW, hh, nh, f_n, logJ_a[k], logJ_b[k], dz, kappa, m, dm,
-            law, opts, counters,
+            law, opts, counters, work,
         )  # fmt: skip
         if status != REACHED:
             return status, done, t, h, nh
