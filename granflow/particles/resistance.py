@@ -1185,6 +1185,9 @@ class LubricatedSystem:
         pairs = np.ascontiguousarray(pairs, dtype=np.int64)
         if self._pairs is not None and np.array_equal(pairs, self._pairs):
             return False
+        lo, hi = np.minimum(pairs[:, 0], pairs[:, 1]), np.maximum(pairs[:, 0], pairs[:, 1])
+        if np.any(lo == hi) or np.unique(lo * self.n_total + hi).shape[0] != pairs.shape[0]:
+            raise ValueError("pairs must be distinct (i, j) with i != j, each pair listed once")
         self._pairs = pairs
         ind = build_pattern(self.n_mobile, self.top_start, self.n_total, pairs)
         self.indptr, self.indices, self.slots, self.diag_slots, self.wall_slot = ind

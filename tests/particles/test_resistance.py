@@ -425,6 +425,12 @@ def test_numba_callable_solve_matches_the_object_solve_and_reuses_its_factor(den
 # --- solver behaviour ----------------------------------------------------------------------
 
 
+def test_a_pair_listed_twice_is_refused_instead_of_doubling_its_lubrication():
+    s = LubricatedSystem(2, 2, 2)
+    with pytest.raises(ValueError, match="listed once"):
+        s.set_pairs(np.array([[0, 1], [1, 0]]))
+
+
 def test_pattern_is_rebuilt_only_when_the_pair_list_changes(dense600):
     pos, rad, nm, ts, width, pairs, kw = dense600
     s = LubricatedSystem(nm, ts, len(rad), method=DIRECT[-1])
