@@ -158,7 +158,8 @@ def run(
         memory = MemoryHook()
         all_hooks.append(memory)
     if progress:
-        desc = f"{scene.engine.solver}, {scene.closure.name}"
+        # the closure is a continuum law: a particle run is labelled by its solver alone
+        desc = scene.engine.solver + (f", {scene.closure.name}" if scene.layer is not None else "")
         all_hooks.append(ProgressHook(scene.protocol.strain, delay=2.0, desc=desc))
     all_hooks.extend(hooks)
     timed = _TimedHooks(all_hooks)
