@@ -52,12 +52,9 @@ def _now() -> str:
 
 
 def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
+    from granflow import __version__
 
-    try:
-        return version("granflow")
-    except PackageNotFoundError:  # pragma: no cover - source tree without metadata
-        return "0.0.0+unknown"
+    return __version__
 
 
 def _json(value: Any) -> Any:
