@@ -544,9 +544,20 @@ class ParticleSolver(Solver):
 
 
 def quick_scene(scene):
-    """The ``--quick`` size of a particle scene (about a minute on one core)."""
+    """The ``--quick`` size of a particle scene (well under a minute on one core).
+
+    :meth:`ParticleSection.quick_overrides` (N = 150 in a box 20 a wide, pre-shear 2, strain
+    2), with the strain after the step shortened by ``sqrt(J_min / 1.6e-3)`` when the
+    smallest imposed ``J_min`` is below the dilation scene's (the cost per strain grows as
+    ``1/J``): 0.5 for the compaction scene. Profile strains beyond the end are dropped and the
+    end strain is added.
+    """
     over = dict(ParticleSection.quick_overrides())
-    end = over["protocol.strain"]
+    p = scene.protocol
+    J_min = min([p.J_initial] + [g.J for g in p.schedule.segments])
+    end = min(p.strain, over["protocol.strain"] * min(1.0, math.sqrt(J_min / 1.6e-3)))
+    over["protocol.strain"] = end
+    over["protocol.first_record"] = min(p.first_record, end)
     rpa = [s for s in scene.protocol.record_profiles_at if s < end] + [end]
     over["protocol.record_profiles_at"] = sorted(set(rpa))
     return scene.with_overrides(over)
