@@ -41,6 +41,9 @@ class ContinuumOptions(Law):
         Newton stops when its update, in the weighted RMS norm of the error control
         (``atol + rtol |y|``), is below this (exact Jacobian: the remaining error is about its
         square).
+    max_order : int
+        Largest order of the variable-step BDF formulas (1 to 3; 2 is A-stable, 3 takes
+        fewer steps at tight tolerances).
     jit : bool
         Run the whole step loop in numba when the scene's laws have kernels for it (the
         built-in closures, the power law, a constant drag); ``False`` forces the generic
@@ -57,6 +60,7 @@ class ContinuumOptions(Law):
     fixed_step: float | None = attrs.field(default=None, validator=_optional_positive)
     max_newton: int = attrs.field(default=8)
     newton_tol: float = attrs.field(default=1e-2, validator=positive)
+    max_order: int = attrs.field(default=3)
     jit: bool = attrs.field(default=True, validator=attrs.validators.instance_of(bool))
 
     def validate(self):
@@ -66,3 +70,9 @@ class ContinuumOptions(Law):
             or (self.max_newton < 2)
         ):
             raise SceneError("max_newton", "an integer >= 2", self.max_newton)
+        if (
+            isinstance(self.max_order, bool)
+            or not isinstance(self.max_order, int)
+            or not 1 <= self.max_order <= 3
+        ):
+            raise SceneError("max_order", "an integer from 1 to 3", self.max_order)

@@ -1,4 +1,4 @@
-"""The continuum solver: a semi-explicit index-1 DAE on the Lagrangian grid, variable-step BDF2.
+"""The continuum solver: a semi-explicit index-1 DAE on the Lagrangian grid, variable-step BDF.
 
 Model (engine units, physics.md). On the particle-content grid of
 :mod:`granflow.continuum.grid` the unknowns per cell are ``v_i = 1/phi_i`` and ``q_i = ln P_i``
@@ -13,18 +13,25 @@ instantaneous elliptic problem for the pressure, for the algebraic steady-state 
 local and the model reduces to a nonlinear diffusion of ``phi``. A plugin closure (say a
 ``gamma0(phi)``) needs no change here.
 
-Time integration: variable-step BDF2 (backward Euler for the first step after the start and
-after every jump of ``J_ext``). Why BDF2: it is L-stable-ish (A-stable with stiff decay),
-which the stiff diffusion of the steady-state model and the algebraic constraint need; it treats
-the constraint exactly like the ODE part (``G = 0`` is imposed at every step, so the state stays
-consistent); and it costs one Newton solve per step, where an ESDIRK or Radau method of the same
-order would cost two to three. Its drawbacks are handled explicitly: the step ratio is bounded
-by 2 (zero-stable below 1 + sqrt 2), steps approaching a landing strain are shortened by at most
-a factor 2 in one go, and the method restarts at every jump. The local error is estimated by the
-difference between the corrector and a quadratic predictor through the last three points,
-``LTE ~ gamma h / (h + h_1 + h_2) (y - y_pred)`` (constant steps: ``2/9 (y - y_pred)``, the
-classical BDF2 constant), on ``v`` and on ``q`` (an absolute error in ``q`` is a relative error
-in ``P``), in a weighted RMS norm with ``rtol`` and ``atol``.
+Time integration: variable-step, variable-coefficient BDF of order ``k = 1 .. max_order``
+(default 3): backward Euler for the first step after the start and after every jump of
+``J_ext``, then the order rises by one per step as history accumulates
+(:func:`granflow.continuum.stepper.bdf_setup` gives the coefficients for arbitrary step
+sequences). Why BDF: it treats the constraint exactly like the ODE part (``G = 0`` is imposed
+at every step, so the state stays consistent; BDF is the classical integrator of index-1
+DAEs); it is stiffly decaying, which the stiff diffusion of the steady-state model needs (BDF2
+is A-stable, BDF3 A(86 deg)-stable: enough here, the linearised operator is a diffusion with a
+real spectrum); and it costs one Newton solve per step, where an ESDIRK/TR-BDF2 or Radau method
+of the same order would cost two to three. Its drawbacks are handled explicitly: the step
+ratio is bounded by 2 at order <= 2 and by 1.5 at order 3 (variable-step zero stability),
+steps approaching a landing strain are shortened by at most a factor 2 in one go, and the
+method restarts at every jump. The local error is estimated by the difference between the
+corrector and the predictor through the last ``k + 1`` points,
+``LTE ~ c (y - y_pred) / (t_{n+1} - t_{n-k})`` with ``c`` the coefficient of ``f`` in the BDF
+formula (constant steps, ``k = 2``: ``2/9 (y - y_pred)``, the classical BDF2 constant), on
+``v`` and on ``q`` (an absolute error in ``q`` is a relative error in ``P``), in a weighted RMS
+norm with ``rtol`` and ``atol``. With ``engine.fixed_step`` the backward-Euler start step
+limits the global order to 2 whatever ``max_order`` (convergence studies: ``max_order = 2``).
 
 Newton: exact Jacobian from the kernels' analytic flux derivatives and the closure's
 ``partials``, 2x2 block tridiagonal (interleaved ``(v_i, q_i)``; a banded matrix with bandwidth
@@ -32,7 +39,7 @@ Newton: exact Jacobian from the kernels' analytic flux derivatives and the closu
 ``solve_banded`` if a pivot block is singular). The update is damped so that ``|dq| <= 2`` and
 ``v`` stays positive; a step whose Newton iteration does not converge in ``max_newton``
 iterations, diverges or leaves the admissible states is cut by 4. After convergence ``v`` is set
-to ``psi + gamma h f(v, q)`` exactly, so that ``H = sum v dz`` follows the same BDF formula as
+to ``psi + c f(v, q)`` exactly, so that ``H = sum v dz`` follows the same BDF formula as
 the integrated top-wall velocity to round-off.
 
 Consistent initialisation (strain 0+ and after every jump): ``v`` is continuous, ``q`` solves
@@ -434,12 +441,14 @@ class ContinuumEngine:
 
         counters = np.zeros(3, dtype=np.int64)  # accepted, rejected, Newton iterations
         n = self.n
-        hv, hq = np.zeros((3, n)), np.zeros((3, n))
-        hW, hh = np.zeros(3), np.zeros(2)
+        rows = o.max_order + 1
+        hv, hq = np.zeros((rows, n)), np.zeros((rows, n))
+        hW, ht = np.zeros(rows), np.zeros(rows)
 
         def restart(v, q, W, J):
             hv[0], hq[0], hW[0] = v, q, W
-            hh[:] = 0.0
+            ht[:] = 0.0
+            ht[0] = t
             h0 = o.fixed_step if o.fixed_step is not None else o.first_step
             return self._rate(v, q, 1.0 / J), h0
 
@@ -459,14 +468,23 @@ class ContinuumEngine:
             records,
             profiles,
         )
+        t = 0.0
         f_n, h = restart(v, q, W, J0)
-        nh, t = 1, 0.0
+        nh = 1
         jit = self.jit_law()
         targets = np.asarray(targets, dtype=float)
         lo = np.concatenate([[0.0], targets[:-1]])
         la, lb = _log_J_coefficients(sched, lo, targets)
         is_jump = np.array([s in jumps for s in targets], dtype=bool)
-        opts = (o.rtol, o.atol, o.newton_tol, o.max_newton, o.fixed_step or 0.0, o.max_step or 0.0)
+        opts = (
+            o.rtol,
+            o.atol,
+            o.newton_tol,
+            o.max_newton,
+            o.fixed_step or 0.0,
+            o.max_step or 0.0,
+            o.max_order,
+        )
         k0 = 0
         while k0 < targets.size:
             # a chunk ends at a jump (re-initialised in Python) or after CHUNK targets
@@ -478,7 +496,7 @@ class ContinuumEngine:
             out_v, out_q = np.empty((m_, n)), np.empty((m_, n))
             out_W, out_h = np.empty(m_), np.empty(m_)
             out_c = np.empty((m_, 3), dtype=np.int64)
-            args = (t, targets[k0:k1], la[k0:k1], lb[k0:k1], h, hv, hq, hW, hh, nh, f_n)
+            args = (t, targets[k0:k1], la[k0:k1], lb[k0:k1], h, hv, hq, hW, ht, nh, f_n)
             if jit is not None:
                 m, dm = self.mobility(hv[0])
                 status, done, t_r, h, nh = stepper.advance_targets(
@@ -556,13 +574,13 @@ class ContinuumEngine:
                 hooks.profile(ProfileRecord(t, self.grid.y_centres(vs[j]), 1.0 / vs[j], P[j] * J))
 
     def _advance_targets(
-        self, t, targets, la, lb, h, hv, hq, hW, hh, nh, f_n, counters, ov, oq, oW, oh, oc
+        self, t, targets, la, lb, h, hv, hq, hW, ht, nh, f_n, counters, ov, oq, oW, oh, oc
     ):
         """The Python path of :func:`granflow.continuum.stepper.advance_targets`."""
         done, last_h = 0, 0.0
         for k in range(targets.size):
             status, t, h, nh, lh = self._advance(
-                t, float(targets[k]), h, hv, hq, hW, hh, nh, f_n, la[k], lb[k], counters
+                t, float(targets[k]), h, hv, hq, hW, ht, nh, f_n, la[k], lb[k], counters
             )
             if status != stepper.REACHED:
                 return status, done, t, h, nh
@@ -592,13 +610,15 @@ class ContinuumEngine:
         self.flux(v, q, Pext)
         return self.f.copy()
 
-    def _advance(self, t, target, h, hv, hq, hW, hh, nh, f_n, logJ_a, logJ_b, counters):
+    def _advance(self, t, target, h, hv, hq, hW, ht, nh, f_n, logJ_a, logJ_b, counters):
         """The Python path of :func:`granflow.continuum.stepper.advance` (same algorithm, the
         closure called through its Python methods)."""
         o = self.options
         adaptive = o.fixed_step is None
         h_min = 1e-14
         last_h = 0.0
+        rows = hv.shape[0]
+        cpsi, cpred = np.empty(rows), np.empty(rows)
         while t < target:
             rem = target - t
             if o.max_step is not None:
@@ -611,8 +631,15 @@ class ContinuumEngine:
             else:
                 h_try, t_new = h, t + h
             Pext = math.exp(-(logJ_a + logJ_b * t_new))
+            k, c, mp, e = stepper.bdf_setup(ht, nh, t_new, o.max_order, cpsi, cpred)
+            psi = cpsi[:k] @ hv[:k]
+            psiW = float(cpsi[:k] @ hW[:k])
+            if mp == 0:
+                vp, qp = hv[0] + h_try * f_n, hq[0].copy()
+            else:
+                vp, qp = cpred[:mp] @ hv[:mp], cpred[:mp] @ hq[:mp]
             try:
-                v, q, W, err, p = self._bdf_step(hv, hq, hW, hh, nh, h_try, Pext, f_n)
+                v, q, ut, _ = self.newton(vp, qp, psi, c, Pext)
             except _NewtonFailure:
                 counters[1] += 1
                 if not adaptive:
@@ -621,66 +648,33 @@ class ContinuumEngine:
                 if h < h_min * max(1.0, t):
                     return stepper.STEP_TOO_SMALL_NEWTON, t, h, nh, last_h
                 continue
-            if adaptive and err > 1.0:
-                counters[1] += 1
-                h = h_try * max(0.1, 0.9 * err ** (-1.0 / (p + 1)))
-                if h < h_min * max(1.0, t):
-                    return stepper.STEP_TOO_SMALL_ERROR, t, h, nh, last_h
-                continue
+            err = 0.0
+            if adaptive:
+                if mp == 0:
+                    err = kernels.weighted_rms(
+                        0.5 * (v - vp), np.zeros(self.n), v, o.rtol, o.atol
+                    ) * math.sqrt(2.0)
+                else:
+                    err = kernels.weighted_rms(e * (v - vp), e * (q - qp), v, o.rtol, o.atol)
+                if err > 1.0:
+                    counters[1] += 1
+                    h = h_try * max(0.1, 0.9 * err ** (-1.0 / (k + 1)))
+                    if h < h_min * max(1.0, t):
+                        return stepper.STEP_TOO_SMALL_ERROR, t, h, nh, last_h
+                    continue
             counters[0] += 1
             t = t_new
             last_h = h_try
-            hv[2], hv[1], hv[0] = hv[1], hv[0], v
-            hq[2], hq[1], hq[0] = hq[1], hq[0], q
-            hW[2], hW[1], hW[0] = hW[1], hW[0], W
-            hh[1], hh[0] = hh[0], h_try
-            nh = min(nh + 1, 3)
+            hv[1:], hq[1:], hW[1:], ht[1:] = hv[:-1].copy(), hq[:-1].copy(), hW[:-1], ht[:-1]
+            hv[0], hq[0], hW[0], ht[0] = v, q, psiW + c * ut, t_new
+            nh = min(nh + 1, rows)
             if adaptive:
-                fac = 0.9 * err ** (-1.0 / (p + 1)) if err > 0 else 2.0
-                h = h_try * min(2.0, max(0.2, fac))
+                grow = 2.0 if k <= 2 else stepper.GROWTH_HIGH_ORDER
+                fac = 0.9 * err ** (-1.0 / (k + 1)) if err > 0 else grow
+                h = h_try * min(grow, max(0.2, fac))
             else:
                 h = o.fixed_step
         return stepper.REACHED, t, h, nh, last_h
-
-    def _bdf_step(self, hv, hq, hW, hh, k, h, Pext, f_n):
-        """One BDF step of size ``h`` from the history (row 0 newest, ``k`` valid rows);
-        returns ``(v, q, W, error_norm, order)``."""
-        o = self.options
-        v_n, q_n, W_n = hv[0], hq[0], hW[0]
-        if k == 1:  # backward Euler, predictor v_n + h v'_n
-            psi, psiW, c = v_n.copy(), W_n, h
-            vp = v_n + h * f_n
-            qp = q_n.copy()
-            h1 = h2 = 0.0
-        else:
-            h1 = hh[0]
-            w = h / h1
-            a = (1.0 + w) ** 2 / (1.0 + 2.0 * w)
-            b = w * w / (1.0 + 2.0 * w)
-            psi = a * v_n - b * hv[1]
-            psiW = a * W_n - b * hW[1]
-            c = h * (1.0 + w) / (1.0 + 2.0 * w)
-            h2 = hh[1]
-            if k == 2 or h2 < 1e-3 * h:
-                vp = v_n + w * (v_n - hv[1])
-                qp = q_n + w * (q_n - hq[1])
-                h2 = h1
-            else:
-                L2 = (h + h1 + h2) * (h + h1) / ((h1 + h2) * h1)
-                L1 = -(h + h1 + h2) * h / (h2 * h1)
-                L0 = (h + h1) * h / (h2 * (h1 + h2))
-                vp = L2 * v_n + L1 * hv[1] + L0 * hv[2]
-                qp = L2 * q_n + L1 * hq[1] + L0 * hq[2]
-        v, q, ut, _ = self.newton(vp, qp, psi, c, Pext)
-        W = psiW + c * ut
-        if o.fixed_step is not None:
-            return v, q, W, 0.0, 2 if k > 1 else 1
-        if k == 1:
-            err = kernels.weighted_rms(0.5 * (v - vp), np.zeros(self.n), v, o.rtol, o.atol)
-            return v, q, W, err * math.sqrt(2.0), 1
-        e = c / (h + h1 + h2)
-        err = kernels.weighted_rms(e * (v - vp), e * (q - qp), v, o.rtol, o.atol)
-        return v, q, W, err, 2
 
 
 def _log_J_coefficients(schedule, lo, hi):

@@ -1,4 +1,4 @@
-"""The whole variable-step BDF2 loop in numba, for scenes whose laws have numba kernels.
+"""The whole variable-step BDF loop in numba, for scenes whose laws have numba kernels.
 
 The generic path of :mod:`granflow.continuum.solver` calls the closure (a Python object) at
 every Newton iteration; that costs tens of microseconds per iteration, more than the numba
@@ -122,6 +122,66 @@ def newton(v, q, psi, c, Pext, dz, kappa, m, dm, law, rtol, atol, newton_tol, ma
     return False, max_newton, 0.0
 
 
+#: largest step growth per step above order 2 (variable-step BDF3 zero stability)
+GROWTH_HIGH_ORDER = 1.5
+
+
+@njit(cache=True)
+def bdf_setup(ht, nh, t_new, max_order, cpsi, cpred):
+    """Coefficients of one variable-step BDF step to ``t_new`` from the history strains ``ht``
+    (row 0 newest, ``nh`` valid rows).
+
+    The order is ``k = min(max_order, nh)``; the BDF-k formula (the derivative at ``t_new`` of
+    the interpolant through ``t_new`` and the ``k`` last points equals ``f``) is written
+    ``y = psi + c f(y)`` with ``psi = sum_j cpsi[j] y_j``. The predictor is the polynomial
+    through the last ``mp`` points (``mp = k + 1`` when the history allows and no node gap is
+    below 1e-3 of the step, fewer otherwise; ``mp = 0`` after a restart: the caller then uses
+    ``y_n + h y'_n``), ``y_pred = sum_j cpred[j] y_j``. The local error is estimated as
+    ``e (y - y_pred)``, ``e = c / (t_new - t_{n-k})`` (exact leading term when
+    ``mp = k + 1``; a pessimistic stand-in otherwise).
+
+    Returns ``(k, c, mp, e)``.
+    """
+    k = min(max_order, nh)
+    tau0 = t_new
+    a0 = 0.0
+    for j in range(k):
+        a0 += 1.0 / (tau0 - ht[j])
+    c = 1.0 / a0
+    for j in range(k):
+        num = 1.0
+        den = ht[j] - tau0
+        for mm in range(k):
+            if mm != j:
+                num *= tau0 - ht[mm]
+                den *= ht[j] - ht[mm]
+        cpsi[j] = -c * num / den
+    if nh == 1:
+        return k, c, 0, 0.0
+    h = tau0 - ht[0]
+    mp = min(k + 1, nh)
+    for j in range(mp - 1):
+        if ht[j] - ht[j + 1] < 1e-3 * h:
+            mp = j + 1
+            break
+    for j in range(mp):
+        num = 1.0
+        den = 1.0
+        for mm in range(mp):
+            if mm != j:
+                num *= tau0 - ht[mm]
+                den *= ht[j] - ht[mm]
+        cpred[j] = num / den
+    last = mp - 1
+    if mp == k + 1:
+        e = c / (tau0 - ht[last])
+    elif mp >= 2:
+        e = c / ((tau0 - ht[last]) + (ht[last - 1] - ht[last]))
+    else:
+        e = c / (2.0 * h)
+    return k, c, mp, e
+
+
 @njit(cache=True)
 def work_arrays(n):
     """The work arrays of :func:`advance` for ``n`` cells (allocated once per call of
@@ -158,7 +218,7 @@ def advance(
     hv,
     hq,
     hW,
-    hh,
+    ht,
     nh,
     f_n,
     logJ_a,
@@ -172,18 +232,19 @@ def advance(
     counters,
     work,
 ):
-    """Advance the BDF2 history from ``t`` to ``target`` (landed on exactly).
+    """Advance the BDF history from ``t`` to ``target`` (landed on exactly).
 
     Parameters
     ----------
     t, target, h : float
         Current strain, landing strain, proposed step.
-    hv, hq : (3, N) arrays
-        History of ``v`` and ``q``: row 0 the newest state, rows 1, 2 the older ones.
-    hW : (3,) array
+    hv, hq : (rows, N) arrays
+        History of ``v`` and ``q``: row 0 the newest state, then older ones
+        (``rows >= max_order + 1``).
+    hW : (rows,) array
         History of the integrated wall position ``H_wall``.
-    hh : (2,) array
-        The last two accepted steps (``hh[0]`` the last).
+    ht : (rows,) array
+        Strains of the history rows.
     nh : int
         Number of valid history states (1 after a (re)start).
     f_n : (N,) array
@@ -193,7 +254,8 @@ def advance(
     law : tuple
         ``(kind, gamma0, phi_c, K, beta)``.
     opts : tuple
-        ``(rtol, atol, newton_tol, max_newton, fixed_step (0: adaptive), max_step (0: none))``.
+        ``(rtol, atol, newton_tol, max_newton, fixed_step (0: adaptive), max_step (0: none),
+        max_order)``.
     counters : (3,) int64 array
         Accepted steps, rejected steps, Newton iterations (incremented).
     work : tuple
@@ -203,8 +265,10 @@ def advance(
     -------
     (status, t, h, nh, last_h)
     """
-    rtol, atol, newton_tol, max_newton, fixed, max_step = opts
+    rtol, atol, newton_tol, max_newton, fixed, max_step, max_order = opts
     n = hv.shape[1]
+    cpsi = np.empty(hv.shape[0])
+    cpred = np.empty(hv.shape[0])
     adaptive = fixed == 0.0
     h_min = 1e-14
     w, psi, vp, qp, v, q = work
@@ -223,37 +287,28 @@ def advance(
             h_try = h
             t_new = t + h
         Pext = math.exp(-(logJ_a + logJ_b * t_new))
-        k = nh
-        h1 = hh[0]
-        h2 = hh[1]
-        if k == 1:
-            c = h_try
-            psiW = hW[0]
+        k, c, mp, e = bdf_setup(ht, nh, t_new, max_order, cpsi, cpred)
+        psiW = 0.0
+        for j in range(k):
+            psiW += cpsi[j] * hW[j]
+        for i in range(n):
+            acc = 0.0
+            for j in range(k):
+                acc += cpsi[j] * hv[j, i]
+            psi[i] = acc
+        if mp == 0:  # backward Euler after a restart: predictor v_n + h v'_n
             for i in range(n):
-                psi[i] = hv[0, i]
                 vp[i] = hv[0, i] + h_try * f_n[i]
                 qp[i] = hq[0, i]
         else:
-            om = h_try / h1
-            a = (1.0 + om) ** 2 / (1.0 + 2.0 * om)
-            b = om * om / (1.0 + 2.0 * om)
-            c = h_try * (1.0 + om) / (1.0 + 2.0 * om)
-            psiW = a * hW[0] - b * hW[1]
-            linear = k == 2 or h2 < 1e-3 * h_try
-            if linear:
-                h2 = h1
-                for i in range(n):
-                    psi[i] = a * hv[0, i] - b * hv[1, i]
-                    vp[i] = hv[0, i] + om * (hv[0, i] - hv[1, i])
-                    qp[i] = hq[0, i] + om * (hq[0, i] - hq[1, i])
-            else:
-                L2 = (h_try + h1 + h2) * (h_try + h1) / ((h1 + h2) * h1)
-                L1 = -(h_try + h1 + h2) * h_try / (h2 * h1)
-                L0 = (h_try + h1) * h_try / (h2 * (h1 + h2))
-                for i in range(n):
-                    psi[i] = a * hv[0, i] - b * hv[1, i]
-                    vp[i] = L2 * hv[0, i] + L1 * hv[1, i] + L0 * hv[2, i]
-                    qp[i] = L2 * hq[0, i] + L1 * hq[1, i] + L0 * hq[2, i]
+            for i in range(n):
+                a1 = 0.0
+                a2 = 0.0
+                for j in range(mp):
+                    a1 += cpred[j] * hv[j, i]
+                    a2 += cpred[j] * hq[j, i]
+                vp[i] = a1
+                qp[i] = a2
         for i in range(n):
             v[i] = vp[i]
             q[i] = qp[i]
@@ -270,15 +325,14 @@ def advance(
                 return STEP_TOO_SMALL_NEWTON, t, h, nh, last_h
             continue
         err = 0.0
-        p = 2 if k > 1 else 1
+        p = k
         if adaptive:
-            if k == 1:
+            if mp == 0:
                 for i in range(n):
                     w[0][i] = 0.5 * (v[i] - vp[i])
                     w[1][i] = 0.0
                 err = weighted_rms(w[0], w[1], v, rtol, atol) * math.sqrt(2.0)
             else:
-                e = c / (h_try + h1 + h2)
                 for i in range(n):
                     w[0][i] = e * (v[i] - vp[i])
                     w[1][i] = e * (q[i] - qp[i])
@@ -293,23 +347,24 @@ def advance(
         counters[0] += 1
         t = t_new
         last_h = h_try
+        rows = hv.shape[0]
+        for j in range(rows - 1, 0, -1):
+            ht[j] = ht[j - 1]
+            hW[j] = hW[j - 1]
+            for i in range(n):
+                hv[j, i] = hv[j - 1, i]
+                hq[j, i] = hq[j - 1, i]
         for i in range(n):
-            hv[2, i] = hv[1, i]
-            hv[1, i] = hv[0, i]
             hv[0, i] = v[i]
-            hq[2, i] = hq[1, i]
-            hq[1, i] = hq[0, i]
             hq[0, i] = q[i]
-        hW[2] = hW[1]
-        hW[1] = hW[0]
+        ht[0] = t_new
         hW[0] = psiW + c * ut
-        hh[1] = hh[0]
-        hh[0] = h_try
-        if nh < 3:
+        if nh < rows:
             nh += 1
         if adaptive:
-            fac = 0.9 * err ** (-1.0 / (p + 1)) if err > 0 else 2.0
-            h = h_try * min(2.0, max(0.2, fac))
+            grow = 2.0 if k <= 2 else GROWTH_HIGH_ORDER
+            fac = 0.9 * err ** (-1.0 / (p + 1)) if err > 0 else grow
+            h = h_try * min(grow, max(0.2, fac))
         else:
             h = fixed
     return REACHED, t, h, nh, last_h
@@ -325,7 +380,7 @@ def advance_targets(
     hv,
     hq,
     hW,
-    hh,
+    ht,
     nh,
     f_n,
     dz,
@@ -351,7 +406,7 @@ def advance_targets(
     work = work_arrays(hv.shape[1])
     for k in range(targets.size):
         status, t, h, nh, lh = advance(
-            t, targets[k], h, hv, hq, hW, hh, nh, f_n, logJ_a[k], logJ_b[k], dz, kappa, m, dm,
+            t, targets[k], h, hv, hq, hW, ht, nh, f_n, logJ_a[k], logJ_b[k], dz, kappa, m, dm,
             law, opts, counters, work,
         )  # fmt: skip
         if status != REACHED:

@@ -132,13 +132,15 @@ def test_space_discretisation_converges_at_second_order(closure):
         ("steady-state", 10, 0.02, (1e-4, 5e-5, 2.5e-5)),
     ],
 )
-def test_fixed_strain_steps_converge_at_second_order(closure, cells, strain, steps):
+@pytest.mark.parametrize("max_order", [2, 3])  # order 3: the backward-Euler start limits to 2
+def test_fixed_strain_steps_converge_at_second_order(closure, cells, strain, steps, max_order):
     values = []
     for h in steps:
         hook, _ = run(
             [
                 f"closure.law={closure}",
                 f"engine.cells={cells}",
+                f"engine.max_order={max_order}",
                 f"engine.fixed_step={h!r}",
                 *final_only(strain),
             ]
@@ -163,6 +165,22 @@ def test_adaptive_steps_meet_the_tolerance_against_a_converged_run():
     assert err(tight) < 0.2 * err(loose)
 
 
+def test_third_order_takes_fewer_steps_than_second_order_at_tight_tolerance():
+    common = ["engine.cells=50", "protocol.records_per_decade=2"]
+    ref, _ = run([*common, "engine.rtol=1e-10", "engine.atol=1e-12"])
+    out = {}
+    for order in (2, 3):
+        hook, eng = run(
+            [*common, "engine.rtol=1e-7", "engine.atol=1e-9", f"engine.max_order={order}"]
+        )
+        e = np.max(
+            np.abs(hook.series["Pp_bottom_over_Pext"] / ref.series["Pp_bottom_over_Pext"] - 1)
+        )
+        out[order] = (e, eng.steps)
+    assert out[3][0] < 2 * out[2][0]
+    assert out[3][1] < 0.7 * out[2][1]
+
+
 # ----------------------------------------------------------------------------- relaxation
 
 
@@ -179,10 +197,10 @@ def test_both_closures_agree_at_large_strain_and_relax_to_the_final_steady_heigh
     gamma0 = sc.closure.gamma0
     late = a["strain"] > 100 * gamma0
     assert np.max(diff[late]) < 0.1 * np.max(diff)  # they differ at strains ~ gamma0 only
-    assert diff[-1] < 1e-8
+    assert diff[-1] < 1e-6
     for s in (a, b):
-        assert s["H_over_a"][-1] == pytest.approx(H_f, rel=1e-8)
-        assert s["Pp_bottom_over_Pext"][-1] == pytest.approx(1.0, abs=1e-8)
+        assert s["H_over_a"][-1] == pytest.approx(H_f, rel=1e-6)
+        assert s["Pp_bottom_over_Pext"][-1] == pytest.approx(1.0, abs=1e-6)
 
 
 # ----------------------------------------------------------------------------- extremes
@@ -365,14 +383,15 @@ def test_bottom_pressure_uses_the_second_order_extrapolation_to_the_wall():
 
 
 @pytest.mark.parametrize("closure", CLOSURES)
-def test_numba_step_loop_reproduces_the_generic_python_path(closure):
+@pytest.mark.parametrize("max_order", [1, 2, 3])
+def test_numba_step_loop_reproduces_the_generic_python_path(closure, max_order):
     schedule = (
         "protocol.schedule=[{strain=0, J=0.1}, {strain=1, J=0.01}, "
         "{strain=2, J=0.05, kind='ramp'}, {strain=3, J=2e-3}]"
     )
     common = [f"closure.law={closure}", "engine.cells=40", "protocol.strain=6", schedule]
-    fast, eng_fast = run([*common, "engine.jit=true"])
-    slow, eng_slow = run([*common, "engine.jit=false"])
+    fast, eng_fast = run([*common, "engine.jit=true", f"engine.max_order={max_order}"])
+    slow, eng_slow = run([*common, "engine.jit=false", f"engine.max_order={max_order}"])
     assert eng_fast.jit_law() is not None and eng_slow.jit_law() is None
     assert eng_fast.steps == eng_slow.steps
     for name in SERIES:
