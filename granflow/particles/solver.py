@@ -45,13 +45,13 @@ GROW_RELAX = 5.0
 
 #: "auto" stiffness: start at k = AUTO_K0 * P_ext / max_overlap, stiffen by TUNE_UP when an
 #: overlap passes TUNE_HIGH * bound, soften by TUNE_DOWN after TUNE_WINDOW strain below
-#: TUNE_LOW * bound; a kernel call stops early past ABORT * bound (or past the overlap
-#: left by the last stiffening, during TUNE_COOLDOWN steps after it)
+#: TUNE_LOW * bound; a kernel call stops early past ABORT * bound (or once the overlap grew
+#: by 10 %); no new stiffening within TUNE_COOLDOWN relaxation times of the last
 AUTO_K0 = 2.0
 TUNE_UP, TUNE_DOWN, TUNE_DOWN_MAX = 1.5, 1.3, 4.0
 TUNE_HIGH, TUNE_LOW, TUNE_ABORT = 0.85, 0.3, 0.95
 TUNE_WINDOW = 0.25
-TUNE_COOLDOWN = 50
+TUNE_COOLDOWN = 5.0  # in contact relaxation times median(c)/k_n
 
 
 def record_strains(protocol) -> np.ndarray:
@@ -117,8 +117,8 @@ class Simulation:
             self.xi = np.zeros((0, 2))
             self._setup_constants()
             k0 = AUTO_K0 / (scene.protocol.J_initial * self.bound)
-            self._set_stiffness(k0 if self.auto_stiffness else float(part.stiffness))
             self.c_t, self.c_r = self._drag_coefficients(None)
+            self._set_stiffness(k0 if self.auto_stiffness else float(part.stiffness))
             self.rebuild()
         else:
             self._load(_state)
@@ -148,8 +148,12 @@ class Simulation:
             self.xi *= old / k_n  # keep the tangential forces continuous
         self.prm[stepper.P_KN] = k_n
         self.prm[stepper.P_KT] = 0.5 * k_n
-        c_min = 6.0 * math.pi * float(self.radii[: self.layout.n_mobile].min())
-        self.prm[stepper.P_DTC] = self.opts.contact_time_fraction * c_min / k_n
+        self._contact_time()
+
+    def _contact_time(self):
+        """Time-step bound ``contact_time_fraction * c_min / k_n`` from the present drag."""
+        k_n = self.prm[stepper.P_KN]
+        self.prm[stepper.P_DTC] = self.opts.contact_time_fraction * float(self.c_t.min()) / k_n
 
     @property
     def k_n(self) -> float:
@@ -183,6 +187,7 @@ class Simulation:
                 self.pos, self.radii, self.pairs, lay.n_mobile, lay.width, self.cutoff
             )
             self.c_t, self.c_r = self._drag_coefficients(phi)
+            self._contact_time()
 
     def state_dict(self) -> dict[str, np.ndarray]:
         """Everything needed to continue bit-for-bit (plain numpy arrays)."""
@@ -277,16 +282,19 @@ class Simulation:
             return
         t = self.tune
         t[0] = max(t[0], ov)
-        steps = self.out[stepper.O_STEPS]
+        now = self.strain
         high = TUNE_HIGH * self.bound
         if ov < high:
             t[4] = 0.0
-        growing = ov > 1.02 * t[4] and steps - t[3] >= TUNE_COOLDOWN
-        stuck = ov > self.bound and steps - t[3] >= 10 * TUNE_COOLDOWN
+        # a typical contact relaxation time, median(c) / k_n (strain units)
+        cool = TUNE_COOLDOWN * float(np.median(self.c_t)) / self.k_n
+        since = now - t[3] if now >= t[3] else np.inf  # a new phase restarts the clock
+        growing = ov > 1.02 * t[4] and since >= cool
+        stuck = ov > self.bound and since >= 10 * cool
         if ov > high and (growing or stuck):
             factor = min(4.0, max(TUNE_UP, ov / (0.6 * self.bound)))
             self._set_stiffness(self.k_n * factor)
-            t[0], t[1], t[3], t[4] = 0.0, self.strain, steps, ov
+            t[0], t[1], t[3], t[4] = 0.0, now, now, ov
         elif self.strain - t[1] >= TUNE_WINDOW:
             if t[0] < TUNE_LOW * self.bound:
                 # soften towards the stiffness holding the window's largest overlap at 60 %
@@ -312,6 +320,7 @@ class Simulation:
         auto, self.auto_stiffness = self.auto_stiffness, False
         J = self.scene.protocol.J_initial
         dmax = min(0.02, COMPRESS_DMAX_FACTOR * self.part.displacement_limit)
+        abort, self.prm[stepper.P_ABORT] = self.prm[stepper.P_ABORT], np.inf
         s = self.shrink
         t = 0.0
         while True:
@@ -323,6 +332,7 @@ class Simulation:
                 break
         self.radii[: lay.n_mobile] = r_full
         self.prm[stepper.P_KAPPA], self.prm[stepper.P_MU] = kappa, mu
+        self.prm[stepper.P_ABORT] = abort
         self.auto_stiffness = auto
         self.start_phase(PHASE_PRESHEAR)
 
