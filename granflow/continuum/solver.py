@@ -149,6 +149,7 @@ class ContinuumEngine:
             self._dm = np.zeros(n)
         self.newton_iterations = 0
         self.banded_fallbacks = 0
+        self._newton_memory = np.array([-1.0, 0.0])
 
     # ------------------------------------------------------------------ local laws
     def mobility(self, v):
@@ -314,7 +315,7 @@ class ContinuumEngine:
         return q
 
     # ------------------------------------------------------------------ one implicit step
-    def newton(self, v, q, psi, c, Pext):
+    def newton(self, v, q, psi, c, Pext, ns=None):
         """Solve ``v - psi - c f(v, q) = 0, G(v, q) = 0`` from the predictor ``(v, q)``.
 
         Returns ``(v, q, u_top, iterations)``; raises :class:`_NewtonFailure`.
@@ -357,7 +358,9 @@ class ContinuumEngine:
             nrm = s * kernels.weighted_rms(dv, dq, v, o.rtol, o.atol)
             if not math.isfinite(nrm):
                 raise _NewtonFailure("non-finite Newton update")
-            if nrm <= o.newton_tol and s == 1.0:
+            if ns is None:
+                ns = np.array([-1.0, 0.0])
+            if stepper.newton_accepts(ns, it, nrm, prev, s, o.newton_tol):
                 m, dm = self.mobility(v)
                 ut = kernels.flux_divergence(
                     v, q, m, dm, self.dz, Pext, self.kappa, self.f, *self.bands
@@ -368,7 +371,7 @@ class ContinuumEngine:
                 return v, q, ut, it
             if it >= 3 and nrm > prev:
                 raise _NewtonFailure("Newton iteration diverging")
-            prev = nrm
+            prev = nrm if s == 1.0 else math.inf
         raise _NewtonFailure(f"no convergence in {o.max_newton} Newton iterations")
 
     # ------------------------------------------------------------------ observables
@@ -578,6 +581,7 @@ class ContinuumEngine:
     ):
         """The Python path of :func:`granflow.continuum.stepper.advance_targets`."""
         done, last_h = 0, 0.0
+        self._newton_memory = np.array([-1.0, 0.0])  # per chunk, as in the numba path
         for k in range(targets.size):
             status, t, h, nh, lh = self._advance(
                 t, float(targets[k]), h, hv, hq, hW, ht, nh, f_n, la[k], lb[k], counters
@@ -619,6 +623,7 @@ class ContinuumEngine:
         last_h = 0.0
         rows = hv.shape[0]
         cpsi, cpred = np.empty(rows), np.empty(rows)
+        ns = self._newton_memory
         while t < target:
             rem = target - t
             if o.max_step is not None:
@@ -639,7 +644,7 @@ class ContinuumEngine:
             else:
                 vp, qp = cpred[:mp] @ hv[:mp], cpred[:mp] @ hq[:mp]
             try:
-                v, q, ut, _ = self.newton(vp, qp, psi, c, Pext)
+                v, q, ut, _ = self.newton(vp, qp, psi, c, Pext, ns)
             except _NewtonFailure:
                 counters[1] += 1
                 if not adaptive:

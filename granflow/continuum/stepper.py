@@ -59,12 +59,41 @@ def closure_terms(kind, gamma0, phi_c, K, beta, v, q, P, f, F, Fphi, Fdot, FP):
     return ok
 
 
+#: a predicted (not measured) Newton convergence is trusted for at most this many steps
+NEWTON_REFRESH = 10
+
+
 @njit(cache=True)
-def newton(v, q, psi, c, Pext, dz, kappa, m, dm, law, rtol, atol, newton_tol, max_newton, w):
+def newton_accepts(ns, it, nrm, prev, s, newton_tol):
+    """Whether Newton stops after iteration ``it`` with an update of weighted norm ``nrm``
+    (``prev``: the previous update's, ``s``: the damping of this one).
+
+    It stops when the update is below ``newton_tol``, or, after the first iteration, when the
+    quadratic convergence measured at the last step that needed a second iteration,
+    ``K = |d_2| / |d_1|^2`` (kept in ``ns = [K, steps since measured]``), predicts the next
+    update ``K |d_1|^2`` below ``newton_tol``. The prediction is re-measured at least every
+    :data:`NEWTON_REFRESH` steps. With the exact Jacobian this saves the second iteration of
+    most steps; the local error test sees any remaining Newton error (1% of the tolerance).
+    """
+    if s != 1.0:
+        return False
+    if it >= 2 and prev < np.inf and prev > 0.0:
+        ns[0] = nrm / (prev * prev)
+        ns[1] = 0.0
+    if nrm <= newton_tol:
+        return True
+    if it == 1 and ns[0] >= 0.0 and ns[1] < NEWTON_REFRESH and ns[0] * nrm * nrm <= newton_tol:
+        ns[1] += 1.0
+        return True
+    return False
+
+
+@njit(cache=True)
+def newton(v, q, psi, c, Pext, dz, kappa, m, dm, law, rtol, atol, newton_tol, max_newton, w, ns):
     """Newton for ``v - psi - c f = 0, F = 0`` from the predictor in ``(v, q)`` (overwritten).
 
-    ``law = (kind, gamma0, phi_c, K, beta)``; ``w`` is the work tuple. Returns
-    ``(converged, iterations, u_top)``.
+    ``law = (kind, gamma0, phi_c, K, beta)``; ``w`` is the work tuple; ``ns`` the
+    convergence memory of :func:`newton_accepts`. Returns ``(converged, iterations, u_top)``.
     """
     kind, gamma0, phi_c, K, beta = law
     f, fvL, fvD, fvU, fqL, fqD, fqU, F, Fphi, Fdot, FP, A, B, C, r, x, P, Cp, dp = w
@@ -107,7 +136,7 @@ def newton(v, q, psi, c, Pext, dz, kappa, m, dm, law, rtol, atol, newton_tol, ma
         nrm = math.sqrt(acc / (2 * n))
         if not math.isfinite(nrm):
             return False, it, 0.0
-        if nrm <= newton_tol and s == 1.0:
+        if newton_accepts(ns, it, nrm, prev, s, newton_tol):
             for i in range(n):
                 P[i] = math.exp(q[i])
             ut = flux_divergence_p(v, P, m, dm, dz, Pext, kappa, f, fvL, fvD, fvU, fqL, fqD, fqU)
@@ -118,7 +147,7 @@ def newton(v, q, psi, c, Pext, dz, kappa, m, dm, law, rtol, atol, newton_tol, ma
             return True, it, ut
         if it >= 3 and nrm > prev:
             return False, it, 0.0
-        prev = nrm
+        prev = nrm if s == 1.0 else np.inf
     return False, max_newton, 0.0
 
 
@@ -207,7 +236,8 @@ def work_arrays(n):
         np.empty((n, 2, 2)),
         np.empty((n, 2)),
     )
-    return w, np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    ns = np.array([-1.0, 0.0])
+    return w, np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), ns
 
 
 @njit(cache=True)
@@ -271,7 +301,7 @@ def advance(
     cpred = np.empty(hv.shape[0])
     adaptive = fixed == 0.0
     h_min = 1e-14
-    w, psi, vp, qp, v, q = work
+    w, psi, vp, qp, v, q, ns = work
     last_h = 0.0
     while t < target:
         rem = target - t
@@ -313,7 +343,7 @@ def advance(
             v[i] = vp[i]
             q[i] = qp[i]
         ok, its, ut = newton(
-            v, q, psi, c, Pext, dz, kappa, m, dm, law, rtol, atol, newton_tol, max_newton, w
+            v, q, psi, c, Pext, dz, kappa, m, dm, law, rtol, atol, newton_tol, max_newton, w, ns
         )
         counters[2] += its
         if not ok:

@@ -239,7 +239,8 @@ def test_extreme_steps_stay_finite_positive_and_converge_in_few_newton_iteration
         # the height moves monotonically from H_i towards H_f (dilation up, compaction down)
         dH = np.diff(s["H_over_a"]) * np.sign(H_f - H_i)
         assert np.all(dH >= -1e-6 * H_i)  # to the local error tolerance
-        assert min(H_i, H_f) - 1e-9 <= s["H_over_a"][-1] <= max(H_i, H_f) + 1e-9
+        tol = 1e-6 * H_i  # the local error tolerance
+        assert min(H_i, H_f) - tol <= s["H_over_a"][-1] <= max(H_i, H_f) + tol
 
 
 def test_fixed_steps_too_large_for_newton_raise_a_clear_solver_error():
