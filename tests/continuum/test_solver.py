@@ -397,3 +397,20 @@ def test_numba_step_loop_reproduces_the_generic_python_path(closure, max_order):
     assert eng_fast.steps == eng_slow.steps
     for name in SERIES:
         np.testing.assert_allclose(fast.series[name], slow.series[name], rtol=1e-10, err_msg=name)
+
+
+def test_quick_runs_cap_the_grid_for_demos_and_tests():
+    hook = MemoryHook()
+    scene = granflow.load_scene("dilation", ["engine.cells=400", "protocol.strain=1"])
+    ContinuumSolver().run(scene, [hook], quick=True)
+    assert hook.info.profile_length == 50
+    assert all(p.phi.shape == (50,) for p in hook.profiles)
+
+
+@pytest.mark.parametrize(
+    ("override", "key"),
+    [("engine.max_order=4", "engine.max_order"), ("engine.jit=1", "engine.jit")],
+)
+def test_bad_engine_options_name_the_key(override, key):
+    with pytest.raises(granflow.SceneError, match=key.replace(".", r"\.")):
+        granflow.load_scene("dilation", [override])
