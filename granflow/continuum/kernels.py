@@ -178,10 +178,11 @@ def block_thomas_work(A, B, C, r, x, Cp, dp):
         scale = abs(b00 * b11) + abs(b01 * b10)
         if not (abs(det) > 1e-300 and abs(det) > 1e-14 * scale):
             return False
-        i00 = b11 / det
-        i01 = -b01 / det
-        i10 = -b10 / det
-        i11 = b00 / det
+        idet = 1.0 / det
+        i00 = b11 * idet
+        i01 = -b01 * idet
+        i10 = -b10 * idet
+        i11 = b00 * idet
         c00 = C[i, 0, 0]
         c01 = C[i, 0, 1]
         c10 = C[i, 1, 0]
