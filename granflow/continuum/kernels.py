@@ -96,7 +96,7 @@ def flux_divergence_p(v, P, m, dm, dz, Pext, kappa, f, fvL, fvD, fvU, fqL, fqD, 
 def assemble_step(v, q, psi, c, f, fvL, fvD, fvU, fqL, fqD, fqU, F, Fphi, Fdot, FP, A, B, C, r):
     """Residual and 2x2 block-tridiagonal Jacobian of one implicit step.
 
-    Equations per cell: ``R1 = v - psi - c f(v, q)`` (the BDF formula, ``c = gamma h``) and
+    Equations per cell: ``R1 = v - psi - c f(v, q)`` (the BDF formula; ``c`` multiplies ``f``) and
     ``R2 = F(phi, phidot, P)`` with ``phidot = -phi^2 f`` (the closure with the material rate
     of the discrete flux divergence substituted: the semi-explicit index-1 DAE).
     ``A[i]``, ``B[i]``, ``C[i]`` couple cell ``i`` to ``i-1``, ``i``, ``i+1``; rows are

@@ -37,8 +37,11 @@ Newton: exact Jacobian from the kernels' analytic flux derivatives and the closu
 ``partials``, 2x2 block tridiagonal (interleaved ``(v_i, q_i)``; a banded matrix with bandwidth
 3), solved by a numba block-Thomas algorithm (falling back to LAPACK's pivoting
 ``solve_banded`` if a pivot block is singular). The update is damped so that ``|dq| <= 2`` and
-``v`` stays positive; a step whose Newton iteration does not converge in ``max_newton``
-iterations, diverges or leaves the admissible states is cut by 4. After convergence ``v`` is set
+``v`` stays positive; Newton stops when its update is below ``newton_tol`` in the error
+norm, or after one iteration when the quadratic convergence measured at a recent step predicts
+that (:func:`granflow.continuum.stepper.newton_accepts`); a step whose Newton iteration does
+not converge in ``max_newton`` iterations, diverges or leaves the admissible states is cut
+by 4. After convergence ``v`` is set
 to ``psi + c f(v, q)`` exactly, so that ``H = sum v dz`` follows the same BDF formula as
 the integrated top-wall velocity to round-off.
 

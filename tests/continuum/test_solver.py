@@ -352,6 +352,11 @@ def test_records_have_the_schema_names_and_land_on_every_requested_strain():
     np.testing.assert_array_equal(s["strain"], expected)
     assert [p.strain for p in hook.profiles] == list(proto.record_profiles_at)
     assert all(p.phi.shape == (30,) for p in hook.profiles)
+    # the vectorised record rows equal the single-state observables of the same state
+    v, q = engine.initial()
+    single = engine.observables(0.0, v, q, engine.schedule(0.0))
+    for name in SERIES:
+        assert s[name][0] == pytest.approx(single[name], rel=1e-13), name
 
 
 def test_solver_class_runs_through_its_hooks_and_never_calls_finish():
