@@ -284,3 +284,69 @@ def weighted_rms(dv, dq, v, rtol, atol):
         e = dq[i] / wq
         s += e * e
     return np.sqrt(s / (2 * n))
+
+
+@njit(cache=True)
+def reduced_thomas(A, B, C, r, x, cp, dp):
+    """Solve the step system when ``v`` couples only within a cell (constant drag).
+
+    With ``A[:, :, 0] = C[:, :, 0] = 0`` (no ``dv`` of a neighbour in any row: ``f`` does not
+    depend on ``v`` when ``R`` is constant), the first row of each cell gives ``dv_i`` from the
+    ``dq``; substituted into the second it leaves a scalar tridiagonal system for ``dq``,
+    solved by the Thomas algorithm (one division per cell, instead of a 2x2 block inverse).
+    ``cp, dp`` are (N,) work arrays. Returns False if a pivot vanishes or the result is not
+    finite.
+    """
+    n = B.shape[0]
+    for i in range(n):
+        b00 = B[i, 0, 0]
+        if not abs(b00) > 1e-300:
+            return False
+        g = B[i, 1, 0] / b00
+        lo = A[i, 1, 1] - g * A[i, 0, 1]
+        di = B[i, 1, 1] - g * B[i, 0, 1]
+        up = C[i, 1, 1] - g * C[i, 0, 1]
+        rr = r[i, 1] - g * r[i, 0]
+        if i > 0:
+            di -= lo * cp[i - 1]
+            rr -= lo * dp[i - 1]
+        if not abs(di) > 1e-300:
+            return False
+        inv = 1.0 / di
+        cp[i] = up * inv
+        dp[i] = rr * inv
+    x[n - 1, 1] = dp[n - 1]
+    for i in range(n - 2, -1, -1):
+        x[i, 1] = dp[i] - cp[i] * x[i + 1, 1]
+    for i in range(n):
+        s = r[i, 0] - B[i, 0, 1] * x[i, 1]
+        if i > 0:
+            s -= A[i, 0, 1] * x[i - 1, 1]
+        if i < n - 1:
+            s -= C[i, 0, 1] * x[i + 1, 1]
+        x[i, 0] = s / B[i, 0, 0]
+        if not (np.isfinite(x[i, 0]) and np.isfinite(x[i, 1])):
+            return False
+    return True
+
+
+@njit(cache=True)
+def inverse_weights(v, rtol, atol, iw):
+    """``iw_i = 1 / (atol + rtol |v_i|)``: the error weights of ``v`` for one step (taken at
+    the last accepted state, as BDF codes do); ``q = ln P`` has the constant weight
+    ``1 / (atol + rtol)``."""
+    for i in range(v.size):
+        iw[i] = 1.0 / (atol + rtol * abs(v[i]))
+
+
+@njit(cache=True)
+def rms_weighted(dv, dq, iw, iwq):
+    """RMS over all cells of ``dv iw`` and ``dq iwq`` (see :func:`inverse_weights`)."""
+    n = dv.size
+    s = 0.0
+    for i in range(n):
+        e = dv[i] * iw[i]
+        s += e * e
+        e = dq[i] * iwq
+        s += e * e
+    return np.sqrt(s / (2 * n))

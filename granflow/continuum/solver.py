@@ -318,12 +318,14 @@ class ContinuumEngine:
         return q
 
     # ------------------------------------------------------------------ one implicit step
-    def newton(self, v, q, psi, c, Pext, ns=None):
+    def newton(self, v, q, psi, c, Pext, ns=None, iw=None):
         """Solve ``v - psi - c f(v, q) = 0, G(v, q) = 0`` from the predictor ``(v, q)``.
 
         Returns ``(v, q, u_top, iterations)``; raises :class:`_NewtonFailure`.
         """
         o = self.options
+        if iw is None:  # error weights of the starting state
+            iw = 1.0 / (o.atol + o.rtol * np.abs(v))
         v = v.copy()
         q = q.copy()
         prev = math.inf
@@ -358,7 +360,7 @@ class ContinuumEngine:
                 s = min(s, float(np.min(-0.5 * v[neg] / dv[neg])))
             v += s * dv
             q += s * dq
-            nrm = s * kernels.weighted_rms(dv, dq, v, o.rtol, o.atol)
+            nrm = s * kernels.rms_weighted(dv, dq, iw, 1.0 / (o.atol + o.rtol))
             if not math.isfinite(nrm):
                 raise _NewtonFailure("non-finite Newton update")
             if ns is None:
@@ -647,7 +649,9 @@ class ContinuumEngine:
             else:
                 vp, qp = cpred[:mp] @ hv[:mp], cpred[:mp] @ hq[:mp]
             try:
-                v, q, ut, _ = self.newton(vp, qp, psi, c, Pext, ns)
+                iw = np.empty(self.n)
+                kernels.inverse_weights(hv[0], o.rtol, o.atol, iw)
+                v, q, ut, _ = self.newton(vp, qp, psi, c, Pext, ns, iw)
             except _NewtonFailure:
                 counters[1] += 1
                 if not adaptive:
@@ -659,11 +663,13 @@ class ContinuumEngine:
             err = 0.0
             if adaptive:
                 if mp == 0:
-                    err = kernels.weighted_rms(
-                        0.5 * (v - vp), np.zeros(self.n), v, o.rtol, o.atol
+                    err = kernels.rms_weighted(
+                        0.5 * (v - vp), np.zeros(self.n), iw, 1.0 / (o.atol + o.rtol)
                     ) * math.sqrt(2.0)
                 else:
-                    err = kernels.weighted_rms(e * (v - vp), e * (q - qp), v, o.rtol, o.atol)
+                    err = kernels.rms_weighted(
+                        e * (v - vp), e * (q - qp), iw, 1.0 / (o.atol + o.rtol)
+                    )
                 if err > 1.0:
                     counters[1] += 1
                     h = h_try * max(0.1, 0.9 * err ** (-1.0 / (k + 1)))

@@ -23,7 +23,9 @@ from granflow.continuum.kernels import (
     assemble_step_p,
     block_thomas_work,
     flux_divergence_p,
-    weighted_rms,
+    inverse_weights,
+    reduced_thomas,
+    rms_weighted,
 )
 
 STEADY_STATE = 0
@@ -35,6 +37,12 @@ NEWTON_FAILED_FIXED = 1
 STEP_TOO_SMALL_NEWTON = 2
 STEP_TOO_SMALL_ERROR = 3
 SINGULAR = 4
+
+
+@njit(cache=True)
+def P_work(Cp):
+    """An (N,) work view inside the (N, 2, 2) block work array."""
+    return Cp[:, 0, 0]
 
 
 @njit(cache=True)
@@ -89,7 +97,7 @@ def newton_accepts(ns, it, nrm, prev, s, newton_tol):
 
 
 @njit(cache=True)
-def newton(v, q, psi, c, Pext, dz, kappa, m, dm, law, rtol, atol, newton_tol, max_newton, w, ns):
+def newton(v, q, psi, c, Pext, dz, kappa, m, dm, law, iw, iwq, newton_tol, max_newton, w, ns):
     """Newton for ``v - psi - c f = 0, F = 0`` from the predictor in ``(v, q)`` (overwritten).
 
     ``law = (kind, gamma0, phi_c, K, beta)``; ``w`` is the work tuple; ``ns`` the
@@ -108,8 +116,10 @@ def newton(v, q, psi, c, Pext, dz, kappa, m, dm, law, rtol, atol, newton_tol, ma
         assemble_step_p(
             v, P, psi, c, f, fvL, fvD, fvU, fqL, fqD, fqU, F, Fphi, Fdot, FP, A, B, C, r
         )
-        if not block_thomas_work(A, B, C, r, x, Cp, dp):
-            return False, it, 0.0
+        # the numba path has a constant drag: v couples only within a cell
+        if not reduced_thomas(A, B, C, r, x, P_work(Cp), dp[:, 0]):
+            if not block_thomas_work(A, B, C, r, x, Cp, dp):
+                return False, it, 0.0
         s = 1.0
         big = 0.0
         for i in range(n):
@@ -123,15 +133,14 @@ def newton(v, q, psi, c, Pext, dz, kappa, m, dm, law, rtol, atol, newton_tol, ma
             if dv < -0.5 * v[i]:
                 s = min(s, -0.5 * v[i] / dv)
         acc = 0.0
-        wq = atol + rtol
         for i in range(n):
             dv = -s * x[i, 0]
             dq = -s * x[i, 1]
             v[i] += dv
             q[i] += dq
-            e = dv / (atol + rtol * abs(v[i]))
+            e = dv * iw[i]
             acc += e * e
-            e = dq / wq
+            e = dq * iwq
             acc += e * e
         nrm = math.sqrt(acc / (2 * n))
         if not math.isfinite(nrm):
@@ -299,6 +308,8 @@ def advance(
     n = hv.shape[1]
     cpsi = np.empty(hv.shape[0])
     cpred = np.empty(hv.shape[0])
+    iw = np.empty(n)
+    iwq = 1.0 / (atol + rtol)
     adaptive = fixed == 0.0
     h_min = 1e-14
     w, psi, vp, qp, v, q, ns = work
@@ -342,8 +353,9 @@ def advance(
         for i in range(n):
             v[i] = vp[i]
             q[i] = qp[i]
+        inverse_weights(hv[0], rtol, atol, iw)
         ok, its, ut = newton(
-            v, q, psi, c, Pext, dz, kappa, m, dm, law, rtol, atol, newton_tol, max_newton, w, ns
+            v, q, psi, c, Pext, dz, kappa, m, dm, law, iw, iwq, newton_tol, max_newton, w, ns
         )
         counters[2] += its
         if not ok:
@@ -361,12 +373,12 @@ def advance(
                 for i in range(n):
                     w[0][i] = 0.5 * (v[i] - vp[i])
                     w[1][i] = 0.0
-                err = weighted_rms(w[0], w[1], v, rtol, atol) * math.sqrt(2.0)
+                err = rms_weighted(w[0], w[1], iw, iwq) * math.sqrt(2.0)
             else:
                 for i in range(n):
                     w[0][i] = e * (v[i] - vp[i])
                     w[1][i] = e * (q[i] - qp[i])
-                err = weighted_rms(w[0], w[1], v, rtol, atol)
+                err = rms_weighted(w[0], w[1], iw, iwq)
             if err > 1.0:
                 counters[1] += 1
                 h = h_try * max(0.1, 0.9 * err ** (-1.0 / (p + 1)))
