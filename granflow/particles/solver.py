@@ -42,6 +42,7 @@ COMPRESS_DMAX_FACTOR = 10.0
 GROW_PHI_MAX = 0.8
 GROW_STEP = 0.005
 GROW_RELAX = 5.0
+GROW_FINAL_RELAX = 20.0  # the last increment relaxes this many times longer
 
 #: "auto" stiffness: start at k = AUTO_K0 * P_ext / max_overlap, stiffen by TUNE_UP when an
 #: overlap passes TUNE_HIGH * bound, soften by TUNE_DOWN after TUNE_WINDOW strain below
@@ -50,7 +51,7 @@ GROW_RELAX = 5.0
 AUTO_K0 = 2.0
 TUNE_UP, TUNE_DOWN, TUNE_DOWN_MAX = 1.5, 1.3, 4.0
 TUNE_HIGH, TUNE_LOW, TUNE_ABORT = 0.85, 0.3, 0.95
-TUNE_WINDOW = 0.25
+TUNE_WINDOW = 0.1
 TUNE_COOLDOWN = 5.0  # in contact relaxation times median(c)/k_n
 
 
@@ -289,9 +290,8 @@ class Simulation:
         # a typical contact relaxation time, median(c) / k_n (strain units)
         cool = TUNE_COOLDOWN * float(np.median(self.c_t)) / self.k_n
         since = now - t[3] if now >= t[3] else np.inf  # a new phase restarts the clock
-        growing = ov > 1.02 * t[4] and since >= cool
-        stuck = ov > self.bound and since >= 10 * cool
-        if ov > high and (growing or stuck):
+        growing = ov > 1.02 * t[4] or ov > TUNE_ABORT * self.bound
+        if ov > high and growing and since >= cool:
             factor = min(4.0, max(TUNE_UP, ov / (0.6 * self.bound)))
             self._set_stiffness(self.k_n * factor)
             t[0], t[1], t[3], t[4] = 0.0, now, now, ov
@@ -301,7 +301,10 @@ class Simulation:
                 factor = max(1.0 / TUNE_DOWN_MAX, t[0] / (0.6 * self.bound))
                 self._set_stiffness(self.k_n * min(factor, 1.0 / TUNE_DOWN))
             t[0], t[1] = 0.0, self.strain
-        self.prm[stepper.P_ABORT] = max(TUNE_ABORT * self.bound, 1.1 * ov)
+        # stop the kernel early when the overlap nears the bound (or, past it, keeps growing)
+        self.prm[stepper.P_ABORT] = max(
+            TUNE_ABORT * self.bound, min(0.98 * self.bound, 1.1 * ov), 1.01 * ov
+        )
 
     def start_phase(self, phase: int):
         self.phase = phase
@@ -326,7 +329,8 @@ class Simulation:
         while True:
             s = min(1.0, s * (1.0 + GROW_STEP))
             self.radii[: lay.n_mobile] = r_full * s
-            t += GROW_RELAX * self.prm[stepper.P_DTC] / self.opts.contact_time_fraction
+            relax = GROW_RELAX * (GROW_FINAL_RELAX if s == 1.0 else 1.0)
+            t += relax * self.prm[stepper.P_DTC] / self.opts.contact_time_fraction
             self.advance_to(t, J, shear=0.0, dmax=dmax, pressure=0.0)
             if s == 1.0:
                 break

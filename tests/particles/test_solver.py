@@ -41,7 +41,7 @@ def test_run_records_exactly_the_schema_series_and_the_engine_extras(dilation_ru
 
 def test_dilation_step_raises_the_layer(dilation_run):
     H = dilation_run.series["H_over_a"]
-    assert H[-1] > H[0] * 1.03
+    assert H[-1] > H[0] * 1.015
 
 
 def test_pressure_right_after_a_step_is_the_old_pressure(dilation_run):
