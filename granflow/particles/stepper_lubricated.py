@@ -1,0 +1,288 @@
+"""Heun steps of the lubricated dynamics: the twin of :func:`granflow.particles.stepper.advance`.
+
+The same stages and arrays as the drag-only kernel (contact forces, velocity solve, top wall,
+tangential-spring rates; Euler predictor, trapezoidal corrector), with the velocity solve
+replaced by :func:`granflow.particles.resistance.solve_lubricated`: Stokes drag plus the
+regularised pair lubrication (dashpots in contact) in one sparse SPD system whose last unknown
+is the top wall's vertical velocity (paper appendix A), so the wall is coupled to the bulk by
+lubrication and force-free at every stage by construction. Contact springs stay explicit (as in
+Mari et al. 2014); the wall's own drag ``kappa l_x`` is in the system.
+
+Top wall without resistance: with ``kappa = 0`` and no lubricated neighbour the wall row would
+be empty; a negligible drag keeps the system definite and the wall displacement per step is then
+capped at the displacement limit, as on the drag-only path (``O_CAPPED`` counts it). With
+``kappa > 0`` a wall moving faster than the displacement limit shortens the step instead.
+
+Time step: as on the drag-only path (displacement limit, contact-time bound of the caller's
+``P_DTC``); with lubrication the contact relaxation is slower
+(:func:`granflow.particles.lubrication.contact_dashpot`), so that bound is conservative here.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from granflow.errors import SolverError
+from granflow.particles import stepper as st
+from granflow.particles.lubrication import GAP_CUTOFF
+from granflow.particles.resistance import LubricatedSystem, solve_lubricated
+
+#: ``out[O_STATUS]`` when the lubricated solve failed (matrix not SPD, residual too large)
+STATUS_SOLVE_FAILED = 4
+#: relative size of the drag given to a top wall that has none (``kappa = 0``, no neighbour)
+FREE_WALL_DRAG = 1e-12
+
+
+@njit(cache=True)
+def _top_wall_force(fpair, top_pairs):
+    fw = 0.0
+    for q in range(top_pairs.shape[0]):
+        fw += fpair[top_pairs[q], 1]
+    return fw
+
+
+@njit(cache=True)
+def _stage(
+    pair_forces,
+    pos,
+    radii,
+    c_t,
+    c_r,
+    n_mobile,
+    top_start,
+    pairs,
+    top_pairs,
+    xi,
+    width,
+    k_n,
+    k_t,
+    mu,
+    shear,
+    H,
+    P_lx,
+    kappa_eff,
+    lub_state,
+    force,
+    torque,
+    fpair,
+    vel,
+    om,
+):
+    """Contact forces and the lubricated solve at one state: ``(overlap, vmax, vy, Fw, ok)``."""
+    ov = pair_forces(pos, radii, pairs, xi, width, k_n, k_t, mu, force, torque, fpair)
+    fw = _top_wall_force(fpair, top_pairs)
+    vmax, vy, status = solve_lubricated(
+        force,
+        torque,
+        pos,
+        radii,
+        pairs,
+        width,
+        c_t,
+        c_r,
+        n_mobile,
+        top_start,
+        shear,
+        shear * H,
+        fw - P_lx,
+        kappa_eff,
+        lub_state,
+        vel,
+        om,
+    )
+    return ov, vmax, vy, fw, status == 0
+
+
+@njit(cache=True)
+def advance_lubricated(
+    pair_forces,
+    spring_rates,
+    pos,
+    radii,
+    c_t,
+    c_r,
+    n_mobile,
+    top_start,
+    top_base_x,
+    wall,
+    pairs,
+    top_pairs,
+    xi,
+    na,
+    prm,
+    strain_goal,
+    max_steps,
+    out,
+    lub_state,
+):
+    """Lubricated Heun steps; arguments and returns as :func:`stepper.advance`, plus
+    ``lub_state`` (:meth:`LubricatedSystem.numba_state` of ``pairs``). A failed solve stops
+    the loop with ``out[O_STATUS] = STATUS_SOLVE_FAILED`` (the state is left at the last
+    completed step)."""
+    n = pos.shape[0]
+    m = pairs.shape[0]
+    width = prm[st.P_WIDTH]
+    k_n = prm[st.P_KN]
+    k_t = prm[st.P_KT]
+    mu = prm[st.P_MU]
+    P_lx = prm[st.P_PEXT] * width
+    kappa_lx = prm[st.P_KAPPA] * width
+    dmax = prm[st.P_DMAX]
+    dt_c = prm[st.P_DTC]
+    shear = prm[st.P_SHEAR]
+    skin = prm[st.P_SKIN]
+    reach = prm[st.P_REACH]
+    abort = prm[st.P_ABORT]
+    kappa_eff = kappa_lx
+    if kappa_eff <= 0.0:
+        kappa_eff = FREE_WALL_DRAG * np.sum(c_t[:n_mobile])
+    force = np.zeros((n, 2))
+    torque = np.zeros(n)
+    fpair = np.zeros((m, 2))
+    vel0 = np.zeros((n, 2))
+    om0 = np.zeros(n)
+    vel1 = np.zeros((n, 2))
+    om1 = np.zeros(n)
+    rate0 = np.zeros((m, 2))
+    rate1 = np.zeros((m, 2))
+    pos1 = pos.copy()
+    xi1 = xi.copy()
+    worst = out[st.O_OVERLAP]
+    steps = 0
+    out[st.O_STATUS] = st.STATUS_MAX_STEPS
+    while steps < max_steps:
+        remaining = strain_goal - out[st.O_STRAIN]
+        if remaining <= 0.0:
+            out[st.O_STATUS] = st.STATUS_GOAL
+            break
+        H0 = wall[st.W_H]
+        off0 = wall[st.W_OFFSET]
+        st.set_top_wall(pos, top_start, top_base_x, off0, H0, width)
+        ov, vmax, vy0, Fw, ok = _stage(
+            pair_forces, pos, radii, c_t, c_r, n_mobile, top_start, pairs, top_pairs, xi,
+            width, k_n, k_t, mu, shear, H0, P_lx, kappa_eff, lub_state, force, torque, fpair,
+            vel0, om0,
+        )  # fmt: skip
+        if not ok:
+            out[st.O_STATUS] = STATUS_SOLVE_FAILED
+            break
+        worst = max(worst, ov)
+        dt = dt_c
+        if vmax * dt > dmax:
+            dt = dmax / vmax
+        capped = False
+        if abs(vy0) * dt > dmax:
+            if kappa_lx > 0.0:
+                dt = 0.999 * dmax / abs(vy0)
+            else:
+                vy0 = math.copysign(dmax / dt, vy0)
+                capped = True
+        last = dt >= remaining
+        if last:
+            dt = remaining
+        if capped:
+            out[st.O_CAPPED] += 1
+        out[st.O_FW] = Fw
+        out[st.O_KW] = 0.0
+        out[st.O_G] = 0.0
+        out[st.O_VY] = vy0
+        for k in range(top_start, n):
+            vel0[k, 0] = shear * H0
+            vel0[k, 1] = vy0
+        spring_rates(pos, radii, pairs, vel0, om0, width, rate0)
+        # predictor
+        for i in range(n_mobile):
+            pos1[i, 0] = pos[i, 0] + dt * vel0[i, 0]
+            pos1[i, 1] = pos[i, 1] + dt * vel0[i, 1]
+        for p in range(m):
+            xi1[p, 0] = xi[p, 0] + dt * rate0[p, 0]
+            xi1[p, 1] = xi[p, 1] + dt * rate0[p, 1]
+        H1 = H0 + dt * vy0
+        off1 = off0 + dt * shear * H0
+        st.set_top_wall(pos1, top_start, top_base_x, off1, H1, width)
+        ov, _, vy1, _, ok = _stage(
+            pair_forces, pos1, radii, c_t, c_r, n_mobile, top_start, pairs, top_pairs, xi1,
+            width, k_n, k_t, mu, shear, H1, P_lx, kappa_eff, lub_state, force, torque, fpair,
+            vel1, om1,
+        )  # fmt: skip
+        if not ok:
+            out[st.O_STATUS] = STATUS_SOLVE_FAILED
+            break
+        worst = max(worst, ov)
+        if abs(vy1) * dt > dmax and kappa_lx <= 0.0:
+            vy1 = math.copysign(dmax / dt, vy1)
+        for k in range(top_start, n):
+            vel1[k, 0] = shear * H1
+            vel1[k, 1] = vy1
+        spring_rates(pos1, radii, pairs, vel1, om1, width, rate1)
+        # corrector
+        h = 0.5 * dt
+        for i in range(n_mobile):
+            y0 = pos[i, 1]
+            y1 = pos1[i, 1]
+            vx = vel0[i, 0] + vel1[i, 0]
+            vy = vel0[i, 1] + vel1[i, 1]
+            na[i, 0] += h * (vx - shear * (y0 + y1))
+            na[i, 1] += h * vy
+            x = pos[i, 0] + h * vx
+            pos[i, 0] = x - width * math.floor(x / width)
+            pos[i, 1] = y0 + h * vy
+        for p in range(m):
+            xi[p, 0] += h * (rate0[p, 0] + rate1[p, 0])
+            xi[p, 1] += h * (rate0[p, 1] + rate1[p, 1])
+        wall[st.W_H] = H0 + h * (vy0 + vy1)
+        wall[st.W_OFFSET] = off0 + h * shear * (H0 + H1)
+        wall[st.W_OFFSET] -= width * math.floor(wall[st.W_OFFSET] / width)
+        wall[st.W_VY] = 0.5 * (vy0 + vy1)
+        wall[st.W_FW] = Fw
+        wall[st.W_NA_Y] += h * (vy0 + vy1)
+        wall[st.W_STRAIN_SINCE_BUILD] += dt * shear
+        out[st.O_STRAIN] = strain_goal if last else out[st.O_STRAIN] + dt
+        out[st.O_DT] = dt
+        steps += 1
+        na_max = max(st._mobile_nonaffine_max(na, n_mobile), abs(wall[st.W_NA_Y]))
+        if 2.0 * na_max + (reach + skin) * wall[st.W_STRAIN_SINCE_BUILD] > skin:
+            out[st.O_STATUS] = st.STATUS_REBUILD
+            break
+        if worst > abort:
+            out[st.O_STATUS] = st.STATUS_OVERLAP
+            break
+    st.set_top_wall(pos, top_start, top_base_x, wall[st.W_OFFSET], wall[st.W_H], width)
+    out[st.O_STEPS] += steps
+    out[st.O_OVERLAP] = worst
+
+
+class LubricatedStepper:
+    """Python side of :func:`advance_lubricated`: the solve state of the current pair list.
+
+    ``advance(*args)`` takes exactly the arguments of :func:`stepper.advance` (so the engine's
+    call site only chooses the function) and rebuilds the numba solve state whenever the pair
+    list changed (a new array from the engine's rebuild). Raises :class:`SolverError` when a
+    solve fails.
+    """
+
+    def __init__(self, n_mobile: int, top_start: int, n_total: int, **options):
+        self.system = LubricatedSystem(n_mobile, top_start, n_total, **options)
+        self._pairs = None
+        self.state = None
+
+    @staticmethod
+    def required_reach(radii) -> float:
+        """Centre distance up to which pairs must be listed: ``(1 + xi_c/2) 2 a_max``."""
+        return (1.0 + GAP_CUTOFF / 2.0) * 2.0 * float(np.max(radii))
+
+    def advance(self, *args):
+        pairs = args[10]
+        if self.state is None or pairs is not self._pairs:
+            self.state = self.system.numba_state(pairs)
+            self._pairs = pairs
+        advance_lubricated(*args, self.state)
+        out = args[17]
+        if out[st.O_STATUS] == STATUS_SOLVE_FAILED:
+            raise SolverError(
+                "lubricated velocity solve failed (resistance matrix not positive definite or "
+                f"residual too large) at strain {out[st.O_STRAIN]:.6g}"
+            )
