@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def flux_divergence(v, q, m, dm, dz, Pext, kappa, f, fvL, fvD, fvU, fqL, fqD, fqU):
     """Flux divergence ``f = dv/dt`` and its Jacobian bands; returns the top-wall velocity.
 
@@ -47,7 +47,7 @@ def flux_divergence(v, q, m, dm, dz, Pext, kappa, f, fvL, fvD, fvU, fqL, fqD, fq
     return flux_divergence_p(v, P, m, dm, dz, Pext, kappa, f, fvL, fvD, fvU, fqL, fqD, fqU)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def flux_divergence_p(v, P, m, dm, dz, Pext, kappa, f, fvL, fvD, fvU, fqL, fqD, fqU):
     """:func:`flux_divergence` with ``P = exp(q)`` given (the derivatives are still in q)."""
     n = v.size
@@ -92,7 +92,7 @@ def flux_divergence_p(v, P, m, dm, dz, Pext, kappa, f, fvL, fvD, fvU, fqL, fqD, 
     return ut
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def assemble_step(v, q, psi, c, f, fvL, fvD, fvU, fqL, fqD, fqU, F, Fphi, Fdot, FP, A, B, C, r):
     """Residual and 2x2 block-tridiagonal Jacobian of one implicit step.
 
@@ -107,7 +107,7 @@ def assemble_step(v, q, psi, c, f, fvL, fvD, fvU, fqL, fqD, fqU, F, Fphi, Fdot, 
     )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def assemble_step_p(v, Pc, psi, c, f, fvL, fvD, fvU, fqL, fqD, fqU, F, Fphi, Fdot, FP, A, B, C, r):
     """:func:`assemble_step` with ``P = exp(q)`` given."""
     n = v.size
@@ -135,7 +135,7 @@ def assemble_step_p(v, Pc, psi, c, f, fvL, fvD, fvU, fqL, fqD, fqU, F, Fphi, Fdo
     return g
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def block_thomas(A, B, C, r, x):
     """Solve the 2x2 block-tridiagonal system ``J x = r`` (block Thomas algorithm).
 
@@ -146,7 +146,7 @@ def block_thomas(A, B, C, r, x):
     return block_thomas_work(A, B, C, r, x, np.empty((n, 2, 2)), np.empty((n, 2)))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def block_thomas_work(A, B, C, r, x, Cp, dp):
     """:func:`block_thomas` with its work arrays ``Cp (N, 2, 2)``, ``dp (N, 2)`` given."""
     n = B.shape[0]
@@ -212,7 +212,7 @@ def block_thomas_work(A, B, C, r, x, Cp, dp):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def blocks_to_banded(A, B, C):
     """The interleaved ``(v_0, q_0, v_1, q_1, ...)`` system in LAPACK banded storage
     ``(l, u) = (3, 3)``, the form :func:`scipy.linalg.solve_banded` takes."""
@@ -234,7 +234,7 @@ def blocks_to_banded(A, B, C):
     return ab
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def thomas(a, b, c, r, x):
     """Scalar tridiagonal solve ``a_i x_{i-1} + b_i x_i + c_i x_{i+1} = r_i``; False if a
     pivot vanishes or the result is not finite."""
@@ -260,7 +260,7 @@ def thomas(a, b, c, r, x):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def constraint_bands(v, Fdot, FP, P, fqL, fqD, fqU, a, b, c):
     """Bands of ``dR2/dq`` at fixed ``v`` (the elliptic problem for ``ln P``)."""
     n = v.size
@@ -271,7 +271,7 @@ def constraint_bands(v, Fdot, FP, P, fqL, fqD, fqU, a, b, c):
         c[i] = -Fdot[i] * phi2 * fqU[i]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def weighted_rms(dv, dq, v, rtol, atol):
     """RMS of ``dv / (atol + rtol |v|)`` and ``dq / (atol + rtol)`` over all cells
     (``q = ln P``: an absolute error in ``q`` is a relative error in ``P``)."""
@@ -286,7 +286,7 @@ def weighted_rms(dv, dq, v, rtol, atol):
     return np.sqrt(s / (2 * n))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def reduced_thomas(A, B, C, r, x, cp, dp):
     """Solve the step system when ``v`` couples only within a cell (constant drag).
 
@@ -330,7 +330,7 @@ def reduced_thomas(A, B, C, r, x, cp, dp):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def inverse_weights(v, rtol, atol, iw):
     """``iw_i = 1 / (atol + rtol |v_i|)``: the error weights of ``v`` for one step (taken at
     the last accepted state, as BDF codes do); ``q = ln P`` has the constant weight
@@ -339,7 +339,7 @@ def inverse_weights(v, rtol, atol, iw):
         iw[i] = 1.0 / (atol + rtol * abs(v[i]))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rms_weighted(dv, dq, iw, iwq):
     """RMS over all cells of ``dv iw`` and ``dq iwq`` (see :func:`inverse_weights`)."""
     n = dv.size

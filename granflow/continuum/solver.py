@@ -648,6 +648,7 @@ class ContinuumEngine:
                 vp, qp = hv[0] + h_try * f_n, hq[0].copy()
             else:
                 vp, qp = cpred[:mp] @ hv[:mp], cpred[:mp] @ hq[:mp]
+                vp = np.maximum(vp, 0.5 * hv[0])  # an extrapolated volume stays positive
             try:
                 iw = np.empty(self.n)
                 kernels.inverse_weights(hv[0], o.rtol, o.atol, iw)

@@ -39,13 +39,13 @@ STEP_TOO_SMALL_ERROR = 3
 SINGULAR = 4
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def P_work(Cp):
     """An (N,) work view inside the (N, 2, 2) block work array."""
     return Cp[:, 0, 0]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def closure_terms(kind, gamma0, phi_c, K, beta, v, q, P, f, F, Fphi, Fdot, FP):
     """Residual and partials of a built-in closure at ``phi = 1/v``, ``phidot = -phi^2 f``,
     ``P = exp(q)``."""
@@ -71,7 +71,7 @@ def closure_terms(kind, gamma0, phi_c, K, beta, v, q, P, f, F, Fphi, Fdot, FP):
 NEWTON_REFRESH = 10
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def newton_accepts(ns, it, nrm, prev, s, newton_tol):
     """Whether Newton stops after iteration ``it`` with an update of weighted norm ``nrm``
     (``prev``: the previous update's, ``s``: the damping of this one).
@@ -96,7 +96,7 @@ def newton_accepts(ns, it, nrm, prev, s, newton_tol):
     return False
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def newton(v, q, psi, c, Pext, dz, kappa, m, dm, law, iw, iwq, newton_tol, max_newton, w, ns):
     """Newton for ``v - psi - c f = 0, F = 0`` from the predictor in ``(v, q)`` (overwritten).
 
@@ -164,7 +164,7 @@ def newton(v, q, psi, c, Pext, dz, kappa, m, dm, law, iw, iwq, newton_tol, max_n
 GROWTH_HIGH_ORDER = 1.5
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def bdf_setup(ht, nh, t_new, max_order, cpsi, cpred):
     """Coefficients of one variable-step BDF step to ``t_new`` from the history strains ``ht``
     (row 0 newest, ``nh`` valid rows).
@@ -220,7 +220,7 @@ def bdf_setup(ht, nh, t_new, max_order, cpsi, cpred):
     return k, c, mp, e
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def work_arrays(n):
     """The work arrays of :func:`advance` for ``n`` cells (allocated once per call of
     :func:`advance_targets`)."""
@@ -249,7 +249,7 @@ def work_arrays(n):
     return w, np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), ns
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def advance(
     t,
     target,
@@ -348,7 +348,8 @@ def advance(
                 for j in range(mp):
                     a1 += cpred[j] * hv[j, i]
                     a2 += cpred[j] * hq[j, i]
-                vp[i] = a1
+                # an extrapolated volume per particle must stay positive
+                vp[i] = max(a1, 0.5 * hv[0, i])
                 qp[i] = a2
         for i in range(n):
             v[i] = vp[i]
@@ -412,7 +413,7 @@ def advance(
     return REACHED, t, h, nh, last_h
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def advance_targets(
     t,
     targets,
