@@ -89,7 +89,7 @@ EXTRA_UNITS = {
 }
 
 #: landing strains per call of the numba loop (records are emitted after each call)
-CHUNK = 24
+CHUNK = 64
 
 #: one touching layer of mean-size wall disks per unit length (``kappa = "auto"`` -> 3 pi)
 WALL_PARTICLES_PER_LENGTH = 0.5
@@ -235,6 +235,8 @@ class ContinuumEngine:
     def _guess_q(self, v, q_prev, P_prev_ext, Pext, jammed):
         """Initial guess of ``q`` after the imposed pressure changes from ``P_prev_ext`` to
         ``Pext``: the linearised (cosh) profile, or for a jammed start a parabola."""
+        if not self.closure.uses_rate and q_prev is not None:
+            return q_prev.copy()  # an algebraic closure does not feel P_ext: q stays
         Z = self.grid.Z
         top = self.n - 1
         phi_t = 1.0 / v[top]

@@ -25,7 +25,6 @@ from granflow.continuum.kernels import (
     flux_divergence_p,
     inverse_weights,
     reduced_thomas,
-    rms_weighted,
 )
 
 STEADY_STATE = 0
@@ -332,28 +331,27 @@ def advance(
         psiW = 0.0
         for j in range(k):
             psiW += cpsi[j] * hW[j]
+        # psi, the predictor and the Newton start in one pass over the cells
         for i in range(n):
             acc = 0.0
             for j in range(k):
                 acc += cpsi[j] * hv[j, i]
             psi[i] = acc
-        if mp == 0:  # backward Euler after a restart: predictor v_n + h v'_n
-            for i in range(n):
-                vp[i] = hv[0, i] + h_try * f_n[i]
-                qp[i] = hq[0, i]
-        else:
-            for i in range(n):
+            if mp == 0:  # backward Euler after a restart: predictor v_n + h v'_n
+                a1 = hv[0, i] + h_try * f_n[i]
+                a2 = hq[0, i]
+            else:
                 a1 = 0.0
                 a2 = 0.0
                 for j in range(mp):
                     a1 += cpred[j] * hv[j, i]
                     a2 += cpred[j] * hq[j, i]
                 # an extrapolated volume per particle must stay positive
-                vp[i] = max(a1, 0.5 * hv[0, i])
-                qp[i] = a2
-        for i in range(n):
-            v[i] = vp[i]
-            q[i] = qp[i]
+                a1 = max(a1, 0.5 * hv[0, i])
+            vp[i] = a1
+            qp[i] = a2
+            v[i] = a1
+            q[i] = a2
         inverse_weights(hv[0], rtol, atol, iw)
         ok, its, ut = newton(
             v, q, psi, c, Pext, dz, kappa, m, dm, law, iw, iwq, newton_tol, max_newton, w, ns
@@ -370,16 +368,19 @@ def advance(
         err = 0.0
         p = k
         if adaptive:
+            acc = 0.0
             if mp == 0:
                 for i in range(n):
-                    w[0][i] = 0.5 * (v[i] - vp[i])
-                    w[1][i] = 0.0
-                err = rms_weighted(w[0], w[1], iw, iwq) * math.sqrt(2.0)
+                    d = 0.5 * (v[i] - vp[i]) * iw[i]
+                    acc += d * d
+                err = math.sqrt(acc / n)
             else:
                 for i in range(n):
-                    w[0][i] = e * (v[i] - vp[i])
-                    w[1][i] = e * (q[i] - qp[i])
-                err = rms_weighted(w[0], w[1], iw, iwq)
+                    d = e * (v[i] - vp[i]) * iw[i]
+                    acc += d * d
+                    d = e * (q[i] - qp[i]) * iwq
+                    acc += d * d
+                err = math.sqrt(acc / (2 * n))
             if err > 1.0:
                 counters[1] += 1
                 h = h_try * max(0.1, 0.9 * err ** (-1.0 / (p + 1)))
