@@ -79,7 +79,9 @@ class ParticleSection(Law):
         ``"auto"`` keeps the largest overlap below 2 % of the pair's mean diameter and retunes
         itself during the run. ``k_t = k_n / 2``.
     lubrication : bool
-        Pairwise lubrication (issue 4); only ``false`` is available yet.
+        Pairwise regularised lubrication (issue 4, :mod:`granflow.particles.stepper_lubricated`;
+        needs ``engine.skin >= a_max / 2``, 0.58 a at size ratio 1.4; the stresses do not
+        include it yet).
     displacement_limit : float
         Largest non-affine displacement of a particle per time step, in ``a``.
     max_overlap : float
@@ -110,12 +112,6 @@ class ParticleSection(Law):
                 f"a box width l_x/a >= {MIN_WIDTH:g} (the frozen-particle walls and the "
                 "periodic cell list need at least a few diameters)",
                 self.width_over_a,
-            )
-        if self.lubrication:
-            raise SceneError(
-                "lubrication",
-                "false (lubrication is not available yet in the particle engine, issue 4)",
-                True,
             )
         if self.displacement_limit > 0.05:
             raise SceneError(

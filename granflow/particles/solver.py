@@ -241,9 +241,18 @@ class Simulation:
         self.prm[stepper.P_SHEAR] = shear
         self.prm[stepper.P_DMAX] = self.part.displacement_limit if dmax is None else dmax
         lay = self.layout
+        kernel = stepper.advance
+        # issue 4: the lubricated twin, same arguments (the preparation by disk growth stays
+        # drag-only: it is not the physics and the dashpots would only slow its relaxation)
+        if self.part.lubrication and self.phase != PHASE_COMPRESS:
+            if getattr(self, "_lubricated", None) is None:
+                from granflow.particles.stepper_lubricated import LubricatedStepper
+
+                self._lubricated = LubricatedStepper(lay.n_mobile, lay.top_start, lay.n_total)
+            kernel = self._lubricated.advance
         while self.out[stepper.O_STRAIN] < goal:
             self.out[stepper.O_OVERLAP] = 0.0
-            stepper.advance(
+            kernel(
                 self.pair_forces,
                 self.spring_rates,
                 self.pos,
@@ -515,6 +524,17 @@ class ParticleSolver(Solver):
                 f"{width:.4g} a wide (here {H_c:.3g} a at phi_c)",
                 part.count,
             )
+        if part.lubrication:  # issue 4: the pair list must reach the lubrication cut-off
+            from granflow.particles.lubrication import GAP_CUTOFF
+
+            need = GAP_CUTOFF * max(radii)  # (1 + xi_c/2) 2 a_max - 2 a_max
+            if scene.engine.options.skin < need:
+                raise SceneError(
+                    "particles.lubrication",
+                    f"false, or engine.skin >= {need:.3g} a (lubrication acts up to a centre "
+                    "distance 1.25 (a_i + a_j))",
+                    True,
+                )
         if scene.protocol.J_initial <= 0:
             raise SceneError(
                 "protocol.J_initial",

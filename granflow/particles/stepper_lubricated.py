@@ -25,7 +25,7 @@ import math
 import numpy as np
 from numba import njit
 
-from granflow.errors import SolverError
+from granflow.errors import SceneError, SolverError
 from granflow.particles import stepper as st
 from granflow.particles.lubrication import GAP_CUTOFF
 from granflow.particles.resistance import LubricatedSystem, solve_lubricated
@@ -96,7 +96,7 @@ def _stage(
     return ov, vmax, vy, fw, status == 0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def advance_lubricated(
     pair_forces,
     spring_rates,
@@ -275,7 +275,16 @@ class LubricatedStepper:
         return (1.0 + GAP_CUTOFF / 2.0) * 2.0 * float(np.max(radii))
 
     def advance(self, *args):
-        pairs = args[10]
+        pairs, prm, radii = args[10], args[14], args[3]
+        need = self.required_reach(radii)
+        if prm[st.P_REACH] + prm[st.P_SKIN] < need:
+            skin = prm[st.P_SKIN]
+            raise SceneError(
+                "engine.skin",
+                f"a neighbour-list skin >= {need - prm[st.P_REACH]:.3g} a with lubrication (the "
+                f"pairs must reach 1.25 (a_i + a_j) = {need:.3g} a)",
+                float(skin),
+            )
         if self.state is None or pairs is not self._pairs:
             self.state = self.system.numba_state(pairs)
             self._pairs = pairs

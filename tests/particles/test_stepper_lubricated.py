@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from granflow.errors import SolverError
+from granflow.errors import SceneError, SolverError
 from granflow.particles import cells, forces, stepper
 from granflow.particles.solver import Simulation
 from granflow.particles.stepper_lubricated import LubricatedStepper
@@ -63,7 +63,7 @@ def test_lubricated_kernel_without_lubricated_pairs_follows_the_drag_only_kernel
     prm = np.zeros(stepper.PARAM_SIZE)
     prm[[stepper.P_WIDTH, stepper.P_KN, stepper.P_KT, stepper.P_MU]] = (width, 1e3, 5e2, 0.5)
     prm[[stepper.P_PEXT, stepper.P_KAPPA, stepper.P_DMAX]] = (0.5, 2.0, 1e-3)
-    prm[[stepper.P_DTC, stepper.P_SHEAR, stepper.P_SKIN]] = (1e-3, 1.0, 0.4)
+    prm[[stepper.P_DTC, stepper.P_SHEAR, stepper.P_SKIN]] = (1e-3, 1.0, 0.6)
     prm[[stepper.P_REACH, stepper.P_ABORT]] = (2.0, np.inf)
     pf, sr = forces.make_pair_forces(True)
     results = []
@@ -118,3 +118,28 @@ def test_a_failed_lubricated_solve_raises_a_clear_error(prepared):
     sim.c_t[3] = -1e6  # an impossible drag: the matrix is not positive definite
     with pytest.raises(SolverError, match="lubricated velocity solve failed"):
         run_kernel(sim, sim.strain + 1e-3, lub)
+
+
+def test_a_lubricated_scene_runs_through_the_engine_with_its_wall_and_overlap_bound():
+    sim = Simulation(small_scene(**{"particles.lubrication": True, "engine.skin": 0.8}))
+    sim.compress()  # the preparation is drag-only ...
+    assert getattr(sim, "_lubricated", None) is None
+    sim.out[stepper.O_OVERLAP] = 0.0
+    sim.advance_to(0.02, 1e-2)
+    assert sim._lubricated.state is not None  # ... the shear is lubricated
+    assert np.all(np.isfinite(sim.pos)) and sim.H > 0
+    assert sim.out[stepper.O_OVERLAP] < 0.02
+
+
+def test_a_lubricated_scene_with_a_short_pair_list_is_refused_up_front():
+    with pytest.raises(SceneError, match=r"particles.lubrication.*engine.skin"):
+        Simulation(small_scene(**{"particles.lubrication": True, "engine.skin": 0.3}))
+
+
+def test_the_lubricated_kernel_refuses_a_pair_list_shorter_than_the_cutoff(prepared):
+    sim = copy_sim(prepared)
+    lay = sim.layout
+    sim.prm[stepper.P_SKIN] = 0.3
+    with pytest.raises(SceneError, match="engine.skin"):
+        run_kernel(sim, sim.strain + 1e-3, LubricatedStepper(lay.n_mobile, lay.top_start,
+                                                             lay.n_total))  # fmt: skip
