@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import attrs
+import numpy as np
 import pint
 
 from granflow import registry, units
@@ -104,19 +105,27 @@ class Protocol:
         step), log-spaced from ``first_record`` with ``records_per_decade`` (dense right
         after the step), the grid started again after every later jump of ``J_ext`` (each
         transient is resolved alike), the jumps and kinks themselves, the profile strains
-        and the final strain. Sorted, unique, within ``[0, strain]``."""
+        and the final strain. Sorted, unique, within ``[0, strain]``; a grid strain within
+        1e-9 (relative) of one of the exact strains is that strain."""
         end = self.strain
-        starts = [0.0, *self.schedule.jumps()]
-        out = {0.0, end, *self.record_profiles_at, *self.schedule.jumps(), *self.schedule.kinks()}
+        jumps = tuple(self.schedule.jumps())
+        exact = sorted({0.0, end, *self.record_profiles_at, *jumps, *self.schedule.kinks()})
+        starts = [0.0, *jumps]
+        grid = []
         for n, s0 in enumerate(starts):
             s1 = starts[n + 1] if n + 1 < len(starts) else end
             k = 0
             while True:
                 s = s0 + self.first_record * 10.0 ** (k / self.records_per_decade)
-                if s >= s1 * (1 - 1e-12) and s1 > 0:
+                if s >= s1 * (1 - 1e-12):
                     break
-                out.add(float(s))
+                grid.append(float(s))
                 k += 1
+        ex = np.asarray(exact)
+        out = set(exact)
+        for s in grid:
+            i = int(np.argmin(np.abs(ex - s)))
+            out.add(float(ex[i]) if abs(ex[i] - s) <= 1e-9 * max(abs(s), 1e-300) else s)
         return tuple(sorted(x for x in out if 0.0 <= x <= end))
 
     @property

@@ -428,7 +428,7 @@ class ContinuumEngine:
                 extra_units=dict(EXTRA_UNITS),
             )
         )
-        records = record_strains(proto.first_record, proto.records_per_decade, final)
+        records = proto.record_strains()  # the same record grid as every engine
         profiles = {float(s) for s in proto.record_profiles_at}
         jumps = {float(s) for s in sched.jumps() if 0 < s < final}
         # log-spaced record strains snap onto a profile strain, a jump or the end within 1e-9
@@ -729,21 +729,6 @@ def _failure_message(status, t, h, o):
     )
 
 
-def record_strains(first: float, per_decade: int, final: float) -> list[float]:
-    """Log-spaced series strains ``first * 10^(k/per_decade) <= final`` (plus ``final``)."""
-    out = []
-    k = 0
-    while True:
-        s = float(first * 10.0 ** (k / per_decade))
-        if s > final * (1 + 1e-12):
-            break
-        out.append(min(s, final))
-        k += 1
-    if not out or out[-1] != final:
-        out.append(final)
-    return out
-
-
 def initial_state(scene, cells: int | None = None):
     """The state just after the step (strain 0+): ``(y_over_a, phi, P)`` at the cell centres.
 
@@ -784,4 +769,4 @@ class ContinuumSolver(Solver):
         ContinuumEngine(scene, cells=cells).run(hk)
 
 
-__all__ = ["SERIES", "ContinuumEngine", "ContinuumSolver", "initial_state", "record_strains"]
+__all__ = ["SERIES", "ContinuumEngine", "ContinuumSolver", "initial_state"]

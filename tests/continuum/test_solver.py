@@ -14,7 +14,6 @@ from granflow.continuum.solver import (
     ContinuumEngine,
     ContinuumSolver,
     initial_state,
-    record_strains,
 )
 from granflow.errors import SolverError
 from granflow.laws.closures import Closure
@@ -324,7 +323,8 @@ def test_schedule_with_steps_and_a_ramp_lands_on_every_jump_and_follows_J_ext():
     )
     s = hook.series
     sched = engine.schedule
-    np.testing.assert_allclose(s["J_ext"], [sched(t) for t in s["strain"]], rtol=1e-15)
+    # in the ramp the engine evaluates the log-linear J_ext by its own coefficients: a few ulp
+    np.testing.assert_allclose(s["J_ext"], [sched(t) for t in s["strain"]], rtol=1e-14)
     by_strain = {p.strain: p for p in hook.profiles}
     assert sorted(by_strain) == [0.0, 1.0, 2.0, 5.0, 8.0]
     # at a jump the pressure is re-initialised: the top cell is near the new P_ext at once
@@ -344,12 +344,7 @@ def test_records_have_the_schema_names_and_land_on_every_requested_strain():
     assert hook.info.extra_series == EXTRA_SERIES
     assert hook.info.profile_length == 30
     proto = engine.scene.protocol
-    expected = sorted(
-        {0.0}
-        | set(record_strains(proto.first_record, proto.records_per_decade, 5.0))
-        | set(proto.record_profiles_at)
-    )
-    np.testing.assert_array_equal(s["strain"], expected)
+    np.testing.assert_array_equal(s["strain"], proto.record_strains())
     assert [p.strain for p in hook.profiles] == list(proto.record_profiles_at)
     assert all(p.phi.shape == (30,) for p in hook.profiles)
     # the vectorised record rows equal the single-state observables of the same state
