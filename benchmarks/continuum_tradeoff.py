@@ -46,12 +46,18 @@ def observables(run) -> dict[str, float]:
     return out
 
 
-def granflow_run(closure, cells, rtol, atol=None, reps=1):
+#: overrides asking granflow for what the peers are asked for: the four benchmark strains
+#: (the default scene also records 145 series points, each landed on exactly)
+PEER_OUTPUTS = ["protocol.records_per_decade=1", "protocol.record_profiles_at=[0.01, 1, 10, 50]"]
+
+
+def granflow_run(closure, cells, rtol, atol=None, reps=1, extra=()):
     ov = [
         f"closure.law={closure}",
         f"engine.cells={cells}",
         f"engine.rtol={rtol}",
         f"engine.atol={atol if atol is not None else rtol * 1e-2}",
+        *extra,
     ]
     scene = granflow.load_scene("dilation", ov)
     best, run = math.inf, None
@@ -153,6 +159,9 @@ def part2(quick):
     reps = 3
     methods = {
         "granflow": lambda r: granflow_run("steady-state", cells, r, reps=reps),
+        "granflow-4out": lambda r: granflow_run(
+            "steady-state", cells, r, reps=reps, extra=PEER_OUTPUTS
+        ),
         "solve_ivp": lambda r: _best(continuum_peers.solve_ivp_mol, prob, cells, r, reps),
         "py-pde": lambda r: _best(continuum_peers.solve_pypde, prob, cells, r, reps),
     }
@@ -167,9 +176,13 @@ def part2(quick):
             print(f"{name:>10} {r:7.0e} {t:9.4f} {e:14.2e}")
         table[name] = pts
     print(
+        "granflow: the default records (145 series points and 6 profiles, each landed on "
+        "exactly); granflow-4out: only the 4 strains the peers are asked for (their t_eval)"
+    )
+    print(
         f"\n{'error':>8} "
-        + " ".join(f"{m:>11}" for m in methods)
-        + f" {'ivp/granflow':>13} {'pde/granflow':>13}"
+        + " ".join(f"{m:>13}" for m in methods)
+        + f" {'ivp/granflow':>13} {'pde/granflow':>13} {'ivp/4out':>9} {'pde/4out':>9}"
     )
     equal = []
     for target in (1e-3, 1e-4, 1e-5, 1e-6):
@@ -182,12 +195,15 @@ def part2(quick):
             **{m: ts[m] for m in methods},
             "solve_ivp_over_granflow": ts["solve_ivp"] / ts["granflow"],
             "pypde_over_granflow": ts["py-pde"] / ts["granflow"],
+            "solve_ivp_over_granflow_4out": ts["solve_ivp"] / ts["granflow-4out"],
+            "pypde_over_granflow_4out": ts["py-pde"] / ts["granflow-4out"],
         }
         equal.append(row)
         print(
             f"{target:8.0e} "
-            + " ".join(f"{ts[m]:11.4f}" for m in methods)
+            + " ".join(f"{ts[m]:13.4f}" for m in methods)
             + f" {row['solve_ivp_over_granflow']:13.1f} {row['pypde_over_granflow']:13.1f}"
+            + f" {row['solve_ivp_over_granflow_4out']:9.1f} {row['pypde_over_granflow_4out']:9.1f}"
         )
     return {
         "cells": cells,
