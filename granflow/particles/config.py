@@ -174,7 +174,7 @@ class ParticleOptions(Law):
         Strain between checkpoints (pre-shear included); at fixed strains, so that runs with
         and without resume stay bit-for-bit equal.
     workers : int
-        Processes running realisation members at once.
+        Threads running realisation members at once (the time-step kernel releases the GIL).
     contact_time_fraction : float
         Time step bound as a fraction of the contact relaxation time ``c_min / k_n``.
     """

@@ -50,7 +50,7 @@ GROW_FINAL_RELAX = 20.0  # the last increment relaxes this many times longer
 #: by 10 %); no new stiffening within TUNE_COOLDOWN relaxation times of the last
 AUTO_K0 = 2.0
 TUNE_UP, TUNE_DOWN, TUNE_DOWN_MAX = 1.5, 1.3, 4.0
-TUNE_HIGH, TUNE_LOW, TUNE_ABORT = 0.85, 0.3, 0.95
+TUNE_HIGH, TUNE_LOW, TUNE_ABORT = 0.8, 0.3, 0.9
 TUNE_WINDOW = 0.1
 TUNE_COOLDOWN = 5.0  # in contact relaxation times median(c)/k_n
 
@@ -299,9 +299,14 @@ class Simulation:
         # a typical contact relaxation time, median(c) / k_n (strain units)
         cool = TUNE_COOLDOWN * float(np.median(self.c_t)) / self.k_n
         since = now - t[3] if now >= t[3] else np.inf  # a new phase restarts the clock
-        growing = ov > 1.02 * t[4] or ov > TUNE_ABORT * self.bound
-        if ov > high and growing and since >= cool:
+        # stiffen at once while the overlap grows past the last stiffening's; an overlap
+        # that stays high (but does not grow) gets TUNE_COOLDOWN relaxation times first
+        near = ov > TUNE_ABORT * self.bound
+        growing = ov > (1.0 if near else 1.02) * t[4] or (near and since >= cool)
+        if ov > high and growing:
             factor = min(4.0, max(TUNE_UP, ov / (0.6 * self.bound)))
+            if near:  # overlaps still growing at the bound: a hard push
+                factor = 4.0
             self._set_stiffness(self.k_n * factor)
             t[0], t[1], t[3], t[4] = 0.0, now, now, ov
         elif self.strain - t[1] >= TUNE_WINDOW:
@@ -614,8 +619,8 @@ def _member_job(scene, member_hooks_list, k, state):
 def run_members(scene, hooks=(), resume: dict | None = None):
     """Realisations ``0 .. n-1`` with seeds ``particles.seed + k``, each on its own member
     hooks (:func:`granflow.runs.hooks.member_hooks`; the run store averages them), in up to
-    ``engine.workers`` processes. With ``resume``, members marked complete are skipped and
-    the others continue from their checkpoints."""
+    ``engine.workers`` threads (the time-step kernel runs without the GIL). With ``resume``,
+    members marked complete are skipped and the others continue from their checkpoints."""
     from granflow.runs.hooks import member_hooks
 
     hk = hooks if isinstance(hooks, Hooks) else Hooks(hooks)
@@ -633,9 +638,10 @@ def run_members(scene, hooks=(), resume: dict | None = None):
         for k, mh, state in jobs:
             _member_job(scene, mh, k, state)
         return
-    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures import ThreadPoolExecutor
 
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    # threads: the time-step kernel releases the GIL (numba nogil), members share nothing
+    with ThreadPoolExecutor(max_workers=workers) as pool:
         futures = [pool.submit(_member_job, scene, mh, k, state) for k, mh, state in jobs]
         for f in futures:
             f.result()

@@ -31,6 +31,7 @@ import math
 import numpy as np
 from numba import njit
 
+from granflow.particles import forces
 from granflow.particles.resistance import solve_drag_only
 
 # indices of the wall state array
@@ -109,12 +110,14 @@ def wall_terms(pos, radii, pairs, top_pairs, fpair, vel, width, k_n, u_wall_x):
 
 @njit(cache=True)
 def wall_velocity(Fw, Kw, G, dt, P_lx, kappa_lx, dmax):
-    """Vertical top-wall velocity from its end-of-step force balance; ``(v_y, capped)``."""
+    """Vertical top-wall velocity from its end-of-step force balance, capped at
+    ``dmax / dt``; returns ``(v_y, capped, uncapped v_y)`` (the last inf when unresisted)."""
     num = Fw + dt * G - P_lx
     den = kappa_lx + dt * Kw
     if den > 0.0 and abs(num) * dt <= dmax * den:
-        return num / den, False
-    return math.copysign(dmax / dt, num), True
+        return num / den, False, num / den
+    free = num / den if den > 0.0 else math.copysign(math.inf, num)
+    return math.copysign(dmax / dt, num), True, free
 
 
 @njit(cache=True)
@@ -127,8 +130,8 @@ def _mobile_nonaffine_max(na, n_mobile):
     return math.sqrt(m)
 
 
-@njit(cache=True)
-def advance(
+@njit(nogil=True)
+def _advance_impl(
     pair_forces,
     spring_rates,
     pos,
@@ -199,14 +202,14 @@ def advance(
         dt = dt_c
         if vmax * dt > dmax:
             dt = dmax / vmax
-        vy0, capped = wall_velocity(Fw, Kw, G, dt, P_lx, kappa_lx, dmax)
-        if capped and kappa_lx > 0.0:
-            dt = dmax / abs(vy0) * 0.999
-            vy0, capped = wall_velocity(Fw, Kw, G, dt, P_lx, kappa_lx, dmax)
+        vy0, capped, free = wall_velocity(Fw, Kw, G, dt, P_lx, kappa_lx, dmax)
+        if capped and kappa_lx > 0.0:  # a resisted wall sets the step instead
+            dt = dmax / abs(free) * 0.999
+            vy0, capped, free = wall_velocity(Fw, Kw, G, dt, P_lx, kappa_lx, dmax)
         last = dt >= remaining
         if last:
             dt = remaining
-            vy0, capped = wall_velocity(Fw, Kw, G, dt, P_lx, kappa_lx, dmax)
+            vy0, capped, free = wall_velocity(Fw, Kw, G, dt, P_lx, kappa_lx, dmax)
         if capped:
             out[O_CAPPED] += 1
         out[O_FW] = Fw
@@ -233,7 +236,7 @@ def advance(
         Fw1, Kw1, G1 = wall_terms(
             pos1, radii, pairs, top_pairs, fpair, vel1, width, k_n, shear * H1
         )
-        vy1, _capped1 = wall_velocity(Fw1, Kw1, G1, dt, P_lx, kappa_lx, dmax)
+        vy1, _capped1, _free1 = wall_velocity(Fw1, Kw1, G1, dt, P_lx, kappa_lx, dmax)
         for k in range(top_start, n):
             vel1[k, 0] = shear * H1
             vel1[k, 1] = vy1
@@ -274,3 +277,48 @@ def advance(
     set_top_wall(pos, top_start, top_base_x, wall[W_OFFSET], wall[W_H], width)
     out[O_STEPS] += steps
     out[O_OVERLAP] = worst
+
+
+@njit(cache=True, nogil=True)
+def advance_frictional(
+    pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na, prm,
+    strain_goal, max_steps, out,
+):  # fmt: skip
+    """:func:`_advance_impl` with Cundall–Strack friction (tangential springs, torques)."""
+    _advance_impl(
+        forces.pair_forces_frictional, forces.spring_rates_frictional,
+        pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na,
+        prm, strain_goal, max_steps, out,
+    )  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def advance_frictionless(
+    pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na, prm,
+    strain_goal, max_steps, out,
+):  # fmt: skip
+    """:func:`_advance_impl` with normal springs only (``mu_p = 0``)."""
+    _advance_impl(
+        forces.pair_forces_frictionless, forces.spring_rates_none,
+        pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na,
+        prm, strain_goal, max_steps, out,
+    )  # fmt: skip
+
+
+def advance(pair_forces, spring_rates, *args):
+    """:func:`advance_frictional` or :func:`advance_frictionless`, picked by the pair-force
+    kernel given (the signature the lubricated twin shares); ``args`` as theirs."""
+    if pair_forces is forces.pair_forces_frictional:
+        advance_frictional(*args)
+    else:
+        advance_frictionless(*args)
+
+
+def make_advance(friction: bool):
+    """The time-step kernel for the scene (STYLE: kernels made for the scene).
+
+    Each variant is its own cached kernel calling its pair-force kernel directly, so the
+    physics a scene does not ask for is not compiled in (and no kernel takes another kernel
+    as an argument, which numba's cache cannot share between processes).
+    """
+    return advance_frictional if friction else advance_frictionless

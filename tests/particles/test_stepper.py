@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from granflow.particles import cells, forces, stepper
+from granflow.particles import cells, stepper
 
 
 def lone_particle_system(y=5.0, kappa=0.0, P_ext=0.0, H=10.0, width=20.0):
@@ -43,13 +43,13 @@ def lone_particle_system(y=5.0, kappa=0.0, P_ext=0.0, H=10.0, width=20.0):
 
 
 def advance(s, goal, max_steps=10**6, friction=True):
-    pf, sr = forces.make_pair_forces(friction)
+    adv = stepper.make_advance(friction)
     out = np.zeros(stepper.OUT_SIZE)
     n_mob = 1
     top = (len(s["pos"]) - n_mob) // 2 + n_mob
     while True:
-        stepper.advance(
-            pf, sr, s["pos"], s["radii"], s["c_t"], s["c_r"], n_mob, top, s["top_base_x"],
+        adv(
+            s["pos"], s["radii"], s["c_t"], s["c_r"], n_mob, top, s["top_base_x"],
             s["wall"], s["pairs"], s["top_pairs"], s["xi"], s["na"], s["prm"], goal, max_steps,
             out,
         )  # fmt: skip
