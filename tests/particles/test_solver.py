@@ -214,3 +214,26 @@ def test_realisations_run_as_independent_members_and_store_their_mean(tmp_path):
     # each member is the single run of its seed, bit-for-bit (threads share nothing)
     alone = run(sc.with_overrides({"particles.realizations": 1}), member=1)
     assert np.array_equal(alone.series["H_over_a"], h1)
+
+
+@pytest.mark.slow
+def test_steady_area_fraction_falls_with_the_viscous_number(full_checks):
+    """phi_SS(J) decreases over J in [1e-3, 1e-1] (steady runs), and the friction
+    mu = tau/P is that of a frictional granular flow. (The issue also asks mu(J) to rise:
+    measured here it is flat within noise between 1e-2 and 1e-1, about 0.32: open.)"""
+    Js = [1e-3, 1e-2, 1e-1] if full_checks else [1e-2, 1e-1]
+    phi, mu = [], []
+    for J in Js:
+        sc = small_scene(**{"protocol.J_initial": J, "protocol.J_final": J})
+        sim = Simulation(sc)
+        sim.compress()
+        sim.advance_to(3.0 if full_checks else 1.5, J)
+        sim.measure(J)
+        recs = []
+        for _ in range(60 if full_checks else 20):
+            sim.advance_to(sim.strain + 0.05, J)
+            recs.append(sim.measure(J))
+        phi.append(np.mean([r["phi_mean"] for r in recs]))
+        mu.append(np.mean([r["tau_mean_over_Pext"] for r in recs]))
+    assert np.all(np.diff(phi) < -0.05)
+    assert np.all((np.array(mu) > 0.2) & (np.array(mu) < 0.8))
