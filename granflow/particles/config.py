@@ -184,7 +184,7 @@ class ParticleOptions(Law):
     skin: float = attrs.field(default=0.4, validator=_skin)
     checkpoint_every: float = attrs.field(default=5.0, validator=positive)
     workers: int = attrs.field(default=1, validator=_integer_at_least(1))
-    contact_time_fraction: float = attrs.field(default=0.1, validator=positive)
+    contact_time_fraction: float = attrs.field(default=0.25, validator=positive)
 
     def validate(self):
         if self.contact_time_fraction > 1.0:
