@@ -26,6 +26,7 @@ import numpy as np
 from numba import njit
 
 from granflow.errors import SceneError, SolverError
+from granflow.particles import forces
 from granflow.particles import stepper as st
 from granflow.particles.lubrication import GAP_CUTOFF
 from granflow.particles.resistance import LubricatedSystem, solve_lubricated
@@ -44,7 +45,7 @@ def _top_wall_force(fpair, top_pairs):
     return fw
 
 
-@njit(cache=True)
+@njit
 def _stage(
     pair_forces,
     pos,
@@ -96,8 +97,8 @@ def _stage(
     return ov, vmax, vy, fw, status == 0
 
 
-@njit(cache=True, nogil=True)
-def advance_lubricated(
+@njit(nogil=True)
+def _advance_lubricated_impl(
     pair_forces,
     spring_rates,
     pos,
@@ -118,10 +119,11 @@ def advance_lubricated(
     out,
     lub_state,
 ):
-    """Lubricated Heun steps; arguments and returns as :func:`stepper.advance`, plus
+    """Lubricated Heun steps; arguments and returns as the drag-only kernel, plus
     ``lub_state`` (:meth:`LubricatedSystem.numba_state` of ``pairs``). A failed solve stops
     the loop with ``out[O_STATUS] = STATUS_SOLVE_FAILED`` (the state is left at the last
-    completed step)."""
+    completed step). Not cached itself: called by one cached kernel per contact law (numba's
+    cache cannot key kernels that take other kernels as arguments across processes)."""
     n = pos.shape[0]
     m = pairs.shape[0]
     width = prm[st.P_WIDTH]
@@ -255,8 +257,34 @@ def advance_lubricated(
     out[st.O_OVERLAP] = worst
 
 
+@njit(cache=True, nogil=True)
+def advance_lubricated_frictional(
+    pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na, prm,
+    strain_goal, max_steps, out, lub_state,
+):  # fmt: skip
+    """:func:`_advance_lubricated_impl` with Cundall–Strack friction."""
+    _advance_lubricated_impl(
+        forces.pair_forces_frictional, forces.spring_rates_frictional,
+        pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na,
+        prm, strain_goal, max_steps, out, lub_state,
+    )  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def advance_lubricated_frictionless(
+    pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na, prm,
+    strain_goal, max_steps, out, lub_state,
+):  # fmt: skip
+    """:func:`_advance_lubricated_impl` with normal springs only."""
+    _advance_lubricated_impl(
+        forces.pair_forces_frictionless, forces.spring_rates_none,
+        pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na,
+        prm, strain_goal, max_steps, out, lub_state,
+    )  # fmt: skip
+
+
 class LubricatedStepper:
-    """Python side of :func:`advance_lubricated`: the solve state of the current pair list.
+    """Python side of the lubricated kernels: the solve state of the current pair list.
 
     ``advance(*args)`` takes exactly the arguments of :func:`stepper.advance` (so the engine's
     call site only chooses the function) and rebuilds the numba solve state whenever the pair
@@ -274,8 +302,9 @@ class LubricatedStepper:
         """Centre distance up to which pairs must be listed: ``(1 + xi_c/2) 2 a_max``."""
         return (1.0 + GAP_CUTOFF / 2.0) * 2.0 * float(np.max(radii))
 
-    def advance(self, *args):
-        pairs, prm, radii = args[10], args[14], args[3]
+    def advance(self, pair_forces, spring_rates, *args):
+        """:func:`stepper.advance`'s signature; the contact law is picked by ``pair_forces``."""
+        pairs, prm, radii = args[8], args[12], args[1]
         need = self.required_reach(radii)
         if prm[st.P_REACH] + prm[st.P_SKIN] < need:
             skin = prm[st.P_SKIN]
@@ -288,8 +317,11 @@ class LubricatedStepper:
         if self.state is None or pairs is not self._pairs:
             self.state = self.system.numba_state(pairs)
             self._pairs = pairs
-        advance_lubricated(*args, self.state)
-        out = args[17]
+        if pair_forces is forces.pair_forces_frictional:
+            advance_lubricated_frictional(*args, self.state)
+        else:
+            advance_lubricated_frictionless(*args, self.state)
+        out = args[15]
         if out[st.O_STATUS] == STATUS_SOLVE_FAILED:
             raise SolverError(
                 "lubricated velocity solve failed (resistance matrix not positive definite or "
