@@ -65,6 +65,12 @@ def record_strains(protocol) -> np.ndarray:
     logs = 10 ** np.linspace(lo, hi, n + 1) if hi > lo else np.array([end])
     s = np.concatenate([[0.0, end], logs, protocol.record_profiles_at, protocol.schedule.jumps()])
     s = np.unique(s[(s >= 0) & (s <= end)])
+    # log spacing lands a round-off away from the profile strains and the end: merge those
+    tol = 1e-9 * max(end, 1.0)
+    keep = np.append(np.diff(s) > tol, True)
+    s = s[keep]
+    for exact in (*protocol.record_profiles_at, *protocol.schedule.jumps(), end):
+        s[np.abs(s - exact) <= tol] = exact
     return s
 
 
@@ -378,17 +384,58 @@ class Simulation:
         )
         return force, fpair
 
+    def lubrication_forces(self, J_ext: float):
+        """Lubrication pair forces at the current state, ``(fpair, fpair_dipole)`` (zeros
+        without lubrication): ``fpair`` the force on ``j`` (for the method of planes) and
+        ``fpair_dipole = (a_i + a_j)/r * fpair``, so that ``r_y * fpair_dipole`` is the pair's
+        hydrodynamic stresslet, the force dipole at contact distance (leading order)."""
+        m = self.pairs.shape[0]
+        if not self.part.lubrication:
+            z = np.zeros((m, 2))
+            return z, z
+        from granflow.particles.resistance import LubricatedSystem
+
+        lay = self.layout
+        n = lay.n_total
+        force = np.zeros((n, 2))
+        torque = np.zeros(n)
+        fpair = np.zeros((m, 2))
+        self.pair_forces(
+            self.pos, self.radii, self.pairs, self.xi.copy(), lay.width, self.k_n,
+            self.prm[stepper.P_KT], self.prm[stepper.P_MU], force, torque, fpair,
+        )  # fmt: skip
+        F_w = float(fpair[self.top_pairs, 1].sum())
+        lub = LubricatedSystem(lay.n_mobile, lay.top_start, n)
+        lub.assemble(
+            self.pos, self.radii, self.pairs, lay.width, shear=1.0, u_top=self.H,
+            drag_t=self.c_t, drag_r=self.c_r, force=force[: lay.n_mobile],
+            torque=torque[: lay.n_mobile], wall_force_y=F_w - lay.width / J_ext,
+            kappa_lx=self.kappa * lay.width,
+        )  # fmt: skip
+        u_na, v_y = lub.solve()
+        self.last_lubricated_solve = (u_na, v_y)  # non-affine velocities (N, 3), wall speed
+        fl, _ = lub.pair_forces(self.pos, self.radii, lay.width, u_na, v_y, shear=1.0, u_top=self.H)
+        r = self.pos[self.pairs[:, 1]] - self.pos[self.pairs[:, 0]]
+        r[:, 0] -= lay.width * np.rint(r[:, 0] / lay.width)
+        d = np.hypot(r[:, 0], r[:, 1])
+        s = self.radii[self.pairs[:, 0]] + self.radii[self.pairs[:, 1]]
+        return fl, fl * (s / np.where(d > 0, d, 1.0))[:, None]
+
     def measure(self, J_ext: float) -> dict[str, float]:
-        """Series values at the current state (``P_ext = 1/J_ext``)."""
+        """Series values at the current state (``P_ext = 1/J_ext``); stresses from the
+        contact stresslets plus, with lubrication, the lubrication stresslets."""
         lay = self.layout
         P_ext = 1.0 / J_ext
         _, fpair = self.contact_forces()
+        f_lub, f_dip = self.lubrication_forces(J_ext)
         H = self.H
-        syy, syx = measure.virial_sums(self.pos, self.pairs, fpair, lay.width)
+        syy, syx = measure.virial_sums(self.pos, self.pairs, fpair + f_dip, lay.width)
         area = lay.width * H
         ymob = self.pos[: lay.n_mobile, 1]
         lines = np.array([0.5 * ymob.min(), 0.5 * (H + ymob.max())])
-        p_bot, p_top = measure.method_of_planes(self.pos, self.pairs, fpair, lay.width, lines)
+        p_bot, p_top = measure.method_of_planes(
+            self.pos, self.pairs, fpair + f_lub, lay.width, lines
+        )
         rec = {
             "strain": self.strain,
             "J_ext": J_ext,
@@ -407,12 +454,16 @@ class Simulation:
         return rec
 
     def profiles(self, J_ext: float):
-        """``(y_over_a, phi, Pp_over_Pext, Pp_planes_over_Pext)`` in slabs of about 3 a."""
+        """``(y_over_a, phi, Pp_over_Pext, Pp_planes_over_Pext)`` in slabs of about 3 a
+        (contact plus lubrication stresslets)."""
         lay = self.layout
         _, fpair = self.contact_forces()
+        _, f_dip = self.lubrication_forces(J_ext)
         edges = measure.slab_edges(self.H)
         phi = measure.slab_area_fraction(self.pos, self.radii, lay.width, edges)
-        sl, mp = measure.slab_stress(self.pos, self.radii, self.pairs, fpair, lay.width, edges)
+        sl, mp = measure.slab_stress(
+            self.pos, self.radii, self.pairs, fpair + f_dip, lay.width, edges
+        )
         y = 0.5 * (edges[1:] + edges[:-1])
         return y, phi, sl * J_ext, mp * J_ext
 
