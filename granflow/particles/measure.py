@@ -127,9 +127,12 @@ def slab_area_fraction(pos, radii, width, edges):
     return out / (width * dy)
 
 
-def slab_edges(H: float, width_target: float = 3.0) -> np.ndarray:
-    """Slab edges over ``[0, H]``: ``round(H / 3)`` equal slabs (width 2–4 a for ``H >= 2``)."""
+def slab_edges(H: float, width_target: float = 3.0, max_slabs: int | None = None) -> np.ndarray:
+    """Slab edges over ``[0, H]``: ``round(H / 3)`` equal slabs (width 2–4 a for ``H >= 2``),
+    at most ``max_slabs`` (wider slabs in a layer taller than foreseen)."""
     n = max(1, round(H / width_target))
+    if max_slabs is not None:
+        n = min(n, max_slabs)
     return np.linspace(0.0, H, n + 1)
 
 

@@ -459,7 +459,7 @@ class Simulation:
         lay = self.layout
         _, fpair = self.contact_forces()
         _, f_dip = self.lubrication_forces(J_ext)
-        edges = measure.slab_edges(self.H)
+        edges = measure.slab_edges(self.H, max_slabs=profile_length(self.scene))
         phi = measure.slab_area_fraction(self.pos, self.radii, lay.width, edges)
         sl, mp = measure.slab_stress(
             self.pos, self.radii, self.pairs, fpair + f_dip, lay.width, edges
@@ -698,17 +698,22 @@ def run_members(scene, hooks=(), resume: dict | None = None):
             f.result()
 
 
+def profile_length(scene) -> int:
+    """Profile points of a run: the slabs of a layer at area fraction 0.2, plus margin
+    (a taller layer gets wider slabs, :func:`granflow.particles.measure.slab_edges`)."""
+    from granflow.particles.config import mean_square_radius
+
+    part = scene.particles
+    radii = scene.suspension.radii
+    width = part.box_width(radii, scene.rheology.phi_c)
+    area = part.count * math.pi * mean_square_radius(radii, part.large_area_share)
+    return round(area / (width * 0.2) / 3.0) + 4
+
+
 def _run_info(scene, length: int | None = None) -> RunInfo:
     p = scene.protocol
     if length is None:
-        from granflow.particles.config import mean_square_radius
-
-        part = scene.particles
-        width = part.box_width(scene.suspension.radii, scene.rheology.phi_c)
-        area = (
-            part.count * math.pi * mean_square_radius(scene.suspension.radii, part.large_area_share)
-        )
-        length = round(area / (width * 0.3) / 3.0) + 4
+        length = profile_length(scene)
     return RunInfo(
         solver="particles",
         scene=scene.to_dict(),
