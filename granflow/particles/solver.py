@@ -1,9 +1,12 @@
 """The particle (DEM) engine: preparation, pre-shear, the step in ``J_ext``, records.
 
-A run of one member: random insertion of the bidisperse disks between two rough walls of
-frozen disks, compression under ``P_ext = 1/J_initial`` without shear, pre-shear at
-``J_initial`` for ``particles.preshear_strain``, then the schedule ``J_ext(strain)`` from
-strain 0 (just after the step) to ``protocol.strain``. Engine units: see
+A run of one member: random insertion of shrunk bidisperse disks between two rough walls of
+frozen disks set for the area fraction ``phi_SS(J_initial)`` of the scene's rheology (at most
+0.8), growth of the disks to full size (no shear, no friction, walls fixed: a compression
+of a dilute layer under ``P_ext`` would take a drag-limited consolidation time), then the
+compression and pre-shear at ``J_initial`` for ``particles.preshear_strain`` with the top
+wall free under ``P_ext = 1/J_initial``, then the schedule ``J_ext(strain)`` from strain 0
+(just after the step) to ``protocol.strain``. Engine units: see
 :mod:`granflow.particles.config`.
 
 :class:`Simulation` holds one member's state and advances it; :class:`ParticleSolver` is the
