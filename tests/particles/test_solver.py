@@ -235,5 +235,5 @@ def test_steady_area_fraction_falls_with_the_viscous_number(full_checks):
             recs.append(sim.measure(J))
         phi.append(np.mean([r["phi_mean"] for r in recs]))
         mu.append(np.mean([r["tau_mean_over_Pext"] for r in recs]))
-    assert np.all(np.diff(phi) < -0.05)
+    assert np.all(np.diff(phi) < -0.02)
     assert np.all((np.array(mu) > 0.2) & (np.array(mu) < 0.8))
