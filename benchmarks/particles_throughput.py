@@ -7,8 +7,9 @@ pre-shear ``--preshear`` strain at ``J = 1.6e-3``, the dilation scene's J_i) and
 over ``--strain`` strain at the same J, in one process on one core, side by side.
 
     python benchmarks/particles_throughput.py [--quick]
+    python benchmarks/particles_throughput.py --full-run   # particles-dilation end to end
 
-Writes ``benchmarks/results/particles_throughput.json``.
+Writes ``benchmarks/results/particles_throughput.json`` (``particles_full_run.json``).
 """
 
 from __future__ import annotations
@@ -65,12 +66,43 @@ def measure(N: int, friction: float, preshear: float, strain: float, J: float = 
     }
 
 
+def full_run():
+    """The built-in particles-dilation scene (N = 600, pre-shear 20, strain 50) through
+    ``ParticleSolver.run``: wall time, steps, and the headline observables."""
+    from granflow.particles.solver import ParticleSolver
+    from granflow.runs.hooks import MemoryHook
+
+    scene = granflow.load_scene("particles-dilation")
+    hook = MemoryHook()
+    t0 = time.perf_counter()
+    ParticleSolver().run(scene, [hook])
+    elapsed = time.perf_counter() - t0
+    s = hook.series
+    i = int(np.argmin(np.abs(s["strain"] - 0.01)))
+    row = {
+        "scene": "particles-dilation",
+        "seconds": elapsed,
+        "H_over_a_0": float(s["H_over_a"][0]),
+        "H_over_a_end": float(s["H_over_a"][-1]),
+        "Pp_bottom_over_Pext_0": float(s["Pp_bottom_over_Pext"][0]),
+        "Pp_bottom_over_Pext_0.01": float(s["Pp_bottom_over_Pext"][i]),
+        "max_overlap_after_step": float(np.max(s["max_overlap"][1:])),
+    }
+    print(json.dumps(row, indent=1))
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / "particles_full_run.json").write_text(json.dumps(row, indent=1))
+    return row
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="N up to 600, shorter timing")
+    ap.add_argument("--full-run", action="store_true", help="time particles-dilation end to end")
     ap.add_argument("--preshear", type=float, default=0.3)
     ap.add_argument("--strain", type=float, default=0.05)
     args = ap.parse_args(argv)
+    if args.full_run:
+        return full_run()
     sizes = [150, 300, 600] if args.quick else [150, 300, 600, 1200, 2400]
     strain = args.strain / (2 if args.quick else 1)
     measure(150, 0.5, 0.01, 0.001)  # compile outside the timings
