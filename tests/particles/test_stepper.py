@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from granflow.particles import cells, stepper
+from granflow.particles import cells, forces, stepper
+from granflow.particles.resistance import solve_drag_only
 
 
 def lone_particle_system(y=5.0, kappa=0.0, P_ext=0.0, H=10.0, width=20.0):
@@ -128,3 +129,31 @@ def test_heun_steps_are_second_order_in_dt():
     e1 = np.linalg.norm(final(4e-4) - ref)
     e2 = np.linalg.norm(final(2e-4) - ref)
     assert 3.0 < e1 / e2 < 5.0
+
+
+def test_particle_pinched_between_the_walls_rolls_with_their_velocity_at_contact():
+    """Friction sticks a disk squeezed between the two rough walls: its contact points move
+    with the walls (bottom at rest, top at H): it rolls, Omega = -2, instead of turning with
+    the background rotation -1/2."""
+    H = 3.9
+    s = lone_particle_system(y=H / 2, kappa=1e3, P_ext=2.0, H=H)
+    s["pos"][0, 0] = 7.0  # between bottom disk 7 and top disk 7
+    s["prm"][stepper.P_MU] = 10.0  # no sliding
+    advance(s, 0.1)  # the springs charge over a slip of about 0.013 a (strain 0.02)
+    # state after the transient: forces, velocities, contact-point slip
+    pf, sr = forces.make_pair_forces(True)
+    pos, radii, pairs, xi = s["pos"], s["radii"], s["pairs"], s["xi"].copy()
+    n = len(pos)
+    force, torque, fpair = np.zeros((n, 2)), np.zeros(n), np.zeros((len(pairs), 2))
+    pf(pos, radii, pairs, xi, 20.0, 1e3, 5e2, 10.0, force, torque, fpair)
+    vel, om = np.zeros((n, 2)), np.zeros(n)
+    solve_drag_only(force, torque, pos, s["c_t"], s["c_r"], 1, 1.0, vel, om)
+    top = 1 + (n - 1) // 2
+    vel[top:, 0] = s["wall"][stepper.W_H]
+    rate = np.zeros((len(pairs), 2))
+    sr(pos, radii, pairs, vel, om, 20.0, rate)
+    touching = np.flatnonzero(np.abs(fpair).sum(axis=1) > 0)
+    assert len(touching) == 2  # one contact with each wall
+    assert np.abs(rate[touching]).max() < 1e-2 * H  # 17 % of H without friction
+    # rolling on contacts a_c = H/4 from the centre: Omega = -(V/2) / a_c, V = H the top speed
+    assert om[0] == pytest.approx(-(s["wall"][stepper.W_H] / 2) / (H / 4), rel=0.06)
