@@ -120,6 +120,7 @@ def test_resume_from_a_checkpoint_continues_bit_for_bit():
 EXTREMES = {
     "J=1e-5": {"protocol.J_initial": 1e-5, "protocol.J_final": 1e-5 * 1e3},
     "J=1": {"protocol.J_initial": 1.0, "protocol.J_final": 1e-3},
+    "dilation 1e-4 to 1e-1": {"protocol.J_initial": 1e-4, "protocol.J_final": 1e-1},
     "kappa=0": {"walls.top.kappa": 0.0, "protocol.J_final": 1.0},
     "kappa=1e3": {"walls.top.kappa": 1e3, "protocol.J_final": 1e-4},
     "N=50": {"particles.count": 50, "particles.width_over_a": 10.0},
@@ -133,7 +134,7 @@ EXTREMES = {
 def test_extreme_scenes_run_without_nan_escape_or_excess_overlap(case, full_checks):
     # the cost per strain scales with the stiffness, ~ 1/J_initial: shorter runs at small J
     J_i = EXTREMES[case].get("protocol.J_initial", 1e-2)
-    f = min(1.0, J_i / 1e-2) ** 0.5
+    f = min(1.0, J_i / 1e-2) ** 0.25
     over = {"particles.preshear_strain": (0.5 if full_checks else 0.05) * f,
             "protocol.strain": (1.0 if full_checks else 0.02) * f,
             "protocol.record_profiles_at": [0.0], "protocol.first_record": 1e-4}  # fmt: skip
