@@ -334,3 +334,36 @@ def test_sigterm_finishes_the_store_as_interrupted_with_its_records(tmp_path):
     run = open_run(out)
     assert run.status == "interrupted" and "SIGTERM" in run.message
     assert run.series["strain"].size >= n
+
+
+def test_a_run_still_being_written_cannot_be_resumed_under_it(tmp_path, capsys):
+    out = tmp_path / "live.zarr"
+    cmd = [
+        sys.executable,
+        "-m",
+        "granflow.cli",
+        "run",
+        "dilation",
+        "-o",
+        str(out),
+        "--quiet",
+        "--set",
+        "engine.max_step=1e-4",
+        "--set",
+        "engine.cells=50",
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 60
+        while time.time() < deadline:
+            try:
+                if open_run(out).series["strain"].size > 5:
+                    break
+            except Exception:  # the store is being created
+                pass
+            time.sleep(0.2)
+        assert main(["run", "--resume", str(out), "--quiet"]) == 2
+        assert "still being written by process" in capsys.readouterr().err
+    finally:
+        proc.kill()
+        proc.wait()

@@ -57,6 +57,25 @@ class _TimedHooks(Hooks):
         return 1
 
 
+def _still_running(attrs) -> bool:
+    """Whether the process that wrote a ``running`` store is alive on this host."""
+    import os
+    import socket
+
+    pid, host = attrs.get("pid"), attrs.get("host")
+    if not isinstance(pid, int) or host not in (None, socket.gethostname()):
+        return False
+    if pid == os.getpid():
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, another user's
+        return True
+    return True
+
+
 def _solver_options(solver, options: dict[str, Any]) -> dict[str, Any]:
     """The options (``resume``, ``quick`` ...) to pass to ``solver.run``; a clear error when
     the solver does not take one of them."""
@@ -128,6 +147,11 @@ def run(
         stored = open_run(out)
         if stored.status == "complete":
             raise StoreError(f"run store {str(out)!r} is complete: there is nothing to resume")
+        if stored.status == "running" and _still_running(stored.attrs):
+            raise StoreError(
+                f"run store {str(out)!r} is still being written by process "
+                f"{stored.attrs.get('pid')} on {stored.attrs.get('host')}: stop it first"
+            )
         checkpoint = stored.checkpoint()
         if stored.members:
             # realisations: each member resumes from its own checkpoint (None: from the start)

@@ -27,6 +27,7 @@ import datetime as _dt
 import functools
 import math
 import os
+import socket
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -285,6 +286,7 @@ class StoreWriter(Hook):
                 "profile_strains": _json(list(info.profile_strains)),
                 "extra_series": list(info.extra_series),
                 "pid": os.getpid(),
+                "host": socket.gethostname(),
             }
         )
         sg = g.create_group("series")
@@ -344,6 +346,7 @@ class StoreWriter(Hook):
                 "finished": "",
                 "resumed": int(attrs.get("resumed", 0)) + 1,
                 "pid": os.getpid(),
+                "host": socket.gethostname(),
             }
         )
         self._last_flush = time.perf_counter()
