@@ -297,32 +297,26 @@ def test_the_demo_can_be_run_again_and_replaces_only_its_own_stores(capsys, fake
     assert (folder / "dilation-steady-state.zarr" / "mine.txt").exists()
 
 
+def _start_long_run(out):
+    """A continuum run in a subprocess that lasts minutes (tiny strain steps), and the number
+    of records it had flushed when at least 20 were there."""
+    cmd = [sys.executable, "-m", "granflow.cli", "run", "dilation", "-o", str(out), "--quiet",
+           "--set", "engine.max_step=1e-4", "--set", "engine.cells=50"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    n, deadline = 0, time.time() + 60
+    while time.time() < deadline and n < 20:
+        time.sleep(0.2)
+        try:
+            n = open_run(out).series["strain"].size
+        except Exception:  # the store is being created
+            n = 0
+    return proc, n
+
+
 def test_sigterm_finishes_the_store_as_interrupted_with_its_records(tmp_path):
     out = tmp_path / "long.zarr"
-    # tiny strain steps make this continuum run last minutes
-    cmd = [
-        sys.executable,
-        "-m",
-        "granflow.cli",
-        "run",
-        "dilation",
-        "-o",
-        str(out),
-        "--quiet",
-        "--set",
-        "engine.max_step=1e-4",
-        "--set",
-        "engine.cells=50",
-    ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc, n = _start_long_run(out)
     try:
-        n, deadline = 0, time.time() + 60
-        while time.time() < deadline and n < 20:
-            time.sleep(0.2)
-            try:
-                n = open_run(out).series["strain"].size
-            except Exception:  # the store is being created
-                n = 0
         assert n >= 20, "no records were flushed"
         proc.terminate()
         _, err = proc.communicate(timeout=60)
@@ -338,30 +332,9 @@ def test_sigterm_finishes_the_store_as_interrupted_with_its_records(tmp_path):
 
 def test_a_run_still_being_written_cannot_be_resumed_under_it(tmp_path, capsys):
     out = tmp_path / "live.zarr"
-    cmd = [
-        sys.executable,
-        "-m",
-        "granflow.cli",
-        "run",
-        "dilation",
-        "-o",
-        str(out),
-        "--quiet",
-        "--set",
-        "engine.max_step=1e-4",
-        "--set",
-        "engine.cells=50",
-    ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc, n = _start_long_run(out)
     try:
-        deadline = time.time() + 60
-        while time.time() < deadline:
-            try:
-                if open_run(out).series["strain"].size > 5:
-                    break
-            except Exception:  # the store is being created
-                pass
-            time.sleep(0.2)
+        assert n >= 20, "no records were flushed"
         assert main(["run", "--resume", str(out), "--quiet"]) == 2
         assert "still being written by process" in capsys.readouterr().err
     finally:
