@@ -58,25 +58,6 @@ TUNE_WINDOW = 0.1
 TUNE_COOLDOWN = 5.0  # in contact relaxation times median(c)/k_n
 
 
-def record_strains(protocol) -> np.ndarray:
-    """Series record strains after the step: 0, log-spaced from ``first_record`` (dense right
-    after the step), the profile strains, the schedule's jumps, and the final strain."""
-    end = protocol.strain
-    lo = math.log10(protocol.first_record)
-    hi = math.log10(end)
-    n = max(1, math.ceil((hi - lo) * protocol.records_per_decade))
-    logs = 10 ** np.linspace(lo, hi, n + 1) if hi > lo else np.array([end])
-    s = np.concatenate([[0.0, end], logs, protocol.record_profiles_at, protocol.schedule.jumps()])
-    s = np.unique(s[(s >= 0) & (s <= end)])
-    # log spacing lands a round-off away from the profile strains and the end: merge those
-    tol = 1e-9 * max(end, 1.0)
-    keep = np.append(np.diff(s) > tol, True)
-    s = s[keep]
-    for exact in (*protocol.record_profiles_at, *protocol.schedule.jumps(), end):
-        s[np.abs(s - exact) <= tol] = exact
-    return s
-
-
 class Simulation:
     """One member of a particle run: its state, the stepping loop and the measurements.
 
@@ -483,7 +464,7 @@ class Simulation:
 def _events(scene):
     """Run-phase events: (strain, record, profile, checkpoint), sorted."""
     p = scene.protocol
-    rec = record_strains(p)
+    rec = np.asarray(p.record_strains())  # the record grid every engine shares
     every = scene.engine.options.checkpoint_every
     cps = np.arange(every, p.strain, every)
     sched = list(p.schedule.kinks()) + list(p.schedule.jumps())

@@ -167,6 +167,11 @@ class ProgressHook(Hook):
     def start(self, info):
         from tqdm.auto import tqdm
 
+        # the scene the solver runs (a --quick run is shorter than the scene it was given)
+        try:
+            self.total = float(info.scene["protocol"]["strain"])
+        except (KeyError, TypeError, ValueError):
+            pass
         self._bar = tqdm(
             total=self.total,
             delay=self.delay,
