@@ -4,12 +4,18 @@ Conventions (engine units; a 2D stress is a force per length, in ``eta_f gammado
 contact with branch vector ``r = x_j - x_i`` and force ``F`` on ``j`` by ``i`` (``fpair``):
 
 - depth-averaged particle pressure ``P_p = (1 / (l_x H)) sum r_y F_y`` and shear stress
-  ``tau = -(1 / (l_x H)) sum r_y F_x`` (the contact stresslets ``r (x) F``; lubrication adds its
-  own once it exists);
-- method of planes: ``P(y) = (1/l_x) sum F_y`` over the contacts crossing the line ``y``, with
-  ``F`` the force on the upper disk by the lower one. Summing the force balance of the disks
-  above ``y`` gives the discrete balance ``P(y) - P(H^-) = -(1/l_x) sum_{y_i > y} f^D_{y,i}``
-  (``f^D`` the drag force *on* disk ``i``; physics.md writes it for the force on the fluid);
+  ``tau = -(1 / (l_x H)) sum r_y F_x`` (the contact stresslets ``r (x) F``);
+- with lubrication, each lubricated pair adds its hydrodynamic stresslet
+  (``-R_SU (U - U_inf) + R_SE : E_inf``), which at leading order is the symmetric force dipole
+  of its lubrication force ``F^L`` at contact distance, ``(a_i + a_j) sym(n (x) F^L)``
+  (:mod:`granflow.particles.lubrication`; :func:`dipole_sums`, :func:`contact_distance_forces`);
+- method of planes: ``P(y) = (1/l_x) sum F_y`` over the pairs crossing the line ``y``, with
+  ``F`` the force on the upper disk by the lower one (contact plus lubrication forces, branch
+  between the centres). Summing the force balance of the disks above ``y`` gives the discrete
+  balance ``P(y) - P(H^-) = -(1/l_x) sum_{y_i > y} f^D_{y,i}`` (``f^D`` the drag force *on*
+  disk ``i``; physics.md writes it for the force on the fluid). The slab average of the planes
+  is the virial of the pair forces with centre-to-centre branches: it differs from the
+  stresslet ``P_p`` by the lubrication gap term ``sum (a_i + a_j - r) n_y F^L_y`` only;
 - slab profiles (particle stresslets): each contact's ``r_y F_y`` is shared by radius,
   ``a_i/(a_i+a_j)`` to ``i``, and binned by the centre of the disk that holds it;
 - ``phi(y)``: exact area of every disk (walls included) inside each slab.
@@ -35,6 +41,51 @@ def virial_sums(pos, pairs, fpair, width):
         syy += ry * fpair[p, 1]
         syx += ry * fpair[p, 0]
     return syy, syx
+
+
+@njit(cache=True)
+def dipole_sums(pos, radii, pairs, fpair, width):
+    """``(sum s n_y F_y, sum s (n_y F_x + n_x F_y) / 2)`` with ``s = a_i + a_j``: the ``yy`` and
+    ``yx`` sums of the symmetric force dipoles at contact distance (lubrication stresslets).
+
+    ``n = r / |r|`` from ``i`` to ``j`` (minimum image in ``x``), ``F`` the force on ``j``.
+    ``P_p`` gains ``sum_yy / (l_x H)`` and ``tau`` gains ``-sum_yx / (l_x H)``.
+    """
+    syy = 0.0
+    syx = 0.0
+    for p in range(pairs.shape[0]):
+        fx = fpair[p, 0]
+        fy = fpair[p, 1]
+        if fx == 0.0 and fy == 0.0:
+            continue
+        i = pairs[p, 0]
+        j = pairs[p, 1]
+        rx = pos[j, 0] - pos[i, 0]
+        rx -= width * np.rint(rx / width)
+        ry = pos[j, 1] - pos[i, 1]
+        sr = (radii[i] + radii[j]) / math.sqrt(rx * rx + ry * ry)
+        syy += sr * ry * fy
+        syx += 0.5 * sr * (ry * fx + rx * fy)
+    return syy, syx
+
+
+@njit(cache=True)
+def contact_distance_forces(pos, radii, pairs, fpair, width):
+    """``fpair * (a_i + a_j) / |r|``: pair forces whose centre-to-centre virial ``r_y F_y`` is
+    the ``yy`` force dipole at contact distance (for :func:`slab_stress` stresslet profiles)."""
+    out = np.zeros_like(fpair)
+    for p in range(pairs.shape[0]):
+        if fpair[p, 0] == 0.0 and fpair[p, 1] == 0.0:
+            continue
+        i = pairs[p, 0]
+        j = pairs[p, 1]
+        rx = pos[j, 0] - pos[i, 0]
+        rx -= width * np.rint(rx / width)
+        ry = pos[j, 1] - pos[i, 1]
+        sr = (radii[i] + radii[j]) / math.sqrt(rx * rx + ry * ry)
+        out[p, 0] = sr * fpair[p, 0]
+        out[p, 1] = sr * fpair[p, 1]
+    return out
 
 
 @njit(cache=True)

@@ -368,58 +368,73 @@ class Simulation:
         )
         return force, fpair
 
-    def lubrication_forces(self, J_ext: float):
-        """Lubrication pair forces at the current state, ``(fpair, fpair_dipole)`` (zeros
-        without lubrication): ``fpair`` the force on ``j`` (for the method of planes) and
-        ``fpair_dipole = (a_i + a_j)/r * fpair``, so that ``r_y * fpair_dipole`` is the pair's
-        hydrodynamic stresslet, the force dipole at contact distance (leading order)."""
-        m = self.pairs.shape[0]
-        if not self.part.lubrication:
-            z = np.zeros((m, 2))
-            return z, z
-        from granflow.particles.resistance import LubricatedSystem
+    def lubrication_forces(self, J_ext: float) -> np.ndarray:
+        """Lubrication pair forces at the current state (force on ``j``, ``(m, 2)``).
 
+        The velocities are those of the lubricated solve at this configuration, exactly the
+        first Heun stage of the next step (same contact forces, wall load ``P_ext l_x`` with
+        ``P_ext = 1/J_ext``, wall drag ``kappa l_x``): ``-R_lub (U - U_inf) + R_FE : E_inf``.
+        Disk ``i`` then balances contact + lubrication + Stokes drag to solver precision; its
+        velocities are kept in ``self.last_lubricated_solve = (U' (N, 3), v_y)``. A record and
+        a profile at the same state share one solve.
+        """
+        from granflow.particles.resistance import LubricatedSystem
+        from granflow.particles.stepper_lubricated import FREE_WALL_DRAG
+
+        key = (self.strain, float(J_ext), self.k_n)
+        cached = getattr(self, "_lub_cache", None)
+        if cached is not None and cached[0] == key and np.array_equal(cached[1], self.pos):
+            return cached[2]
         lay = self.layout
         n = lay.n_total
         force = np.zeros((n, 2))
         torque = np.zeros(n)
-        fpair = np.zeros((m, 2))
+        fpair = np.zeros((self.pairs.shape[0], 2))
         self.pair_forces(
-            self.pos, self.radii, self.pairs, self.xi.copy(), lay.width, self.k_n,
+            self.pos, self.radii, self.pairs, self.xi.copy(), lay.width, self.prm[stepper.P_KN],
             self.prm[stepper.P_KT], self.prm[stepper.P_MU], force, torque, fpair,
         )  # fmt: skip
-        F_w = float(fpair[self.top_pairs, 1].sum())
+        kappa_lx = self.kappa * lay.width
+        if kappa_lx <= 0.0:  # as the lubricated stepper: a negligible drag keeps it definite
+            kappa_lx = FREE_WALL_DRAG * float(np.sum(self.c_t[: lay.n_mobile]))
         lub = LubricatedSystem(lay.n_mobile, lay.top_start, n)
         lub.assemble(
             self.pos, self.radii, self.pairs, lay.width, shear=1.0, u_top=self.H,
-            drag_t=self.c_t, drag_r=self.c_r, force=force[: lay.n_mobile],
-            torque=torque[: lay.n_mobile], wall_force_y=F_w - lay.width / J_ext,
-            kappa_lx=self.kappa * lay.width,
+            drag_t=self.c_t[: lay.n_mobile], drag_r=self.c_r[: lay.n_mobile],
+            force=force[: lay.n_mobile], torque=torque[: lay.n_mobile],
+            wall_force_y=float(fpair[self.top_pairs, 1].sum()) - lay.width / J_ext,
+            kappa_lx=kappa_lx,
         )  # fmt: skip
         u_na, v_y = lub.solve()
-        self.last_lubricated_solve = (u_na, v_y)  # non-affine velocities (N, 3), wall speed
+        self.last_lubricated_solve = (u_na, v_y)
         fl, _ = lub.pair_forces(self.pos, self.radii, lay.width, u_na, v_y, shear=1.0, u_top=self.H)
-        r = self.pos[self.pairs[:, 1]] - self.pos[self.pairs[:, 0]]
-        r[:, 0] -= lay.width * np.rint(r[:, 0] / lay.width)
-        d = np.hypot(r[:, 0], r[:, 1])
-        s = self.radii[self.pairs[:, 0]] + self.radii[self.pairs[:, 1]]
-        return fl, fl * (s / np.where(d > 0, d, 1.0))[:, None]
+        self._lub_cache = (key, self.pos.copy(), fl)
+        return fl
 
     def measure(self, J_ext: float) -> dict[str, float]:
-        """Series values at the current state (``P_ext = 1/J_ext``); stresses from the
-        contact stresslets plus, with lubrication, the lubrication stresslets."""
+        """Series values at the current state (``P_ext = 1/J_ext``).
+
+        ``P_p`` and ``tau``: contact stresslets plus, with lubrication, the lubrication
+        stresslets (symmetric force dipoles at contact distance, :func:`measure.dipole_sums`);
+        the method of planes (``P_p`` at the bottom and top) sums contact plus lubrication
+        forces across the line.
+        """
         lay = self.layout
         P_ext = 1.0 / J_ext
         _, fpair = self.contact_forces()
-        f_lub, f_dip = self.lubrication_forces(J_ext)
         H = self.H
-        syy, syx = measure.virial_sums(self.pos, self.pairs, fpair + f_dip, lay.width)
+        syy, syx = measure.virial_sums(self.pos, self.pairs, fpair, lay.width)
+        ftot = fpair
+        if self.part.lubrication:
+            f_lub = self.lubrication_forces(J_ext)
+            lyy, lyx = measure.dipole_sums(self.pos, self.radii, self.pairs, f_lub, lay.width)
+            syy += lyy
+            syx += lyx
+            ftot = fpair + f_lub
         area = lay.width * H
         ymob = self.pos[: lay.n_mobile, 1]
         lines = np.array([0.5 * ymob.min(), 0.5 * (H + ymob.max())])
-        p_bot, p_top = measure.method_of_planes(
-            self.pos, self.pairs, fpair + f_lub, lay.width, lines
-        )
+        p_bot, p_top = measure.method_of_planes(self.pos, self.pairs, ftot, lay.width, lines)
         rec = {
             "strain": self.strain,
             "J_ext": J_ext,
@@ -438,16 +453,26 @@ class Simulation:
         return rec
 
     def profiles(self, J_ext: float):
-        """``(y_over_a, phi, Pp_over_Pext, Pp_planes_over_Pext)`` in slabs of about 3 a
-        (contact plus lubrication stresslets)."""
+        """``(y_over_a, phi, Pp_over_Pext, Pp_planes_over_Pext)`` in slabs of about 3 a.
+
+        ``Pp``: contact stresslets plus, with lubrication, the lubrication dipoles at contact
+        distance (shared by radius, binned by disk centre); ``Pp_planes``: the slab average of
+        the method of planes of the contact plus lubrication forces.
+        """
         lay = self.layout
         _, fpair = self.contact_forces()
-        _, f_dip = self.lubrication_forces(J_ext)
         edges = measure.slab_edges(self.H, max_slabs=profile_length(self.scene))
         phi = measure.slab_area_fraction(self.pos, self.radii, lay.width, edges)
-        sl, mp = measure.slab_stress(
-            self.pos, self.radii, self.pairs, fpair + f_dip, lay.width, edges
-        )
+        sl, mp = measure.slab_stress(self.pos, self.radii, self.pairs, fpair, lay.width, edges)
+        if self.part.lubrication:
+            f_lub = self.lubrication_forces(J_ext)
+            f_dip = measure.contact_distance_forces(
+                self.pos, self.radii, self.pairs, f_lub, lay.width
+            )
+            sl_l, _ = measure.slab_stress(self.pos, self.radii, self.pairs, f_dip, lay.width, edges)
+            _, mp_l = measure.slab_stress(self.pos, self.radii, self.pairs, f_lub, lay.width, edges)
+            sl = sl + sl_l
+            mp = mp + mp_l
         y = 0.5 * (edges[1:] + edges[:-1])
         return y, phi, sl * J_ext, mp * J_ext
 

@@ -72,35 +72,3 @@ def test_disk_area_in_a_strip_is_exact():
     areas = phi * np.diff(edges) * 10.0
     cap = math.acos(0.5) - 0.5 * math.sqrt(0.75)  # circular segment above y = 0.5
     assert areas == pytest.approx([math.pi / 2, math.pi / 2 - cap, cap], rel=1e-12)
-
-
-def test_discrete_balance_holds_with_the_lubrication_pair_forces():
-    """With lubrication the pair forces across a line are contacts plus lubrication, and the
-    drag is the Stokes drag of the lubricated velocity solve: the balance still closes."""
-    from granflow.particles.solver import Simulation
-
-    from .conftest import small_scene
-
-    sc = small_scene(**{"particles.lubrication": True, "engine.skin": 0.7})
-    sim = Simulation(sc)
-    sim.compress()
-    sim.start_phase(1)
-    sim.advance_to(0.05, 1e-2)
-    lay = sim.layout
-    _, fpair = sim.contact_forces()
-    f_lub, f_dip = sim.lubrication_forces(1e-2)
-    assert np.abs(f_lub).max() > 0
-    u_na, _ = sim.last_lubricated_solve
-    drag_y = -sim.c_t * u_na[:, 1]
-    y = sim.pos[: lay.n_mobile, 1]
-    ys = np.sort(y)
-    lines = np.append(0.5 * (ys[1:] + ys[:-1]), 0.5 * (sim.H + ys[-1]))
-    P = measure.method_of_planes(sim.pos, sim.pairs, fpair + f_lub, lay.width, lines)
-    for k, yl in enumerate(lines[:-1]):
-        expected = -drag_y[y > yl].sum() / lay.width
-        assert P[k] - P[-1] == pytest.approx(expected, abs=1e-7 * 100.0)
-    # the stresslet of a lubricated pair is its force dipole at contact distance
-    r = sim.pos[sim.pairs[:, 1]] - sim.pos[sim.pairs[:, 0]]
-    r[:, 0] -= lay.width * np.rint(r[:, 0] / lay.width)
-    s = sim.radii[sim.pairs[:, 0]] + sim.radii[sim.pairs[:, 1]]
-    assert f_dip * np.hypot(r[:, 0], r[:, 1])[:, None] == pytest.approx(f_lub * s[:, None])

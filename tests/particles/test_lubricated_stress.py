@@ -1,0 +1,139 @@
+"""Particle stresses with lubrication: stresslets, method of planes, the discrete balance."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from granflow.particles import measure
+from granflow.particles.solver import Simulation, profile_length
+
+from .conftest import small_scene
+
+J = 1e-2  # P_ext = 100 in engine units
+
+
+@pytest.fixture(scope="module")
+def lub_sim():
+    """N = 80 at J = 1e-2 with lubrication, sheared 0.3 after the preparation."""
+    sim = Simulation(small_scene(**{"particles.lubrication": True, "engine.skin": 0.7}))
+    sim.compress()
+    sim.advance_to(0.3, J)
+    return sim
+
+
+def _branches(sim):
+    lay = sim.layout
+    r = sim.pos[sim.pairs[:, 1]] - sim.pos[sim.pairs[:, 0]]
+    r[:, 0] -= lay.width * np.rint(r[:, 0] / lay.width)
+    s = sim.radii[sim.pairs[:, 0]] + sim.radii[sim.pairs[:, 1]]
+    return r, np.hypot(r[:, 0], r[:, 1]), s
+
+
+def test_discrete_balance_closes_to_round_off_with_contact_plus_lubrication_forces(lub_sim):
+    """P(y) - P(H^-) = -(1/l_x) sum_{y_i > y} f^D_y,i on every line between the disks, with the
+    Stokes drag f^D = -6 pi a_i (U_i - U_inf) of the lubricated solve and the planes summing
+    contact plus lubrication pair forces; without the lubrication forces it does not close."""
+    sim = lub_sim
+    lay = sim.layout
+    _, f_con = sim.contact_forces()
+    f_lub = sim.lubrication_forces(J)
+    u_na, _ = sim.last_lubricated_solve
+    drag_y = -sim.c_t[: lay.n_mobile] * u_na[:, 1]  # U_inf has no y component
+    y = sim.pos[: lay.n_mobile, 1]
+    ys = np.sort(y)
+    lines = np.append(0.5 * (ys[1:] + ys[:-1]), 0.5 * (sim.H + ys[-1]))
+    expected = np.array([-drag_y[y > yl].sum() / lay.width for yl in lines[:-1]])
+    P = measure.method_of_planes(sim.pos, sim.pairs, f_con + f_lub, lay.width, lines)
+    err = np.abs(P[:-1] - P[-1] - expected).max()
+    assert err < 1e-10 / J
+    P_con = measure.method_of_planes(sim.pos, sim.pairs, f_con, lay.width, lines)
+    assert np.abs(P_con[:-1] - P_con[-1] - expected).max() > 1e-2 / J  # lubrication matters
+
+
+def test_recorded_stresses_add_the_symmetric_contact_distance_dipoles_of_lubrication(lub_sim):
+    """P_p = (sum r_y F^C_y + sum s n_y F^L_y)/(l_x H), tau = -(sum r_y F^C_x + sum s
+    sym(n F^L)_yx)/(l_x H) with s = a_i + a_j; P_p at the bottom from the planes of F^C + F^L."""
+    sim = lub_sim
+    lay = sim.layout
+    _, f_con = sim.contact_forces()
+    f_lub = sim.lubrication_forces(J)
+    r, d, s = _branches(sim)
+    n = r / d[:, None]
+    area = lay.width * sim.H
+    rec = sim.measure(J)
+    Pp = ((r[:, 1] * f_con[:, 1]).sum() + (s * n[:, 1] * f_lub[:, 1]).sum()) / area * J
+    tau = (
+        -(
+            (r[:, 1] * f_con[:, 0]).sum()
+            + (0.5 * s * (n[:, 1] * f_lub[:, 0] + n[:, 0] * f_lub[:, 1])).sum()
+        )
+        / area
+        * J
+    )
+    assert rec["Pp_mean_over_Pext"] == pytest.approx(Pp, rel=1e-12)
+    assert rec["tau_mean_over_Pext"] == pytest.approx(tau, rel=1e-12)
+    ymin = sim.pos[: lay.n_mobile, 1].min()
+    p_bot = measure.method_of_planes(
+        sim.pos, sim.pairs, f_con + f_lub, lay.width, np.array([0.5 * ymin])
+    )[0]
+    assert rec["Pp_bottom_over_Pext"] == pytest.approx(p_bot * J, rel=1e-12)
+    # the lubrication part is a large share of P_p here (not a no-op)
+    c_only = (r[:, 1] * f_con[:, 1]).sum() / area * J
+    assert abs(Pp - c_only) > 0.1 * abs(Pp)
+
+
+def test_stresslet_and_planes_profiles_differ_only_by_the_lubrication_gap_term(lub_sim):
+    """Slab stresslets total the recorded P_p; the planes profile totals the centre-branch
+    virial of F^C + F^L; their difference is sum (s - r) n_y F^L_y exactly (small: lubricated
+    gaps are short where the force is large), and interior slabs agree within the noise."""
+    sim = lub_sim
+    lay = sim.layout
+    _, f_con = sim.contact_forces()
+    f_lub = sim.lubrication_forces(J)
+    r, d, s = _branches(sim)
+    _, _, sl, mp = sim.profiles(J)
+    dy = np.diff(measure.slab_edges(sim.H, max_slabs=profile_length(sim.scene)))
+    rec = sim.measure(J)
+    sl_total = (sl * dy).sum() / sim.H
+    mp_total = (mp * dy).sum() / sim.H
+    assert sl_total == pytest.approx(rec["Pp_mean_over_Pext"], rel=1e-12)
+    syy, _ = measure.virial_sums(sim.pos, sim.pairs, f_con + f_lub, lay.width)
+    assert mp_total == pytest.approx(syy / (lay.width * sim.H) * J, rel=1e-12)
+    gap = ((s - d) * r[:, 1] / d * f_lub[:, 1]).sum() / (lay.width * sim.H) * J
+    assert sl_total - mp_total == pytest.approx(gap, rel=1e-9, abs=1e-12)
+    assert abs(gap) < 0.02 * abs(sl_total)
+    inner = slice(1, len(sl) - 1)
+    assert np.abs(sl[inner] - mp[inner]).mean() < 0.35 * np.abs(mp[inner]).mean()
+
+
+def test_one_lubricated_pair_stresslet_is_its_symmetric_dipole_at_contact_distance():
+    """A pair 2.2 apart (radii 1), force F on j: yy sum = 2 n_y F_y, yx sum = sym part only."""
+    pos = np.array([[0.0, 0.0], [2.2 * 0.6, 2.2 * 0.8]])
+    radii = np.array([1.0, 1.0])
+    pairs = np.array([[0, 1]])
+    f = np.array([[3.0, -5.0]])
+    syy, syx = measure.dipole_sums(pos, radii, pairs, f, 50.0)
+    assert syy == pytest.approx(2.0 * 0.8 * -5.0, rel=1e-14)
+    assert syx == pytest.approx(2.0 * 0.5 * (0.8 * 3.0 + 0.6 * -5.0), rel=1e-14)
+    f_dip = measure.contact_distance_forces(pos, radii, pairs, f, 50.0)
+    ry = pos[1, 1] - pos[0, 1]
+    assert ry * f_dip[0, 1] == pytest.approx(syy, rel=1e-14)
+
+
+def test_without_lubrication_the_records_are_the_contact_virial_bit_for_bit(sheared_sim):
+    """Lubrication off: P_p, tau and the planes are the contact sums alone, exactly."""
+    sim = sheared_sim
+    lay = sim.layout
+    _, f_con = sim.contact_forces()
+    syy, syx = measure.virial_sums(sim.pos, sim.pairs, f_con, lay.width)
+    kept = sim.tune[2]  # measure() resets the max overlap of the shared fixture: keep it
+    rec = sim.measure(J)
+    sim.tune[2] = kept
+    area = lay.width * sim.H
+    assert rec["Pp_mean_over_Pext"] == syy / area / (1.0 / J)
+    assert rec["tau_mean_over_Pext"] == -syx / area / (1.0 / J)
+    edges = measure.slab_edges(sim.H, max_slabs=profile_length(sim.scene))
+    sl, mp = measure.slab_stress(sim.pos, sim.radii, sim.pairs, f_con, lay.width, edges)
+    _, _, sl2, mp2 = sim.profiles(J)
+    assert (sl2 == sl * J).all() and (mp2 == mp * J).all()
