@@ -162,6 +162,10 @@ def part2(quick):
         "granflow-4out": lambda r: granflow_run(
             "steady-state", cells, r, reps=reps, extra=PEER_OUTPUTS
         ),
+        # the fixed-ramp order 3 of the earlier versions, for a side-by-side ratio
+        "granflow-o3": lambda r: granflow_run(
+            "steady-state", cells, r, reps=reps, extra=["engine.max_order=3"]
+        ),
         "solve_ivp": lambda r: _best(continuum_peers.solve_ivp_mol, prob, cells, r, reps),
         "py-pde": lambda r: _best(continuum_peers.solve_pypde, prob, cells, r, reps),
     }
@@ -183,6 +187,7 @@ def part2(quick):
         f"\n{'error':>8} "
         + " ".join(f"{m:>13}" for m in methods)
         + f" {'ivp/granflow':>13} {'pde/granflow':>13} {'ivp/4out':>9} {'pde/4out':>9}"
+        + f" {'ivp/o3':>7} {'pde/o3':>7}"
     )
     equal = []
     for target in (1e-3, 1e-4, 1e-5, 1e-6):
@@ -197,6 +202,8 @@ def part2(quick):
             "pypde_over_granflow": ts["py-pde"] / ts["granflow"],
             "solve_ivp_over_granflow_4out": ts["solve_ivp"] / ts["granflow-4out"],
             "pypde_over_granflow_4out": ts["py-pde"] / ts["granflow-4out"],
+            "solve_ivp_over_granflow_order3": ts["solve_ivp"] / ts["granflow-o3"],
+            "pypde_over_granflow_order3": ts["py-pde"] / ts["granflow-o3"],
         }
         equal.append(row)
         print(
@@ -204,6 +211,8 @@ def part2(quick):
             + " ".join(f"{ts[m]:13.4f}" for m in methods)
             + f" {row['solve_ivp_over_granflow']:13.1f} {row['pypde_over_granflow']:13.1f}"
             + f" {row['solve_ivp_over_granflow_4out']:9.1f} {row['pypde_over_granflow_4out']:9.1f}"
+            + f" {row['solve_ivp_over_granflow_order3']:7.1f}"
+            + f" {row['pypde_over_granflow_order3']:7.1f}"
         )
     return {
         "cells": cells,

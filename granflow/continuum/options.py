@@ -42,8 +42,11 @@ class ContinuumOptions(Law):
         (``atol + rtol |y|``), is below this (exact Jacobian: the remaining error is about its
         square).
     max_order : int
-        Largest order of the variable-step BDF formulas (1 to 3; 2 is A-stable, 3 takes
-        fewer steps at tight tolerances).
+        Largest order of the variable-step BDF formulas (1 to 5). The order is selected at
+        every step from the local error estimates at the neighbouring orders
+        (:func:`granflow.continuum.stepper.next_step`): low after a jump, up to
+        ``max_order`` on smooth relaxation. 5 (the default) is the fastest at tolerances
+        1e-4 and tighter (benchmarks/README.md); 1 or 2 give an A-stable integrator.
     jit : bool
         Run the whole step loop in numba when the scene's laws have kernels for it (the
         built-in closures, the power law, a constant drag); ``False`` forces the generic
@@ -60,7 +63,7 @@ class ContinuumOptions(Law):
     fixed_step: float | None = attrs.field(default=None, validator=_optional_positive)
     max_newton: int = attrs.field(default=8)
     newton_tol: float = attrs.field(default=1e-2, validator=positive)
-    max_order: int = attrs.field(default=3)
+    max_order: int = attrs.field(default=5)
     jit: bool = attrs.field(default=True, validator=attrs.validators.instance_of(bool))
 
     def validate(self):
@@ -73,6 +76,6 @@ class ContinuumOptions(Law):
         if (
             isinstance(self.max_order, bool)
             or not isinstance(self.max_order, int)
-            or not 1 <= self.max_order <= 3
+            or not 1 <= self.max_order <= 5
         ):
-            raise SceneError("max_order", "an integer from 1 to 3", self.max_order)
+            raise SceneError("max_order", "an integer from 1 to 5", self.max_order)

@@ -14,18 +14,26 @@ local and the model reduces to a nonlinear diffusion of ``phi``. A plugin closur
 ``gamma0(phi)``) needs no change here.
 
 Time integration: variable-step, variable-coefficient BDF of order ``k = 1 .. max_order``
-(default 3): backward Euler for the first step after the start and after every jump of
-``J_ext``, then the order rises by one per step as history accumulates
-(:func:`granflow.continuum.stepper.bdf_setup` gives the coefficients for arbitrary step
-sequences). Why BDF: it treats the constraint exactly like the ODE part (``G = 0`` is imposed
-at every step, so the state stays consistent; BDF is the classical integrator of index-1
-DAEs); it is stiffly decaying, which the stiff diffusion of the steady-state model needs (BDF2
-is A-stable, BDF3 A(86 deg)-stable: enough here, the linearised operator is a diffusion with a
-real spectrum); and it costs one Newton solve per step, where an ESDIRK/TR-BDF2 or Radau method
+(default 5) with order selection as in CVODE and scipy's BDF: backward Euler for the first
+step after the start and after every jump of ``J_ext``; after ``k + 1`` steps at order ``k``
+the local errors that the orders ``k - 1`` and ``k + 1`` would have made are estimated from
+the predictors through the last ``k`` and ``k + 2`` points, and the order allowing the largest
+next step is taken (ties go to the lower order, so differences at round-off level keep it
+low); a Newton failure lowers the order by one, a failed error test when the order ``k - 1``
+allows the larger retry (:func:`granflow.continuum.stepper.next_step`,
+:func:`~granflow.continuum.stepper.retry_step`; :func:`~granflow.continuum.stepper.bdf_setup`
+gives the coefficients for arbitrary step sequences). Why BDF: it treats the constraint
+exactly like the ODE part (``G = 0`` is imposed at every step, so the state stays consistent;
+BDF is the classical integrator of index-1 DAEs); it is stiffly decaying, which the stiff
+diffusion of the steady-state model needs (BDF2 is A-stable, BDF3-5 A(86, 73, 51
+deg)-stable: enough here, the linearised operator is a diffusion with a real spectrum); and
+it costs one Newton solve per step, where an ESDIRK/TR-BDF2 or Radau method
 of the same order would cost two to three. Its drawbacks are handled explicitly: the step
-ratio is bounded by 2 at order <= 2 and by 1.5 at order 3 (variable-step zero stability),
-steps approaching a landing strain are shortened by at most a factor 2 in one go, and the
-method restarts at every jump. The local error is estimated by the difference between the
+ratio is bounded by 2 at order <= 2, 1.5, 1.25 and 1.12 at orders 3, 4, 5 (variable-step
+zero stability; the safety factor of the step proposal is 0.8 and 0.7 at orders 4 and 5, which
+keeps the rejected steps of stiff transients rare), steps approaching a landing strain are
+shortened by at most a factor 2 in one go, and the method restarts at every jump.
+The local error is estimated by the difference between the
 corrector and the predictor through the last ``k + 1`` points,
 ``LTE ~ c (y - y_pred) / (t_{n+1} - t_{n-k})`` with ``c`` the coefficient of ``f`` in the BDF
 formula (constant steps, ``k = 2``: ``2/9 (y - y_pred)``, the classical BDF2 constant), on
@@ -76,6 +84,7 @@ EXTRA_SERIES = (
     "steps",
     "rejected_steps",
     "newton_iterations",
+    "bdf_order",
     "H_wall_over_a",
     "solver_seconds",
 )
@@ -84,6 +93,7 @@ EXTRA_UNITS = {
     "steps": "1",
     "rejected_steps": "1",
     "newton_iterations": "1",
+    "bdf_order": "1",
     "H_wall_over_a": "dimensionless",
     "solver_seconds": "s",
 }
@@ -449,14 +459,17 @@ class ContinuumEngine:
         targets = sorted((records | set(exact)) - {0.0})
         targets = [s for s in targets if 0 < s <= final]
 
-        counters = np.zeros(3, dtype=np.int64)  # accepted, rejected, Newton iterations
+        # accepted, rejected, Newton iterations, BDF order of the last accepted step
+        counters = np.zeros(4, dtype=np.int64)
         n = self.n
         rows = o.max_order + 1
         hv, hq = np.zeros((rows, n)), np.zeros((rows, n))
         hW, ht = np.zeros(rows), np.zeros(rows)
+        ostate = np.array([1, 0], dtype=np.int64)  # order selection: [order, steps at it]
 
         def restart(v, q, W, J):
             hv[0], hq[0], hW[0] = v, q, W
+            ostate[:] = (1, 0)
             ht[:] = 0.0
             ht[0] = t
             h0 = o.fixed_step if o.fixed_step is not None else o.first_step
@@ -505,17 +518,17 @@ class ContinuumEngine:
             m_ = k1 - k0
             out_v, out_q = np.empty((m_, n)), np.empty((m_, n))
             out_W, out_h = np.empty(m_), np.empty(m_)
-            out_c = np.empty((m_, 3), dtype=np.int64)
+            out_c = np.empty((m_, 4), dtype=np.int64)
             args = (t, targets[k0:k1], la[k0:k1], lb[k0:k1], h, hv, hq, hW, ht, nh, f_n)
             if jit is not None:
                 m, dm = self.mobility(hv[0])
                 status, done, t_r, h, nh = stepper.advance_targets(
                     *args, self.dz, self.kappa, m, dm, jit, opts, counters,
-                    out_v, out_q, out_W, out_h, out_c,
+                    out_v, out_q, out_W, out_h, out_c, ostate,
                 )  # fmt: skip
             else:
                 status, done, t_r, h, nh = self._advance_targets(
-                    *args, counters, out_v, out_q, out_W, out_h, out_c
+                    *args, counters, out_v, out_q, out_W, out_h, out_c, ostate
                 )
             ts = targets[k0 : k0 + done]
             Js = np.exp(la[k0 : k0 + done] + lb[k0 : k0 + done] * ts)
@@ -569,6 +582,7 @@ class ContinuumEngine:
             c[:, 0].tolist(),
             c[:, 1].tolist(),
             (c[:, 2] + self.newton_iterations).tolist(),
+            c[:, 3].tolist(),
             np.asarray(Ws, dtype=float)[keep].tolist(),
             strict=True,
         )
@@ -584,14 +598,14 @@ class ContinuumEngine:
                 hooks.profile(ProfileRecord(t, self.grid.y_centres(vs[j]), 1.0 / vs[j], P[j] * J))
 
     def _advance_targets(
-        self, t, targets, la, lb, h, hv, hq, hW, ht, nh, f_n, counters, ov, oq, oW, oh, oc
+        self, t, targets, la, lb, h, hv, hq, hW, ht, nh, f_n, counters, ov, oq, oW, oh, oc, ostate
     ):
         """The Python path of :func:`granflow.continuum.stepper.advance_targets`."""
         done, last_h = 0, 0.0
         self._newton_memory = np.array([-1.0, 0.0])  # per chunk, as in the numba path
         for k in range(targets.size):
             status, t, h, nh, lh = self._advance(
-                t, float(targets[k]), h, hv, hq, hW, ht, nh, f_n, la[k], lb[k], counters
+                t, float(targets[k]), h, hv, hq, hW, ht, nh, f_n, la[k], lb[k], counters, ostate
             )
             if status != stepper.REACHED:
                 return status, done, t, h, nh
@@ -621,7 +635,7 @@ class ContinuumEngine:
         self.flux(v, q, Pext)
         return self.f.copy()
 
-    def _advance(self, t, target, h, hv, hq, hW, ht, nh, f_n, logJ_a, logJ_b, counters):
+    def _advance(self, t, target, h, hv, hq, hW, ht, nh, f_n, logJ_a, logJ_b, counters, ostate):
         """The Python path of :func:`granflow.continuum.stepper.advance` (same algorithm, the
         closure called through its Python methods)."""
         o = self.options
@@ -643,7 +657,8 @@ class ContinuumEngine:
             else:
                 h_try, t_new = h, t + h
             Pext = math.exp(-(logJ_a + logJ_b * t_new))
-            k, c, mp, e = stepper.bdf_setup(ht, nh, t_new, o.max_order, cpsi, cpred)
+            order = int(ostate[0]) if adaptive else o.max_order
+            k, c, mp, e = stepper.bdf_setup(ht, nh, t_new, order, cpsi, cpred)
             psi = cpsi[:k] @ hv[:k]
             psiW = float(cpsi[:k] @ hW[:k])
             if mp == 0:
@@ -653,12 +668,14 @@ class ContinuumEngine:
                 vp = np.maximum(vp, 0.5 * hv[0])  # an extrapolated volume stays positive
             try:
                 iw = np.empty(self.n)
+                iwq = 1.0 / (o.atol + o.rtol)
                 kernels.inverse_weights(hv[0], o.rtol, o.atol, iw)
                 v, q, ut, _ = self.newton(vp, qp, psi, c, Pext, ns, iw)
             except _NewtonFailure:
                 counters[1] += 1
                 if not adaptive:
                     return stepper.NEWTON_FAILED_FIXED, t, h_try, nh, last_h
+                stepper.drop_order(ostate)
                 h = 0.25 * h_try
                 if h < h_min * max(1.0, t):
                     return stepper.STEP_TOO_SMALL_NEWTON, t, h, nh, last_h
@@ -675,22 +692,30 @@ class ContinuumEngine:
                     )
                 if err > 1.0:
                     counters[1] += 1
-                    h = h_try * max(0.1, 0.9 * err ** (-1.0 / (k + 1)))
+                    h = stepper.retry_step(
+                        hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, ostate
+                    )
                     if h < h_min * max(1.0, t):
                         return stepper.STEP_TOO_SMALL_ERROR, t, h, nh, last_h
                     continue
+            if adaptive:
+                if mp == k + 1:
+                    h = stepper.next_step(
+                        hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, o.max_order, ostate
+                    )
+                else:
+                    ostate[1] += 1
+                    fac = stepper.step_factor(err, k)
+                    h = h_try * min(stepper.growth(k), max(0.2, fac))
+            else:
+                h = o.fixed_step
             counters[0] += 1
+            counters[3] = k
             t = t_new
             last_h = h_try
             hv[1:], hq[1:], hW[1:], ht[1:] = hv[:-1].copy(), hq[:-1].copy(), hW[:-1], ht[:-1]
             hv[0], hq[0], hW[0], ht[0] = v, q, psiW + c * ut, t_new
             nh = min(nh + 1, rows)
-            if adaptive:
-                grow = 2.0 if k <= 2 else stepper.GROWTH_HIGH_ORDER
-                fac = 0.9 * err ** (-1.0 / (k + 1)) if err > 0 else grow
-                h = h_try * min(grow, max(0.2, fac))
-            else:
-                h = o.fixed_step
         return stepper.REACHED, t, h, nh, last_h
 
 

@@ -159,8 +159,131 @@ def newton(v, q, psi, c, Pext, dz, kappa, m, dm, law, iw, iwq, newton_tol, max_n
     return False, max_newton, 0.0
 
 
-#: largest step growth per step above order 2 (variable-step BDF3 zero stability)
-GROWTH_HIGH_ORDER = 1.5
+#: largest step growth per step at orders 1..5 (variable-step BDF zero stability: below the
+#: ratio bounds 1 + sqrt(2), 1.618, 1.280, 1.127 of Grigorieff for orders 2..5)
+GROWTH = (2.0, 2.0, 1.5, 1.25, 1.12)
+
+
+#: safety factors of the step proposal at orders 1..5
+SAFETY = (0.9, 0.9, 0.9, 0.8, 0.7)
+
+
+@njit(cache=True, error_model="numpy")
+def step_factor(err, p):
+    """The step ratio ``SAFETY_p err^(-1/(p + 1))`` an error ``err`` of order ``p`` allows
+    (``inf`` for a zero error)."""
+    if err > 0:
+        return SAFETY[p - 1] * err ** (-1.0 / (p + 1))
+    return np.inf
+
+
+@njit(cache=True, error_model="numpy")
+def growth(k):
+    """Largest step ratio after a step at order ``k``."""
+    return GROWTH[k - 1]
+
+
+@njit(cache=True, error_model="numpy")
+def _predictor_difference(hv, hq, ht, nh, t_new, npts, v, q, iw, iwq):
+    """Weighted RMS norm of ``e_p (y - y_pred)`` for the polynomial predictor through the last
+    ``npts`` points (order ``p = npts - 1`` BDF error constant ``e_p``, as in
+    :func:`bdf_setup`); ``inf`` when the history is too short or has a node gap."""
+    if npts < 2 or npts > nh:
+        return np.inf
+    h = t_new - ht[0]
+    for j in range(npts - 1):
+        if ht[j] - ht[j + 1] < 1e-3 * h:
+            return np.inf
+    p = npts - 1
+    a0 = 0.0
+    for j in range(p):
+        a0 += 1.0 / (t_new - ht[j])
+    e = 1.0 / (a0 * (t_new - ht[p]))
+    wts = np.empty(npts)
+    for j in range(npts):
+        num = 1.0
+        den = 1.0
+        for mm in range(npts):
+            if mm != j:
+                num *= t_new - ht[mm]
+                den *= ht[j] - ht[mm]
+        wts[j] = num / den
+    n = v.size
+    acc = 0.0
+    for i in range(n):
+        a1 = 0.0
+        a2 = 0.0
+        for j in range(npts):
+            a1 += wts[j] * hv[j, i]
+            a2 += wts[j] * hq[j, i]
+        a1 = max(a1, 0.5 * hv[0, i])
+        d = e * (v[i] - a1) * iw[i]
+        acc += d * d
+        d = e * (q[i] - a2) * iwq
+        acc += d * d
+    return math.sqrt(acc / (2 * n))
+
+
+@njit(cache=True, error_model="numpy")
+def next_step(hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, max_order, ostate):
+    """The step after an accepted adaptive step of order ``k`` and scaled error ``err`` (the
+    history ``hv, hq, ht`` not yet shifted), with order selection.
+
+    ``ostate = [order, steps at this order]``. After ``k + 1`` steps at order ``k`` the local
+    errors the orders ``k - 1`` and ``k + 1`` would have made on this step are estimated from
+    the predictors through the last ``k`` and ``k + 2`` points (the ``k``-th and
+    ``(k + 2)``-th divided differences of the solution), and the order whose error allows the
+    largest next step, ``err_p^(-1/(p + 1))``, is taken (ties: the lower order; differences at
+    round-off level thus keep the order low). The step grows by at most :data:`GROWTH` of the
+    new order. Returns the next step.
+    """
+    ostate[1] += 1
+    best = k
+    fac = step_factor(err, k)
+    if ostate[1] >= k + 1:
+        if k > 1:
+            e_lo = _predictor_difference(hv, hq, ht, nh, t_new, k, v, q, iw, iwq)
+            f_lo = step_factor(e_lo, k - 1)
+            if f_lo >= fac:
+                best = k - 1
+                fac = f_lo
+        if k < max_order:
+            e_hi = _predictor_difference(hv, hq, ht, nh, t_new, k + 2, v, q, iw, iwq)
+            f_hi = step_factor(e_hi, k + 1)
+            if e_hi < np.inf and f_hi > fac:
+                best = k + 1
+                fac = f_hi
+        if best != k:
+            ostate[0] = best
+            ostate[1] = 0
+    return h_try * min(growth(best), max(0.2, fac))
+
+
+@njit(cache=True, error_model="numpy")
+def drop_order(ostate):
+    """After a Newton failure: one order lower, the count at constant order restarts."""
+    if ostate[0] > 1:
+        ostate[0] -= 1
+    ostate[1] = 0
+
+
+@njit(cache=True, error_model="numpy")
+def retry_step(hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, ostate):
+    """The retried step after the error test of an order-``k`` step failed (``err > 1``).
+
+    As in CVODE, the order drops by one when the error the order ``k - 1`` would have made
+    (predictor through the last ``k`` points) allows the larger retry; the count at constant
+    order restarts. Returns the retried step (at most 10 times smaller).
+    """
+    fac = step_factor(err, k)
+    if k > 1:
+        e_lo = _predictor_difference(hv, hq, ht, nh, t_new, k, v, q, iw, iwq)
+        f_lo = step_factor(e_lo, k - 1)
+        if f_lo > fac:
+            ostate[0] = k - 1
+            fac = f_lo
+    ostate[1] = 0
+    return h_try * min(1.0, max(0.1, fac))
 
 
 @njit(cache=True, error_model="numpy")
@@ -269,6 +392,7 @@ def advance(
     opts,
     counters,
     work,
+    ostate,
 ):
     """Advance the BDF history from ``t`` to ``target`` (landed on exactly).
 
@@ -294,10 +418,15 @@ def advance(
     opts : tuple
         ``(rtol, atol, newton_tol, max_newton, fixed_step (0: adaptive), max_step (0: none),
         max_order)``.
-    counters : (3,) int64 array
-        Accepted steps, rejected steps, Newton iterations (incremented).
+    counters : (4,) int64 array
+        Accepted steps, rejected steps, Newton iterations (incremented); the order of the last
+        accepted step.
     work : tuple
         Work arrays (:func:`work_arrays`).
+    ostate : (2,) int64 array
+        ``[order, accepted steps at that order]`` of the adaptive order selection
+        (:func:`next_step`; ``[1, 0]`` after a restart). Fixed steps take the order
+        ``min(max_order, nh)``.
 
     Returns
     -------
@@ -327,7 +456,7 @@ def advance(
             h_try = h
             t_new = t + h
         Pext = math.exp(-(logJ_a + logJ_b * t_new))
-        k, c, mp, e = bdf_setup(ht, nh, t_new, max_order, cpsi, cpred)
+        k, c, mp, e = bdf_setup(ht, nh, t_new, ostate[0] if adaptive else max_order, cpsi, cpred)
         psiW = 0.0
         for j in range(k):
             psiW += cpsi[j] * hW[j]
@@ -361,6 +490,7 @@ def advance(
             counters[1] += 1
             if not adaptive:
                 return NEWTON_FAILED_FIXED, t, h_try, nh, last_h
+            drop_order(ostate)
             h = 0.25 * h_try
             if h < h_min * max(1.0, t):
                 return STEP_TOO_SMALL_NEWTON, t, h, nh, last_h
@@ -383,12 +513,24 @@ def advance(
                 err = math.sqrt(acc / (2 * n))
             if err > 1.0:
                 counters[1] += 1
-                h = h_try * max(0.1, 0.9 * err ** (-1.0 / (p + 1)))
+                h = retry_step(hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, ostate)
                 if h < h_min * max(1.0, t):
                     return STEP_TOO_SMALL_ERROR, t, h, nh, last_h
                 continue
-        # accept: shift the history
+        # accept: the next step (order selection on the unshifted history), shift the history
+        if adaptive:
+            if mp == k + 1:
+                h = next_step(
+                    hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, max_order, ostate
+                )
+            else:
+                ostate[1] += 1
+                fac = step_factor(err, p)
+                h = h_try * min(growth(k), max(0.2, fac))
+        else:
+            h = fixed
         counters[0] += 1
+        counters[3] = k
         t = t_new
         last_h = h_try
         rows = hv.shape[0]
@@ -405,12 +547,6 @@ def advance(
         hW[0] = psiW + c * ut
         if nh < rows:
             nh += 1
-        if adaptive:
-            grow = 2.0 if k <= 2 else GROWTH_HIGH_ORDER
-            fac = 0.9 * err ** (-1.0 / (p + 1)) if err > 0 else grow
-            h = h_try * min(grow, max(0.2, fac))
-        else:
-            h = fixed
     return REACHED, t, h, nh, last_h
 
 
@@ -439,6 +575,7 @@ def advance_targets(
     out_W,
     out_h,
     out_c,
+    ostate,
 ):
     """:func:`advance` through the landing strains ``targets`` in turn (no jump inside: a
     jump may only be the last one), storing the state at each in the ``out_*`` rows.
@@ -451,7 +588,7 @@ def advance_targets(
     for k in range(targets.size):
         status, t, h, nh, lh = advance(
             t, targets[k], h, hv, hq, hW, ht, nh, f_n, logJ_a[k], logJ_b[k], dz, kappa, m, dm,
-            law, opts, counters, work,
+            law, opts, counters, work, ostate,
         )  # fmt: skip
         if status != REACHED:
             return status, done, t, h, nh

@@ -384,7 +384,7 @@ def test_bottom_pressure_uses_the_second_order_extrapolation_to_the_wall():
 
 
 @pytest.mark.parametrize("closure", CLOSURES)
-@pytest.mark.parametrize("max_order", [1, 2, 3])
+@pytest.mark.parametrize("max_order", [1, 2, 3, 5])
 def test_numba_step_loop_reproduces_the_generic_python_path(closure, max_order):
     schedule = (
         "protocol.schedule=[{strain=0, J=0.1}, {strain=1, J=0.01}, "
@@ -409,8 +409,38 @@ def test_quick_runs_cap_the_grid_for_demos_and_tests():
 
 @pytest.mark.parametrize(
     ("override", "key"),
-    [("engine.max_order=4", "engine.max_order"), ("engine.jit=1", "engine.jit")],
+    [("engine.max_order=6", "engine.max_order"), ("engine.jit=1", "engine.jit")],
 )
 def test_bad_engine_options_name_the_key(override, key):
     with pytest.raises(granflow.SceneError, match=key.replace(".", r"\.")):
         granflow.load_scene("dilation", [override])
+
+
+# ----------------------------------------------------------------------------- order selection
+
+
+def test_order_selection_climbs_to_high_order_on_smooth_relaxation_and_restarts_after_a_jump():
+    schedule = "protocol.schedule=[{strain=0, J=0.1}, {strain=20, J=0.01}]"
+    hook, _ = run(["engine.cells=50", schedule, "protocol.strain=40"])
+    s = hook.series
+    strain, order = np.asarray(s["strain"]), np.asarray(s["bdf_order"])
+    smooth = (strain > 1) & (strain <= 20)  # the relaxing layer: smooth, slowly varying
+    assert np.all(order[smooth] >= 4)
+    just_after = (strain > 20) & (strain < 20.001)  # the jump: a new boundary layer
+    assert just_after.sum() >= 5 and np.all(order[just_after] <= 2)
+    assert np.any(order[(strain > 20) & (strain < 21)] >= 4)  # and climbs back
+    assert np.median(order[(strain > 25) & (strain <= 40)]) >= 4
+
+
+@pytest.mark.parametrize("closure", CLOSURES)
+def test_fifth_order_errors_stay_proportional_to_the_tolerance(closure):
+    common = [f"closure.law={closure}", "engine.cells=50"]
+    # an independent reference: tight tolerance at a fixed-ramp low order
+    ref, _ = run([*common, "engine.rtol=1e-10", "engine.atol=1e-12", "engine.max_order=3"])
+    for rtol in (1e-4, 1e-5, 1e-6, 1e-7):
+        hook, _ = run(
+            [*common, f"engine.rtol={rtol!r}", f"engine.atol={rtol * 1e-2!r}", "engine.max_order=5"]
+        )
+        for name in ("Pp_bottom_over_Pext", "H_over_a"):
+            err = np.max(np.abs(hook.series[name] / ref.series[name] - 1))
+            assert err < 5 * rtol, (name, rtol, err)
