@@ -1,0 +1,166 @@
+"""Relaxation after a step and steady-state robustness (issue 3): time averages of the layer
+height H and area fraction phi compared within their measured noise.
+
+Noise model: a time average over ``n`` samples of a stationary series with standard deviation
+``s`` and integrated autocorrelation time ``tau`` (in samples) has the standard error
+``s sqrt(2 tau / n)``; ``tau`` is estimated from the pooled autocorrelation of all the series
+being compared (Sokal's automatic window, ``m >= 5 tau``), since a short window alone
+underestimates it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from granflow.particles.solver import Simulation
+
+from .conftest import small_scene
+
+SAMPLE = 0.1  # strain between samples
+# the preparation grows the disks to phi_SS(J_initial) of the scene's rheology: K = 0.37
+# (phi_c = 0.8, beta = 0.44) puts it near the measured particle phi_SS (0.75 at J = 1e-2,
+# 0.70 at 5e-2), so that the pre-shear starts close to its steady state
+NEAR_STEADY = {"rheology.K": 0.37}
+
+
+def _autocorrelation(x: np.ndarray) -> np.ndarray:
+    x = x - x.mean()
+    n = len(x)
+    f = np.fft.rfft(x, 2 * n)
+    acf = np.fft.irfft(f * np.conj(f))[:n]
+    return acf / np.arange(n, 0, -1)  # unbiased lag sums
+
+
+def correlation_time(*series: np.ndarray) -> float:
+    """Integrated autocorrelation time (samples) of the pooled stationary ``series``."""
+    n = min(len(x) for x in series)
+    acf = np.mean([_autocorrelation(np.asarray(x, float))[:n] for x in series], axis=0)
+    rho = acf / acf[0]
+    tau = 0.5
+    for m in range(1, n):
+        tau += rho[m]
+        if m >= 5 * tau:
+            break
+    return max(tau, 0.5)
+
+
+def time_average(x: np.ndarray, tau: float) -> tuple[float, float]:
+    """``(mean, standard error)`` of the time average of ``x`` (``tau`` in samples)."""
+    x = np.asarray(x, float)
+    return float(x.mean()), float(x.std(ddof=1) * np.sqrt(2.0 * tau / len(x)))
+
+
+def sheared(sim: Simulation, J: float, strain: float, key: str = "H_over_a") -> np.ndarray:
+    """Shear the current phase at ``J`` from its strain to ``strain``; ``key`` every
+    ``SAMPLE``."""
+    out = []
+    start = sim.strain
+    for s in start + np.arange(1, round((strain - start) / SAMPLE) + 1) * SAMPLE:
+        sim.advance_to(s, J)
+        out.append(sim.measure(J)[key])
+    return np.array(out)
+
+
+def stepped_run(seed: int, J_i: float, J_f: float, pre: float, run: float, n: int, width: float):
+    """Pre-shear at ``J_i`` for ``pre`` then run at ``J_f`` for ``run``: both H series."""
+    sc = small_scene(**{"particles.count": n, "particles.width_over_a": width,
+                        "particles.seed": seed, "protocol.J_initial": J_i,
+                        "protocol.J_final": J_f, **NEAR_STEADY})  # fmt: skip
+    sim = Simulation(sc)
+    sim.compress()
+    before = sheared(sim, J_i, pre)
+    sim.start_phase(2)
+    sim.measure(J_f)
+    after = sheared(sim, J_f, run)
+    return before, after
+
+
+@pytest.fixture(scope="module")
+def step_pair(full_checks):
+    """Two independent layers: one prepared and steady at J_lo then dilated to J_hi, one
+    prepared and steady at J_hi then compacted to J_lo. Each one's steady pre-shear is the
+    independent steady reference for the other's end state.
+
+    Both use the same seed: the seed also draws the frozen wall disks, whose roughness shifts
+    the steady H by 0.1-0.3 a from seed to seed at this size (measured: 27.99, 28.04, 28.22,
+    28.11 at J = 5e-2, N = 100, seeds 1-4, 35 strain each), a quenched offset that one run's
+    time fluctuations do not measure. The mobile disks are inserted at each run's own
+    phi_SS(J_initial), so the two trajectories are independent; only the walls are shared."""
+    J_lo, J_hi = 1e-2, 5e-2
+    if full_checks:
+        n, width, k = 250, 32.0, 2.0  # a taller layer relaxes slower: longer runs
+    else:
+        n, width, k = 100, 16.0, 1.0
+    # strains: (pre-shear, run, averaging window at the end of each)
+    # (J_lo relaxes within ~4 strain and is 4x dearer per strain than J_hi, whose slow
+    # fluctuations (correlation time ~1-2 strain) need the longer window)
+    lo_pre, hi_run = k * 8.0, k * 26.0
+    hi_pre, lo_run = k * 24.0, k * 9.0
+    w_lo, w_hi = k * 5.0, k * 20.0
+    steady_lo, dilated = stepped_run(1, J_lo, J_hi, lo_pre, hi_run, n, width)
+    steady_hi, compacted = stepped_run(1, J_hi, J_lo, hi_pre, lo_run, n, width)
+    m_lo, m_hi = round(w_lo / SAMPLE), round(w_hi / SAMPLE)
+    return {
+        "lo": (steady_lo[-m_lo:], compacted[-m_lo:]),
+        "hi": (steady_hi[-m_hi:], dilated[-m_hi:]),
+        "dilated": dilated,
+        "compacted": compacted,
+    }
+
+
+def _compare(ref: np.ndarray, end: np.ndarray):
+    tau = correlation_time(ref, end)
+    (h_ref, e_ref), (h_end, e_end) = time_average(ref, tau), time_average(end, tau)
+    return h_ref, e_ref, h_end, e_end, tau * SAMPLE
+
+
+@pytest.mark.slow
+def test_dilation_raises_and_compaction_lowers_the_layer_between_the_steady_heights(step_pair):
+    (lo_ref, lo_end), (hi_ref, hi_end) = step_pair["lo"], step_pair["hi"]
+    h_lo, e_lo = time_average(lo_ref, correlation_time(lo_ref))
+    h_hi, e_hi = time_average(hi_ref, correlation_time(hi_ref))
+    assert h_hi - h_lo > 10 * np.hypot(e_lo, e_hi)  # a looser layer at the larger J
+    dil, comp = step_pair["dilated"], step_pair["compacted"]
+    assert dil[-len(hi_end) :].mean() > dil[:5].mean() + 0.5 * (h_hi - h_lo)
+    assert comp[-len(lo_end) :].mean() < comp[:5].mean() - 0.5 * (h_hi - h_lo)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("which", ["dilation", "compaction"])
+def test_stepped_layer_ends_at_the_height_of_an_independent_steady_layer(step_pair, which):
+    """The time-averaged H at the end of the stepped run equals that of an independent
+    steady run at J_f (another preparation) within 3 combined standard errors."""
+    ref, end = step_pair["hi" if which == "dilation" else "lo"]
+    h_ref, e_ref, h_end, e_end, tau = _compare(ref, end)
+    assert abs(h_end - h_ref) < 3.0 * np.hypot(e_ref, e_end), (h_ref, e_ref, h_end, e_end, tau)
+
+
+@pytest.mark.slow
+def test_halving_the_displacement_limit_changes_phi_ss_by_less_than_its_noise(full_checks):
+    # at J = 5e-2 the limit sets the step more often than at smaller J (the contact time
+    # grows ~J while the non-affine speeds do not); steps are 4x cheaper than at 1e-2
+    J = 5e-2
+    n, width = (250, 32.0) if full_checks else (100, 16.0)
+    settle, total = (6.0, 46.0) if full_checks else (3.0, 23.0)
+    phis, dts = [], []
+    for limit in (1e-3, 5e-4):
+        sc = small_scene(**{"particles.count": n, "particles.width_over_a": width,
+                            "protocol.J_initial": J, "protocol.J_final": J,
+                            "particles.displacement_limit": limit, **NEAR_STEADY})  # fmt: skip
+        sim = Simulation(sc)
+        sim.compress()
+        sheared(sim, J, settle)
+        sim.measure(J)
+        phi, dt = [], []
+        start = sim.strain
+        for s in start + np.arange(1, round((total - start) / SAMPLE) + 1) * SAMPLE:
+            sim.advance_to(s, J)
+            rec = sim.measure(J)
+            phi.append(rec["phi_mean"])
+            dt.append(rec["dt"])
+        phis.append(np.array(phi))
+        dts.append(np.median(dt))
+    tau = correlation_time(*phis)
+    (p1, e1), (p2, e2) = time_average(phis[0], tau), time_average(phis[1], tau)
+    assert abs(p1 - p2) < 3.0 * np.hypot(e1, e2), (p1, e1, p2, e2, tau * SAMPLE, dts)
