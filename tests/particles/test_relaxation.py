@@ -82,9 +82,9 @@ def step_pair(full_checks):
     prepared and steady at J_hi then compacted to J_lo. The first one's steady pre-shear is
     the independent steady reference for the compacted layer's end state.
 
-    (The dilated layer is not compared with the steady layer at J_hi: it ends 0.07-0.45 a
-    below it, 5 seeds of 5, 2.6-5.8 combined standard errors over 20-strain windows, and the
-    offset persists over 60 strain; reported to the particle engineer.)
+    (The dilated layer is not compared with the steady layer at J_hi: it ends 0.2-0.5 a below
+    it in 4 seeds of 5, 2.7-3.9 combined standard errors over 20-strain windows, 5.5 at
+    N = 250, and the offset persists over 60 strain; reported to the particle engineer.)
 
     Both use the same seed: the seed also draws the frozen wall disks, whose roughness shifts
     the steady H by 0.1-0.3 a from seed to seed at this size (measured: 27.99, 28.04, 28.22,
