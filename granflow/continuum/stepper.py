@@ -184,6 +184,20 @@ def growth(k):
 
 
 @njit(cache=True, error_model="numpy")
+def lagrange_weights(ht, npts, t, out):
+    """Weights of the polynomial through the history points ``ht[:npts]`` evaluated at ``t``:
+    ``y(t) = sum_j out[j] y_j`` (the predictors of :func:`bdf_setup` and the order selection)."""
+    for j in range(npts):
+        num = 1.0
+        den = 1.0
+        for mm in range(npts):
+            if mm != j:
+                num *= t - ht[mm]
+                den *= ht[j] - ht[mm]
+        out[j] = num / den
+
+
+@njit(cache=True, error_model="numpy")
 def _predictor_difference(hv, hq, ht, nh, t_new, npts, v, q, iw, iwq):
     """Weighted RMS norm of ``e_p (y - y_pred)`` for the polynomial predictor through the last
     ``npts`` points (order ``p = npts - 1`` BDF error constant ``e_p``, as in
@@ -200,14 +214,7 @@ def _predictor_difference(hv, hq, ht, nh, t_new, npts, v, q, iw, iwq):
         a0 += 1.0 / (t_new - ht[j])
     e = 1.0 / (a0 * (t_new - ht[p]))
     wts = np.empty(npts)
-    for j in range(npts):
-        num = 1.0
-        den = 1.0
-        for mm in range(npts):
-            if mm != j:
-                num *= t_new - ht[mm]
-                den *= ht[j] - ht[mm]
-        wts[j] = num / den
+    lagrange_weights(ht, npts, t_new, wts)
     n = v.size
     acc = 0.0
     for i in range(n):
@@ -324,14 +331,7 @@ def bdf_setup(ht, nh, t_new, max_order, cpsi, cpred):
         if ht[j] - ht[j + 1] < 1e-3 * h:
             mp = j + 1
             break
-    for j in range(mp):
-        num = 1.0
-        den = 1.0
-        for mm in range(mp):
-            if mm != j:
-                num *= tau0 - ht[mm]
-                den *= ht[j] - ht[mm]
-        cpred[j] = num / den
+    lagrange_weights(ht, mp, tau0, cpred)
     last = mp - 1
     if mp == k + 1:
         e = c / (tau0 - ht[last])
