@@ -476,6 +476,24 @@ def _apply_preconditioner(inv_blocks, inv_wall, n, r, z):
 
 
 @njit(cache=True)
+def _final_status(indptr, indices, data, b, x, q, n, bnorm, tol, status, it):
+    """The true relative residual ``|b - A x| / |b|`` after a CG loop and the final status:
+    a converged loop whose true residual is above ``10 tol`` becomes 1 (stalled), a non-finite
+    residual 3. Returns ``(status, it, rel)``."""
+    csr_matvec(indptr, indices, data, x, q)
+    rr = 0.0
+    for k in range(n):
+        rk = b[k] - q[k]
+        rr += rk * rk
+    rel = math.sqrt(rr) / bnorm
+    if status == 0 and not rel <= 10.0 * tol:
+        status = 1
+    if not math.isfinite(rel):
+        status = 3
+    return status, it, rel
+
+
+@njit(cache=True)
 def pcg(indptr, indices, data, b, x, inv_blocks, inv_wall, tol, maxiter, stall_window):
     """Block-Jacobi preconditioned conjugate gradient, in place on the initial guess ``x``.
 
@@ -542,18 +560,7 @@ def pcg(indptr, indices, data, b, x, inv_blocks, inv_wall, tol, maxiter, stall_w
         rz = rz_new
         for k in range(n):
             d[k] = z[k] + beta * d[k]
-    # true residual
-    csr_matvec(indptr, indices, data, x, q)
-    rr = 0.0
-    for k in range(n):
-        rk = b[k] - q[k]
-        rr += rk * rk
-    rel = math.sqrt(rr) / bnorm
-    if status == 0 and not rel <= 10.0 * tol:
-        status = 1
-    if not math.isfinite(rel):
-        status = 3
-    return status, it, rel
+    return _final_status(indptr, indices, data, b, x, q, n, bnorm, tol, status, it)
 
 
 @njit(cache=True)
@@ -712,17 +719,7 @@ def pcg_ldl(indptr, indices, data, b, x, lp, li, lx, d, perm, tol, maxiter):
         rz = rz_new
         for k in range(n):
             dd[k] = z[k] + beta * dd[k]
-    csr_matvec(indptr, indices, data, x, q)
-    rr = 0.0
-    for k in range(n):
-        rk = b[k] - q[k]
-        rr += rk * rk
-    rel = math.sqrt(rr) / bnorm
-    if status == 0 and not rel <= 10.0 * tol:
-        status = 1
-    if not math.isfinite(rel):
-        status = 3
-    return status, it, rel
+    return _final_status(indptr, indices, data, b, x, q, n, bnorm, tol, status, it)
 
 
 #: slots of the parameter array of a numba solve state (:meth:`LubricatedSystem.numba_state`)
