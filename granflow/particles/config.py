@@ -177,6 +177,8 @@ MIN_LUBRICATION_MARGIN = 0.05
 #: "auto" contact_time_fraction with drag only and with lubrication
 DRAG_CONTACT_FRACTION = 0.25
 LUBRICATED_CONTACT_FRACTION = 0.5
+#: largest contact_time_fraction accepted with implicit springs (above 1: only for them)
+IMPLICIT_MAX_FRACTION = 20.0
 
 
 def _fraction(inst, attribute, value):
@@ -185,6 +187,15 @@ def _fraction(inst, attribute, value):
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError(f'a fraction in (0, 1] or "auto"|{value!r}')
     positive(inst, attribute, value)
+
+
+#: values of ``engine.springs``
+SPRING_SCHEMES = ("auto", "implicit", "explicit")
+
+
+def _springs(inst, attribute, value):
+    if value not in SPRING_SCHEMES:
+        raise ValueError(f'one of "auto", "implicit", "explicit"|{value!r}')
 
 
 def lubrication_skin(a_max: float, margin: float) -> float:
@@ -217,7 +228,23 @@ class ParticleOptions(Law):
         multi-contact modes relax up to 3 times faster: ``"auto"`` is 0.25), with lubrication
         ``2 / (k_n max mu_c)`` (:func:`granflow.particles.stepper_lubricated.
         contact_relaxation_rate`, a bound for the whole packing, its stiffest mode measured at
-        0.76 of it: ``"auto"`` is 0.5).
+        0.76 of it: ``"auto"`` is 0.5). With implicit springs (below) the tangential springs
+        no longer bound the step and ``t_c`` is that of the normal spring against its
+        dashpot, ``2 / (k_n mu_n)`` (``"auto"``: 0.5; fractions above 1 are allowed there, up
+        to 20: the implicit step is stable beyond it, at a cost in accuracy, see
+        ``benchmarks/implicit_springs.py``).
+    springs : {"auto", "implicit", "explicit"}
+        How the lubricated kernel integrates the contact springs. ``"implicit"``: in the
+        velocity solve, by the linearly implicit Rosenbrock method ROS2
+        (:mod:`granflow.particles.stepper_implicit`; L-stable, second order), so that the stiff
+        tangential springs do not bound the step. ``"explicit"``: the Heun step of
+        :mod:`granflow.particles.stepper_lubricated`. ``"auto"``: implicit where the explicit
+        contact-time bound falls below 1/8 of the displacement limit's cap on the affine
+        approach, ``displacement_limit / (gammadot 2 a_max)`` (stiff springs at low J: there
+        the implicit step, about twice as costly, is at least 3 times longer), else explicit;
+        re-decided whenever the auto stiffness changes ``k_n``; frictionless scenes are explicit
+        under "auto" (their normal springs are slow against the dashpots). The drag-only kernel
+        is always explicit (its springs relax against the drag alone, its solve is diagonal).
     """
 
     name = "particles"
@@ -226,6 +253,11 @@ class ParticleOptions(Law):
     checkpoint_every: float = attrs.field(default=5.0, validator=positive)
     workers: int = attrs.field(default=1, validator=_integer_at_least(1))
     contact_time_fraction: float | str = attrs.field(default="auto", validator=_fraction)
+    springs: str = attrs.field(default="auto", validator=_springs)
+
+    def implicit_springs(self, lubricated: bool) -> bool:
+        """Whether the lubricated kernel may integrate the springs implicitly."""
+        return lubricated and self.springs != "explicit"
 
     def resolved(self, lubrication: bool, a_max: float) -> ParticleOptions:
         """These options with ``skin = "auto"`` replaced by its value (see ``skin``)."""
@@ -241,9 +273,11 @@ class ParticleOptions(Law):
         return LUBRICATED_CONTACT_FRACTION if lubricated else DRAG_CONTACT_FRACTION
 
     def validate(self):
-        if self.contact_time_fraction != "auto" and self.contact_time_fraction > 1.0:
+        f = self.contact_time_fraction
+        if f != "auto" and f > IMPLICIT_MAX_FRACTION:
             raise SceneError(
                 "contact_time_fraction",
-                "a fraction <= 1 of the contact relaxation time",
-                self.contact_time_fraction,
+                f"a fraction <= 1 of the contact relaxation time (<= {IMPLICIT_MAX_FRACTION:g} "
+                "with implicit springs)",
+                f,
             )

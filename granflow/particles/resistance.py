@@ -19,8 +19,11 @@ SciPy's SuperLU (fill-reducing permutation reused) or a block-Jacobi preconditio
 gradient warm-started from the last solution that falls back to a direct solve when it stalls.
 By default the direct solvers also reuse their last numerical factorisation as the
 preconditioner of a warm-started CG (the matrix changes little from one step to the next) and
-refactorise only when that CG needs more than 12 iterations: at N = 600 this halves the cost of
-a step at the same accuracy (``benchmarks/lubrication_solver.py``). :func:`solve_lubricated`
+refactorise only when that CG needs more than 6 iterations to a relative residual of 1e-9: at
+N = 600 this halves the cost of a step at the same accuracy (``benchmarks/lubrication_solver.py``;
+6 iterations to 1e-9 instead of 12 to 1e-12: 0.72 times the time per strain of a lubricated
+layer at J = 1.6e-3, ``benchmarks/implicit_springs.py``; a direct solve is accepted at a
+relative residual of 1e-8). :func:`solve_lubricated`
 does the whole step (assembly, numba LDL, factor reuse) inside numba, for a numba time loop.
 
 Particle layout (the engine's): mobile disks ``[0, N)``, bottom-wall disks ``[N, top_start)``
@@ -736,8 +739,132 @@ def pcg_ldl(indptr, indices, data, b, x, lp, li, lx, d, perm, tol, maxiter):
     L_ITERATIONS,
     L_FACTORISATIONS,
     L_RESIDUAL,
-) = range(12)
-LUB_PARAM_SIZE = 12
+    L_CURRENT,
+) = range(13)
+LUB_PARAM_SIZE = 13
+
+
+@njit(cache=True)
+def solve_state(state):
+    """Solve the system assembled in ``state`` (its ``data`` and ``rhs``) into its ``x``.
+
+    With factor reuse on and a factorisation held, first a CG preconditioned by it, warm-started
+    from ``x``; else (or when that needs more than ``refactor_iterations``) a fresh numba
+    ``L D L^T`` factorisation. Returns 0 (solved), 1 (matrix not positive definite) or 2
+    (residual above ``check_tol``); ``prm[L_CURRENT]`` says whether the held factorisation is
+    that of the present ``data``.
+    """
+    (indptr, indices, _, _, perm, iperm, lp, parent, li, lx, d, data, rhs, x, prm) = state
+    n = rhs.shape[0]
+    done = False
+    if prm[L_REUSE] != 0.0 and prm[L_FACTORED] != 0.0:
+        xs = x.copy()
+        status, it, res = pcg_ldl(
+            indptr,
+            indices,
+            data,
+            rhs,
+            xs,
+            lp,
+            li,
+            lx,
+            d,
+            perm,
+            prm[L_REUSE_TOL],
+            np.int64(prm[L_REFACTOR_IT]),
+        )
+        if status == 0:
+            x[:] = xs
+            prm[L_CURRENT] = 0.0
+            prm[L_ITERATIONS] = it
+            prm[L_RESIDUAL] = res
+            done = True
+    if not done:
+        prm[L_FACTORED] = 0.0
+        k = ldl_numeric(n, indptr, indices, data, perm, iperm, lp, parent, li, lx, d)
+        if k < n:
+            return 1
+        prm[L_FACTORED] = 1.0
+        prm[L_CURRENT] = 1.0
+        prm[L_FACTORISATIONS] += 1.0
+        prm[L_ITERATIONS] = 0.0
+        xs = np.empty(n)
+        work = np.empty(n)
+        ldl_solve(n, lp, li, lx, d, perm, rhs, xs, work)
+        q = np.empty(n)
+        csr_matvec(indptr, indices, data, xs, q)
+        rr = 0.0
+        bb = 0.0
+        for k in range(n):
+            rr += (rhs[k] - q[k]) ** 2
+            bb += rhs[k] * rhs[k]
+        res = math.sqrt(rr / bb) if bb > 0.0 else math.sqrt(rr)
+        if not res <= prm[L_CHECK_TOL]:
+            return 2
+        prm[L_RESIDUAL] = res
+        x[:] = xs
+    return 0
+
+
+@njit(cache=True)
+def solve_again(state, b, x):
+    """Solve the matrix already in ``state`` for another right-hand side ``b`` into ``x``.
+
+    The held factorisation is used directly when it is that of the present ``data``
+    (``prm[L_CURRENT]``), else as the preconditioner of a CG started from ``x``; if that does
+    not converge within ``refactor_iterations`` the matrix is factorised afresh. Returns the
+    status of :func:`solve_state`.
+    """
+    (indptr, indices, _, _, perm, iperm, lp, parent, li, lx, d, data, _, _, prm) = state
+    n = b.shape[0]
+    if prm[L_FACTORED] != 0.0 and prm[L_CURRENT] == 0.0:
+        status, it, res = pcg_ldl(
+            indptr, indices, data, b, x, lp, li, lx, d, perm, prm[L_REUSE_TOL],
+            np.int64(prm[L_REFACTOR_IT]),
+        )  # fmt: skip
+        prm[L_ITERATIONS] += it
+        if status == 0:
+            return 0
+    if prm[L_CURRENT] == 0.0:
+        prm[L_FACTORED] = 0.0
+        k = ldl_numeric(n, indptr, indices, data, perm, iperm, lp, parent, li, lx, d)
+        if k < n:
+            return 1
+        prm[L_FACTORED] = 1.0
+        prm[L_CURRENT] = 1.0
+        prm[L_FACTORISATIONS] += 1.0
+    work = np.empty(n)
+    ldl_solve(n, lp, li, lx, d, perm, b, x, work)
+    q = np.empty(n)
+    csr_matvec(indptr, indices, data, x, q)
+    rr = 0.0
+    bb = 0.0
+    for k in range(n):
+        rr += (b[k] - q[k]) ** 2
+        bb += b[k] * b[k]
+    res = math.sqrt(rr / bb) if bb > 0.0 else math.sqrt(rr)
+    if not res <= prm[L_CHECK_TOL]:
+        return 2
+    return 0
+
+
+@njit(cache=True)
+def write_velocities(x, pos, n_mobile, top_start, shear, vel, omega):
+    """Full velocities ``vel, omega`` of the mobile disks from the non-affine unknowns ``x``;
+    returns ``(vmax, v_y)``: the largest non-affine speed and the top wall's velocity."""
+    n = x.shape[0]
+    vmax = 0.0
+    for i in range(n_mobile):
+        ux = x[3 * i]
+        uy = x[3 * i + 1]
+        vel[i, 0] = shear * pos[i, 1] + ux
+        vel[i, 1] = uy
+        omega[i] = x[3 * i + 2] - 0.5 * shear
+        sp_ = math.sqrt(ux * ux + uy * uy)
+        if sp_ > vmax:
+            vmax = sp_
+    vy = x[n - 1] if top_start < pos.shape[0] else 0.0
+    return vmax, vy
 
 
 @njit(cache=True)
@@ -770,8 +897,13 @@ def solve_lubricated(
     wall's vertical velocity, and 0 (solved), 1 (matrix not positive definite) or 2 (residual
     above ``check_tol``): on a non-zero status nothing is written and the caller must stop.
     """
-    (indptr, indices, slots, diag_slots, perm, iperm, lp, parent, li, lx, d, data, rhs, x, prm) = (
-        state
+    slots, diag_slots, data, rhs, x, prm = (
+        state[2],
+        state[3],
+        state[11],
+        state[12],
+        state[13],
+        state[14],
     )
     assemble_system(
         pos,
@@ -797,63 +929,10 @@ def solve_lubricated(
         data,
         rhs,
     )
-    n = rhs.shape[0]
-    done = False
-    if prm[L_REUSE] != 0.0 and prm[L_FACTORED] != 0.0:
-        xs = x.copy()
-        status, it, res = pcg_ldl(
-            indptr,
-            indices,
-            data,
-            rhs,
-            xs,
-            lp,
-            li,
-            lx,
-            d,
-            perm,
-            prm[L_REUSE_TOL],
-            np.int64(prm[L_REFACTOR_IT]),
-        )
-        if status == 0:
-            x[:] = xs
-            prm[L_ITERATIONS] = it
-            prm[L_RESIDUAL] = res
-            done = True
-    if not done:
-        prm[L_FACTORED] = 0.0
-        k = ldl_numeric(n, indptr, indices, data, perm, iperm, lp, parent, li, lx, d)
-        if k < n:
-            return 0.0, 0.0, 1
-        prm[L_FACTORED] = 1.0
-        prm[L_FACTORISATIONS] += 1.0
-        prm[L_ITERATIONS] = 0.0
-        xs = np.empty(n)
-        work = np.empty(n)
-        ldl_solve(n, lp, li, lx, d, perm, rhs, xs, work)
-        q = np.empty(n)
-        csr_matvec(indptr, indices, data, xs, q)
-        rr = 0.0
-        bb = 0.0
-        for k in range(n):
-            rr += (rhs[k] - q[k]) ** 2
-            bb += rhs[k] * rhs[k]
-        res = math.sqrt(rr / bb) if bb > 0.0 else math.sqrt(rr)
-        if not res <= prm[L_CHECK_TOL]:
-            return 0.0, 0.0, 2
-        prm[L_RESIDUAL] = res
-        x[:] = xs
-    vmax = 0.0
-    for i in range(n_mobile):
-        ux = x[3 * i]
-        uy = x[3 * i + 1]
-        vel[i, 0] = shear * pos[i, 1] + ux
-        vel[i, 1] = uy
-        omega[i] = x[3 * i + 2] - 0.5 * shear
-        sp_ = math.sqrt(ux * ux + uy * uy)
-        if sp_ > vmax:
-            vmax = sp_
-    vy = x[n - 1] if top_start < pos.shape[0] else 0.0
+    status = solve_state(state)
+    if status != 0:
+        return 0.0, 0.0, status
+    vmax, vy = write_velocities(x, pos, n_mobile, top_start, shear, vel, omega)
     return vmax, vy, 0
 
 
@@ -1153,8 +1232,8 @@ class LubricatedSystem:
         cg_stall: int = 200,
         check_tol: float = 1e-8,
         reuse_factor: bool = True,
-        refactor_iterations: int = 12,
-        reuse_tol: float = 1e-12,
+        refactor_iterations: int = 6,
+        reuse_tol: float = 1e-9,
     ):
         if not (0 <= n_mobile <= top_start <= n_total):
             raise ValueError("need 0 <= n_mobile <= top_start <= n_total")

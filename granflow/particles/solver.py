@@ -59,6 +59,15 @@ GROW_STEP = 0.005
 GROW_RELAX = 5.0
 GROW_FINAL_RELAX = 20.0  # the last increment relaxes this many times longer
 
+#: engine.springs = "auto": the lubricated kernel integrates the springs implicitly when the
+#: explicit contact-time bound is below this share of the affine displacement cap
+#: dmax / (gammadot 2 a_max). The implicit (ROS2) step costs about twice the explicit one
+#: (three solves instead of two, a stage-1 matrix whose stiffness part changes with every
+#: contact) and is then set by the displacement limit on the non-affine velocities, measured at
+#: 0.4 of that cap at J = 1.6e-3 (benchmarks/implicit_springs.py): below 1/8 of the cap it
+#: takes at least 3 times longer steps.
+AUTO_IMPLICIT_SHARE = 0.125
+
 #: "auto" stiffness: start at k = AUTO_K0 * P_ext / max_overlap, stiffen by TUNE_UP when an
 #: overlap passes TUNE_HIGH * bound, soften by TUNE_DOWN after TUNE_WINDOW strain below
 #: TUNE_LOW * bound; a kernel call stops early past ABORT * bound (or once the overlap grew
@@ -171,7 +180,10 @@ class Simulation:
         :func:`granflow.particles.stepper_lubricated.contact_relaxation_rate` (springs against
         the contact's frozen-gap lubrication; a bound for the whole packing), about 4 times
         ``c_min / k_n`` with friction and 500 times without. The fraction is
-        ``engine.contact_time_fraction`` ("auto": 0.25 drag-only, 0.5 lubricated).
+        ``engine.contact_time_fraction`` ("auto": 0.25 drag-only, 0.5 lubricated). With
+        implicit springs (``engine.springs``) the tangential springs do not bound the step:
+        ``t_c`` is then ``2 / (k_n r_n)`` with ``r_n`` the rate of the normal spring against
+        its dashpot alone (``friction=False``), about 120 times longer.
 
         While sheared, the step is also at most ``displacement_limit / (gammadot 2 a_max)``:
         the displacement limit then caps the affine approach of two touching disks per step as
@@ -183,27 +195,36 @@ class Simulation:
         """
         k_n = self.prm[stepper.P_KN]
         lub = self._lubricated_steps()
+        shear = self.prm[stepper.P_SHEAR]
+        cap = np.inf
+        if shear > 0.0 and self.prm[stepper.P_DMAX] > 0.0:
+            cap = self.prm[stepper.P_DMAX] / (shear * 2.0 * float(self.radii.max()))
+        frac = self.opts.contact_fraction(lub)
+        self.implicit_springs = False
         if lub:
-            t_c = 2.0 / (k_n * self._lubricated_rate())
+            t_c = 2.0 / (k_n * self._lubricated_rate(tangential=self.part.friction > 0))
+            springs = self.opts.springs
+            if springs == "implicit" or (
+                springs == "auto"
+                and self.part.friction > 0
+                and frac * t_c < AUTO_IMPLICIT_SHARE * cap
+            ):
+                self.implicit_springs = True
+                t_c = 2.0 / (k_n * self._lubricated_rate(tangential=False))
         else:
             t_c = float(self.c_t.min()) / k_n
-        dt = self.opts.contact_fraction(lub) * t_c
-        shear = self.prm[stepper.P_SHEAR]
-        if shear > 0.0 and self.prm[stepper.P_DMAX] > 0.0:
-            dt = min(dt, self.prm[stepper.P_DMAX] / (shear * 2.0 * float(self.radii.max())))
+        dt = min(frac * t_c, cap)
         self.prm[stepper.P_DTC] = dt
 
-    def _lubricated_rate(self) -> float:
-        """``max mu_c / k_n`` of the scene's contacts (cached, depends on the radii only)."""
-        rate = getattr(self, "_lub_rate", None)
-        if rate is None:
+    def _lubricated_rate(self, tangential: bool) -> float:
+        """``max mu_c / k_n`` of the scene's contacts, with or without the tangential springs
+        (cached, depends on the radii only)."""
+        cache = self.__dict__.setdefault("_lub_rates", {})
+        if tangential not in cache:
             from granflow.particles.stepper_lubricated import contact_relaxation_rate
 
-            rate = contact_relaxation_rate(
-                self.radii, 0.5, self.part.friction > 0
-            )  # k_t = k_n / 2 (_set_stiffness)
-            self._lub_rate = rate
-        return rate
+            cache[tangential] = contact_relaxation_rate(self.radii, 0.5, tangential)  # k_t = k_n/2
+        return cache[tangential]
 
     def _relaxation_time(self) -> float:
         """A typical contact relaxation time (strain units): ``median(c) / k_n``, with
@@ -345,6 +366,8 @@ class Simulation:
             self.prm[stepper.P_SKIN] = self.cutoff + self.opts.skin - reach
         while self.out[stepper.O_STRAIN] < goal:
             self.out[stepper.O_OVERLAP] = 0.0
+            if kernel is not stepper.advance:  # the scheme _contact_time chose at this k_n
+                self._lubricated.implicit = self.implicit_springs
             kernel(
                 self.pair_forces,
                 self.spring_rates,
@@ -773,6 +796,14 @@ class ParticleSolver(Solver):
                     "plus a margin for the motion between rebuilds)",
                     opts.skin,
                 )
+        frac = opts.contact_time_fraction
+        if frac != "auto" and frac > 1.0 and not opts.implicit_springs(part.lubrication):
+            raise SceneError(
+                "engine.contact_time_fraction",
+                "a fraction <= 1 of the contact relaxation time with explicit springs (above 1 "
+                "only with particles.lubrication = true and engine.springs implicit)",
+                frac,
+            )
         if scene.protocol.J_initial <= 0:
             raise SceneError(
                 "protocol.J_initial",

@@ -69,8 +69,9 @@ PARAM_SIZE = 12
     O_KW,
     O_G,
     O_VY,
-) = range(10)
-OUT_SIZE = 10
+    O_RETRIES,
+) = range(11)
+OUT_SIZE = 11
 
 STATUS_GOAL, STATUS_REBUILD, STATUS_MAX_STEPS, STATUS_OVERLAP = 0, 1, 2, 3
 

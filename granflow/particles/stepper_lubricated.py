@@ -312,13 +312,18 @@ class LubricatedStepper:
     ``advance(*args)`` takes exactly the arguments of :func:`stepper.advance` (so the engine's
     call site only chooses the function) and rebuilds the numba solve state whenever the pair
     list changed (a new array from the engine's rebuild). Raises :class:`SolverError` when a
-    solve fails.
+    solve fails. ``implicit=True``: the contact springs are implicit
+    (:mod:`granflow.particles.stepper_implicit`, two solve states); else the Heun kernel here.
     """
 
-    def __init__(self, n_mobile: int, top_start: int, n_total: int, **options):
+    def __init__(
+        self, n_mobile: int, top_start: int, n_total: int, *, implicit: bool = False, **options
+    ):
         self.system = LubricatedSystem(n_mobile, top_start, n_total, **options)
+        self.implicit = bool(implicit)
         self._pairs = None
         self.state = None
+        self.state_m = None
 
     @staticmethod
     def required_reach(radii) -> float:
@@ -339,8 +344,17 @@ class LubricatedStepper:
             )
         if self.state is None or pairs is not self._pairs:
             self.state = self.system.numba_state(pairs)
+            self.state_m = self.system.numba_state(pairs) if self.implicit else None
             self._pairs = pairs
-        if pair_forces is forces.pair_forces_frictional:
+        frictional = pair_forces is forces.pair_forces_frictional
+        if self.implicit:
+            from granflow.particles import stepper_implicit as si
+
+            kernel = (
+                si.advance_implicit_frictional if frictional else si.advance_implicit_frictionless
+            )
+            kernel(*args, self.state, self.state_m)
+        elif frictional:
             advance_lubricated_frictional(*args, self.state)
         else:
             advance_lubricated_frictionless(*args, self.state)

@@ -388,7 +388,10 @@ def test_blockwise_pattern_equals_the_sorted_key_reference_for_any_pair_order(de
 def test_numba_callable_solve_matches_the_object_solve_and_reuses_its_factor(dense600):
     pos, rad, nm, ts, width, pairs, kw = dense600
     s = LubricatedSystem(nm, ts, len(rad), method=DIRECT[0], reuse_factor=False)
-    state = LubricatedSystem(nm, ts, len(rad)).numba_state(pairs)
+    # a tight CG tolerance (the default 1e-9 leaves velocity errors ~1e-8 of their size)
+    state = LubricatedSystem(nm, ts, len(rad), reuse_tol=1e-12, refactor_iterations=12).numba_state(
+        pairs
+    )
     n = len(rad)
     force = np.zeros((n, 2))
     torque = np.zeros(n)
@@ -511,8 +514,10 @@ def test_reused_factorisation_tracks_the_direct_solve_and_refactors_when_stale(m
             sys_.assemble(p, rad, pairs, width, **dict(kw, force=f))
         u, vy = s.solve()
         u_ref, vy_ref = ref.solve()
-        np.testing.assert_allclose(u, u_ref, rtol=0, atol=1e-10 * np.abs(u_ref).max())
-        assert vy == pytest.approx(vy_ref, rel=1e-9, abs=1e-12)
+        # to the CG's relative residual (1e-9 by default), as the direct solve's own check
+        tol = 10 * s.reuse_tol
+        np.testing.assert_allclose(u, u_ref, rtol=0, atol=tol * np.abs(u_ref).max())
+        assert vy == pytest.approx(vy_ref, rel=tol, abs=1e-12)
     assert s.info.stats["factorisations"] <= 4  # the factor was reused ...
     assert s.info.method.endswith("+stale-pcg")
     p[:nm] += rng.normal(scale=3e-2, size=(nm, 2))  # ... until the matrix changed a lot

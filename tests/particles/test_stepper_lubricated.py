@@ -316,9 +316,9 @@ def test_halving_the_lubricated_step_leaves_the_trajectory_unchanged(lubricated_
     ends = []
     for scale in (1.0, 0.5):
         sim = copy_sim(lubricated_sheared)
-        sim._set_stiffness(5e5)  # the contact bound sets the step (not the displacement limit)
         frac = sim.opts.contact_fraction(True) * scale
-        sim.opts = attrs.evolve(sim.opts, contact_time_fraction=frac)
+        sim.opts = attrs.evolve(sim.opts, contact_time_fraction=frac, springs="explicit")
+        sim._set_stiffness(5e5)  # the contact bound sets the step (not the displacement limit)
         sim._contact_time()
         H0 = sim.H
         steps0 = sim.out[stepper.O_STEPS]
