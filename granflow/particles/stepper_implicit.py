@@ -10,7 +10,7 @@ two for any approximation ``W`` of the Jacobian (a W-method). For the state
 
     (I - g h W) k1 = f(y_n)
     (I - g h W) k2 = f(y_n + h k1) - 2 k1
-    y_{n+1}        = y_n + h (3/2 k1 + 1/2 k2),        g = 1 + 1/sqrt(2),
+    y_{n+1}        = y_n + h (3/2 k1 + 1/2 k2),
 
 with ``W`` the springs' part of the Jacobian, ``-R^{-1} K`` (``R``: the resistance matrix of
 :mod:`granflow.particles.resistance` at ``y_n``, ``K``: the contacts' stiffness of
@@ -26,17 +26,26 @@ and ``y_{n+1} = y_n + h/2 (k1 + V_1 - g h z)`` for the positions and the wall (t
 corrector of the explicit kernel with the second velocity corrected by ``-g h z``), the springs
 likewise with the spring rates. Per step: two assemblies, two matrices, three solves (the
 explicit step: two and two); the imposed motions (the top wall's ``x``, the shear) are
-explicit.
+explicit. Stage 1 carries the imposed sliding of the top wall in the tangential springs of its
+contacts (``V_w`` of :func:`add_contact_stiffness`): without it the method is only first order.
+
+``g``: the stability function ``(1 + (1 - 2g) z) / (1 - g z)^2`` vanishes at ``z -> -inf``
+(L-stable) for both roots of ``g^2 - 2 g + 1/2 = 0``. Verwer et al.'s ``1 + 1/sqrt(2)``
+(:data:`GAMMA`, the default) keeps the stage value ``y_n + h k1`` between ``y_n`` and the stiff
+limit; with ``1 - 1/sqrt(2)`` (:data:`GAMMA_SMALL`) it overshoots that limit 2.4 times (a
+spring stretched the other way, a contact opened). Measured side by side
+(``benchmarks/implicit_springs.py``, the ``gamma`` table; tests in
+``tests/particles/test_stepper_implicit.py``): the small root is the more accurate up to a few
+explicit bounds, Verwer's beyond about 10, where the engine uses implicit springs (``"auto"``),
+both stable at every step tried.
 
 Time step: ``dt <= P_DTC`` (the engine's bound, see :meth:`Simulation._contact_time`), and
 the displacement limit on the stage-1 velocities ``k1`` (which depend on ``dt``: a step whose
 ``k1`` moves a disk, or a resisted top wall, by more than the limit is shortened and its stage 1
 solved again; the step is chosen from the last one's velocities, with a 10 % slack on the
 limit so that a step is rarely solved twice, ``out[O_RETRIES]`` counts those). The next step
-is one rung of a ladder ``P_DTC 2^(-k/4)`` up from the last one at most, so that the stage-1
-matrix changes only with the packing while the step stays on its rung (its last factorisation
-is the preconditioner of the next solve: a step that changed at every step cost 1.3 times more
-CG iterations and factorisations).
+is at most 1.25 times the last one, and stays the same when the last velocities would not
+allow that.
 """
 
 from __future__ import annotations
@@ -65,26 +74,17 @@ from granflow.particles.stepper_lubricated import (
     _top_wall_force,
 )
 
-#: ROS2's ``gamma`` (L-stable)
-GAMMA = 1.0 - 1.0 / math.sqrt(2.0)
-#: the steps are rungs ``P_DTC 2^(-k/4)`` of a ladder (the stage-1 matrix ``R + g h K``, whose
-#: last factorisation preconditions the next solve, then changes only with the packing while
-#: the step stays on a rung), one rung up at a time; and the tries of a step's stage 1
-DT_GROWTH = 2.0**0.25
+#: ROS2's ``gamma``: Verwer et al.'s root of ``g^2 - 2 g + 1/2`` (the default), and the other
+#: one (both L-stable; module docstring)
+GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
+GAMMA_SMALL = 1.0 - 1.0 / math.sqrt(2.0)
+#: growth of the step from one step to the next, and the tries of a step's stage 1
+DT_GROWTH = 1.25
 MAX_TRIES = 8
 #: a stage-1 velocity may move a disk by up to this times the displacement limit before the
 #: step is shortened (the step is chosen from the last step's velocities, which change a
 #: little from one step to the next: without the slack every other step would be solved twice)
 DT_SLACK = 1.1
-
-
-@njit(cache=True)
-def _rung(dt, dt_c):
-    """The largest rung ``dt_c 2^(-k/4)`` (``k >= 0``) of the step ladder not above ``dt``."""
-    if dt >= dt_c:
-        return dt_c
-    k = math.ceil(4.0 * math.log2(dt_c / dt) - 1e-9)
-    return dt_c * 2.0 ** (-0.25 * k)
 
 
 @njit
@@ -121,6 +121,7 @@ def _advance_implicit_impl(
     out,
     state_a,
     state_m,
+    gamma,
 ):
     """ROS2 steps; arguments and returns as the lubricated Heun kernel, with two solve states
     for the same pair list (``state_a``: the stage-1 matrix ``R + g h K``, ``state_m``: the
@@ -184,7 +185,7 @@ def _advance_implicit_impl(
         ov = pair_forces(pos, radii, pairs, xi, width, k_n, k_t, mu, force, torque, fpair)
         worst = max(worst, ov)
         Fw = _top_wall_force(fpair, top_pairs)
-        dt = _rung(min(dt_c, dt_next), dt_c)
+        dt = min(dt_c, dt_next)
         vy0 = 0.0
         vmax = 0.0
         for attempt in range(MAX_TRIES):
@@ -193,7 +194,7 @@ def _advance_implicit_impl(
                       shear * H0, force, torque, Fw - P_lx, kappa_eff, state_a)  # fmt: skip
             add_contact_stiffness(
                 pos, radii, pairs, xi, width, n_mobile, top_start, k_n, k_t, mu, with_friction,
-                GAMMA * dt, shear, shear * H0, state_a[2], state_a[11], rhs_a, kind,
+                gamma * dt, shear, shear * H0, state_a[2], state_a[11], rhs_a, kind,
             )  # fmt: skip
             if solve_state(state_a) != 0:
                 failed = True
@@ -201,9 +202,9 @@ def _advance_implicit_impl(
             vmax, vy0 = write_velocities(x_a, pos, n_mobile, top_start, shear, vel0, om0)
             shorter = dt
             if vmax * dt > DT_SLACK * dmax:
-                shorter = _rung(dmax / vmax, dt_c)
+                shorter = dmax / vmax
             if kappa_lx > 0.0 and abs(vy0) * dt > DT_SLACK * dmax:
-                shorter = min(shorter, _rung(dmax / abs(vy0), dt_c))
+                shorter = min(shorter, dmax / abs(vy0))
             if shorter >= dt or attempt == MAX_TRIES - 1:
                 break
             out[st.O_RETRIES] += 1
@@ -266,7 +267,7 @@ def _advance_implicit_impl(
             zvel[k, 0] = 0.0
             zvel[k, 1] = z_vy
         spring_rates(pos, radii, pairs, zvel, zom, width, rate_z)
-        gh = GAMMA * dt
+        gh = gamma * dt
         for i in range(n_mobile):
             vel1[i, 0] -= gh * zvel[i, 0]
             vel1[i, 1] -= gh * zvel[i, 1]
@@ -282,7 +283,7 @@ def _advance_implicit_impl(
         out[st.O_STRAIN] = strain_goal if last else out[st.O_STRAIN] + dt
         if not last:
             out[st.O_DT] = dt
-        # the next step: one rung longer if this one's velocities allow it, else the same
+        # the next step: DT_GROWTH longer if this one's velocities allow it, else the same
         dt_next = DT_GROWTH * dt
         speed = max(vmax, abs(vy0)) if kappa_lx > 0.0 else vmax
         if speed * dt_next > dmax:
@@ -304,24 +305,24 @@ def _advance_implicit_impl(
 @njit(cache=True, nogil=True)
 def advance_implicit_frictional(
     pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na, prm,
-    strain_goal, max_steps, out, state_a, state_m,
+    strain_goal, max_steps, out, state_a, state_m, gamma,
 ):  # fmt: skip
     """:func:`_advance_implicit_impl` with Cundall–Strack friction."""
     _advance_implicit_impl(
         forces.pair_forces_frictional, forces.spring_rates_frictional, True,
         pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na,
-        prm, strain_goal, max_steps, out, state_a, state_m,
+        prm, strain_goal, max_steps, out, state_a, state_m, gamma,
     )  # fmt: skip
 
 
 @njit(cache=True, nogil=True)
 def advance_implicit_frictionless(
     pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na, prm,
-    strain_goal, max_steps, out, state_a, state_m,
+    strain_goal, max_steps, out, state_a, state_m, gamma,
 ):  # fmt: skip
     """:func:`_advance_implicit_impl` with normal springs only."""
     _advance_implicit_impl(
         forces.pair_forces_frictionless, forces.spring_rates_none, False,
         pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na,
-        prm, strain_goal, max_steps, out, state_a, state_m,
+        prm, strain_goal, max_steps, out, state_a, state_m, gamma,
     )  # fmt: skip

@@ -321,6 +321,7 @@ class LubricatedStepper:
     ):
         self.system = LubricatedSystem(n_mobile, top_start, n_total, **options)
         self.implicit = bool(implicit)
+        self.gamma = None  # ROS2's gamma; None: stepper_implicit.GAMMA
         self._pairs = None
         self.state = None
         self.state_m = None
@@ -344,8 +345,10 @@ class LubricatedStepper:
             )
         if self.state is None or pairs is not self._pairs:
             self.state = self.system.numba_state(pairs)
-            self.state_m = self.system.numba_state(pairs) if self.implicit else None
+            self.state_m = None
             self._pairs = pairs
+        if self.implicit and self.state_m is None:
+            self.state_m = self.system.numba_state(pairs)
         frictional = pair_forces is forces.pair_forces_frictional
         if self.implicit:
             from granflow.particles import stepper_implicit as si
@@ -353,7 +356,8 @@ class LubricatedStepper:
             kernel = (
                 si.advance_implicit_frictional if frictional else si.advance_implicit_frictionless
             )
-            kernel(*args, self.state, self.state_m)
+            gamma = si.GAMMA if self.gamma is None else float(self.gamma)
+            kernel(*args, self.state, self.state_m, gamma)
         elif frictional:
             advance_lubricated_frictional(*args, self.state)
         else:

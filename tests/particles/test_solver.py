@@ -103,13 +103,18 @@ def test_same_seed_gives_the_same_run_bit_for_bit_and_another_seed_another_run()
     assert np.array_equal(m1.series["H_over_a"], c.series["H_over_a"])  # member 1 = seed + 1
 
 
-@pytest.mark.parametrize("lubrication", [False, True], ids=["drag-only", "lubricated"])
-def test_resume_from_a_checkpoint_continues_bit_for_bit(lubrication):
-    # lubricated: the solve's warm state (factorisation, CG start) is dropped at checkpoints
+@pytest.mark.parametrize(
+    "lubrication, springs",
+    [(False, "auto"), (True, "explicit"), (True, "implicit")],
+    ids=["drag-only", "lubricated", "lubricated-implicit"],
+)
+def test_resume_from_a_checkpoint_continues_bit_for_bit(lubrication, springs):
+    # lubricated: the solve's warm state (factorisation, CG start) is dropped at checkpoints;
+    # implicit springs: also the second state and the step carried from call to call
     strain = 0.1 if lubrication else 0.3
     sc = small_scene(**{"particles.preshear_strain": strain, "protocol.strain": strain,
                         "engine.checkpoint_every": 0.04 if lubrication else 0.1,
-                        "particles.lubrication": lubrication,
+                        "particles.lubrication": lubrication, "engine.springs": springs,
                         "protocol.record_profiles_at": [0.0, strain]})  # fmt: skip
     full = run(sc)
     assert len(full.checkpoints) >= 4  # pre-shear and run
