@@ -319,6 +319,13 @@ class LubricatedStepper:
     def __init__(
         self, n_mobile: int, top_start: int, n_total: int, *, implicit: bool = False, **options
     ):
+        from granflow.particles import stepper_implicit  # (it imports this module)
+
+        self._implicit_kernels = (
+            stepper_implicit.advance_implicit_frictional,
+            stepper_implicit.advance_implicit_frictionless,
+        )
+        self._default_gamma = stepper_implicit.GAMMA
         self.system = LubricatedSystem(n_mobile, top_start, n_total, **options)
         self.implicit = bool(implicit)
         self.gamma = None  # ROS2's gamma; None: stepper_implicit.GAMMA
@@ -351,12 +358,8 @@ class LubricatedStepper:
             self.state_m = self.system.numba_state(pairs)
         frictional = pair_forces is forces.pair_forces_frictional
         if self.implicit:
-            from granflow.particles import stepper_implicit as si
-
-            kernel = (
-                si.advance_implicit_frictional if frictional else si.advance_implicit_frictionless
-            )
-            gamma = si.GAMMA if self.gamma is None else float(self.gamma)
+            kernel = self._implicit_kernels[0 if frictional else 1]
+            gamma = self._default_gamma if self.gamma is None else float(self.gamma)
             kernel(*args, self.state, self.state_m, gamma)
         elif frictional:
             advance_lubricated_frictional(*args, self.state)
