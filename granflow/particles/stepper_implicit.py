@@ -34,10 +34,11 @@ contacts (``V_w`` of :func:`add_contact_stiffness`): without it the method is on
 (:data:`GAMMA`, the default) keeps the stage value ``y_n + h k1`` between ``y_n`` and the stiff
 limit; with ``1 - 1/sqrt(2)`` (:data:`GAMMA_SMALL`) it overshoots that limit 2.4 times (a
 spring stretched the other way, a contact opened). Measured side by side
-(``benchmarks/implicit_springs.py``, the ``gamma`` table; tests in
-``tests/particles/test_stepper_implicit.py``): the small root is the more accurate up to a few
-explicit bounds, Verwer's beyond about 10, where the engine uses implicit springs (``"auto"``),
-both stable at every step tried.
+(``benchmarks/implicit_springs.py``, the ``gamma`` table: the error of a stiffened layer's
+height change after 0.01 strain against a resolved run): at up to 10 explicit bounds the small
+root errs 2 to 10 times less (both under 0.5 %); at 30 bounds, where the engine's ``"auto"``
+choice uses the implicit path, Verwer's errs 0.9 % against 19 % (k_n = 5e6) and 7 % against
+13 % (5e5). Both stay stable at every step tried (up to 100 bounds).
 
 Time step: ``dt <= P_DTC`` (the engine's bound, see :meth:`Simulation._contact_time`), and
 the displacement limit on the stage-1 velocities ``k1`` (which depend on ``dt``: a step whose
