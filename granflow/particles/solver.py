@@ -201,13 +201,15 @@ class Simulation:
             cap = self.prm[stepper.P_DMAX] / (shear * 2.0 * float(self.radii.max()))
         frac = self.opts.contact_fraction(lub)
         self.implicit_springs = False
+        # the "auto" springs compare with the affine cap at gammadot = 1 when unsheared
+        ref = self.prm[stepper.P_DMAX] / (max(shear, 1.0) * 2.0 * float(self.radii.max()))
         if lub:
             t_c = 2.0 / (k_n * self._lubricated_rate(tangential=self.part.friction > 0))
             springs = self.opts.springs
             if springs == "implicit" or (
                 springs == "auto"
                 and self.part.friction > 0
-                and frac * t_c < AUTO_IMPLICIT_SHARE * cap
+                and frac * t_c < AUTO_IMPLICIT_SHARE * ref
             ):
                 self.implicit_springs = True
                 t_c = 2.0 / (k_n * self._lubricated_rate(tangential=False))
