@@ -176,7 +176,7 @@ MIN_LUBRICATION_MARGIN = 0.05
 
 #: "auto" contact_time_fraction with drag only and with lubrication
 DRAG_CONTACT_FRACTION = 0.25
-LUBRICATED_CONTACT_FRACTION = 0.5
+LUBRICATED_CONTACT_FRACTION = 0.8
 #: largest contact_time_fraction accepted with implicit springs (above 1: only for them)
 IMPLICIT_MAX_FRACTION = 20.0
 
@@ -227,12 +227,14 @@ class ParticleOptions(Law):
         of the stiffest isolated contact: ``c_min / k_n`` with drag only (a packing's
         multi-contact modes relax up to 3 times faster: ``"auto"`` is 0.25), with lubrication
         ``2 / (k_n max mu_c)`` (:func:`granflow.particles.stepper_lubricated.
-        contact_relaxation_rate`, a bound for the whole packing, its stiffest mode measured at
-        0.76 of it: ``"auto"`` is 0.5). With implicit springs (below) the tangential springs
-        no longer bound the step and ``t_c`` is that of the normal spring against its
-        dashpot, ``2 / (k_n mu_n)`` (``"auto"``: 0.5; fractions above 1 are allowed there, up
-        to 20: the implicit step is stable beyond it, at a cost in accuracy, see
-        ``benchmarks/implicit_springs.py``).
+        contact_relaxation_rate`, a proven bound for every linearised mode of the packing, its
+        stiffest mode measured at 0.76 of it; the Heun step is stable for fractions below 1:
+        ``"auto"`` is 0.8, as accurate as 0.5 to 2e-6 a over 0.05 strain and 1.4 times fewer
+        steps at J = 1.6e-3, ``benchmarks/implicit_springs.py``). With implicit springs (below)
+        the tangential springs no longer bound the step and ``t_c`` is that of the normal spring
+        against its dashpot, ``2 / (k_n mu_n)`` (``"auto"``: 0.8; fractions above 1 are
+        allowed there, up to 20: the implicit step is stable beyond it, at a cost in accuracy,
+        see ``benchmarks/implicit_springs.py``).
     springs : {"auto", "implicit", "explicit"}
         How the lubricated kernel integrates the contact springs. ``"implicit"``: in the
         velocity solve, by the linearly implicit Rosenbrock method ROS2

@@ -180,7 +180,7 @@ class Simulation:
         :func:`granflow.particles.stepper_lubricated.contact_relaxation_rate` (springs against
         the contact's frozen-gap lubrication; a bound for the whole packing), about 4 times
         ``c_min / k_n`` with friction and 500 times without. The fraction is
-        ``engine.contact_time_fraction`` ("auto": 0.25 drag-only, 0.5 lubricated). With
+        ``engine.contact_time_fraction`` ("auto": 0.25 drag-only, 0.8 lubricated). With
         implicit springs (``engine.springs``) the tangential springs do not bound the step:
         ``t_c`` is then ``2 / (k_n r_n)`` with ``r_n`` the rate of the normal spring against
         its dashpot alone (``friction=False``), about 120 times longer.

@@ -259,7 +259,7 @@ def test_the_lubricated_step_bound_is_the_dashpot_slowed_contact_time(lubricated
     from granflow.particles.stepper_lubricated import contact_relaxation_rate
 
     sim = copy_sim(lubricated_sheared)
-    sim._set_stiffness(1e5)  # stiff enough that the drag-only contact time would bind
+    sim._set_stiffness(2e5)  # stiff enough that the drag-only contact time would bind
     f = sim.opts.contact_fraction(True)
     rate = contact_relaxation_rate(sim.radii, 0.5, True)
     assert sim.prm[stepper.P_DTC] == pytest.approx(f * 2.0 / (sim.k_n * rate), rel=1e-12)
