@@ -17,7 +17,10 @@ Four tables, every ratio measured side by side in this one process:
    multiples m of the explicit stability bound 2/(k_n mu_c) with both L-stable roots of ROS2's
    gamma, against a resolved explicit run: the error in the layer's height change and in the
    disks' positions after 0.01 strain; the explicit step at m = 1.5, 2, 3 for comparison.
-4. ``dilation``: the engine end to end on a small lubricated dilation (N = 150, 0.3 strain of
+4. ``fraction``: the explicit (Heun) kernel at J = 1.6e-3 with ``engine.contact_time_fraction``
+   0.25, 0.5, 0.8 (the lubricated "auto") and 0.95 of the proven bound 2/(k_n max mu_c): steps
+   per strain and the drift of positions and H from the 0.25 run after 0.05 strain.
+5. ``dilation``: the engine end to end on a small lubricated dilation (N = 150, 0.3 strain of
    pre-shear at J = 1e-3, step to 1e-2, 0.2 strain after it: single trajectories of a sheared
    dense layer decorrelate within about a strain, so the comparison is kept shorter than
    that): H(strain) of the two schemes, their largest difference against the change of H,
@@ -206,6 +209,37 @@ def gamma_table():
     return rows
 
 
+def fraction_table(N):
+    J = 1.6e-3
+    state = prepared_state(N, J)
+    res = {}
+    for frac in (0.25, 0.5, 0.8, 0.95):
+        sim = Simulation.from_state(scene(N, J, "explicit"), state)
+        sim.opts = attrs.evolve(sim.opts, contact_time_fraction=frac)
+        sim.auto_stiffness = False
+        sim._contact_time()
+        n0 = sim.out[stepper.O_STEPS]
+        t0 = time.perf_counter()
+        sim.advance_to(sim.strain + 0.05, J)
+        res[frac] = (sim, int(sim.out[stepper.O_STEPS] - n0), time.perf_counter() - t0)
+    ref = res[0.25][0]
+    rows = []
+    for frac, (sim, n, sec) in res.items():
+        row = {
+            "fraction": frac,
+            "steps_per_strain": n / 0.05,
+            "seconds_per_strain": sec / 0.05,
+            "position_drift_from_0.25": distance(ref, positions(sim), positions(ref)),
+            "H_drift_from_0.25": float(sim.H - ref.H),
+        }
+        rows.append(row)
+        print(f"fraction {frac:4.2f}: {row['steps_per_strain']:8.0f} steps/strain "
+              f"{row['seconds_per_strain']:7.1f} s/strain, drift from 0.25: positions "
+              f"{row['position_drift_from_0.25']:.2e} a, H {row['H_drift_from_0.25']:+.2e} a",
+              flush=True)  # fmt: skip
+    return rows
+
+
 def dilation_table(quick):
     from tests.particles.test_solver import run
 
@@ -267,6 +301,8 @@ def main(argv=None):
     result["solver"] = solver_table(N, strain)
     print("\n== gamma ==")
     result["gamma"] = gamma_table()
+    print("\n== explicit contact-time fraction ==")
+    result["fraction"] = fraction_table(N)
     print("\n== dilation through the engine ==")
     result["dilation"] = dilation_table(args.quick)
     result["meta"]["load_average_end"] = os.getloadavg()
