@@ -754,7 +754,7 @@ def solve_state(state):
     (residual above ``check_tol``); ``prm[L_CURRENT]`` says whether the held factorisation is
     that of the present ``data``.
     """
-    (indptr, indices, _, _, perm, iperm, lp, parent, li, lx, d, data, rhs, x, prm) = state
+    (indptr, indices, _, _, perm, _, lp, _, li, lx, d, data, rhs, x, prm) = state
     n = rhs.shape[0]
     done = False
     if prm[L_REUSE] != 0.0 and prm[L_FACTORED] != 0.0:
@@ -780,30 +780,48 @@ def solve_state(state):
             prm[L_RESIDUAL] = res
             done = True
     if not done:
-        prm[L_FACTORED] = 0.0
-        k = ldl_numeric(n, indptr, indices, data, perm, iperm, lp, parent, li, lx, d)
-        if k < n:
+        if not _factor(state):
             return 1
-        prm[L_FACTORED] = 1.0
-        prm[L_CURRENT] = 1.0
-        prm[L_FACTORISATIONS] += 1.0
         prm[L_ITERATIONS] = 0.0
         xs = np.empty(n)
-        work = np.empty(n)
-        ldl_solve(n, lp, li, lx, d, perm, rhs, xs, work)
-        q = np.empty(n)
-        csr_matvec(indptr, indices, data, xs, q)
-        rr = 0.0
-        bb = 0.0
-        for k in range(n):
-            rr += (rhs[k] - q[k]) ** 2
-            bb += rhs[k] * rhs[k]
-        res = math.sqrt(rr / bb) if bb > 0.0 else math.sqrt(rr)
+        res = _direct_solve(state, rhs, xs)
         if not res <= prm[L_CHECK_TOL]:
             return 2
         prm[L_RESIDUAL] = res
         x[:] = xs
     return 0
+
+
+@njit(cache=True)
+def _factor(state):
+    """Factorise ``state``'s matrix afresh; False if it is not positive definite."""
+    (indptr, indices, _, _, perm, iperm, lp, parent, li, lx, d, data, _, _, prm) = state
+    n = state[12].shape[0]
+    prm[L_FACTORED] = 0.0
+    if ldl_numeric(n, indptr, indices, data, perm, iperm, lp, parent, li, lx, d) < n:
+        return False
+    prm[L_FACTORED] = 1.0
+    prm[L_CURRENT] = 1.0
+    prm[L_FACTORISATIONS] += 1.0
+    return True
+
+
+@njit(cache=True)
+def _direct_solve(state, b, x):
+    """``x`` from the held factorisation for ``b``; returns the relative residual with the
+    present matrix."""
+    (indptr, indices, _, _, perm, _, lp, _, li, lx, d, data, _, _, _) = state
+    n = b.shape[0]
+    work = np.empty(n)
+    ldl_solve(n, lp, li, lx, d, perm, b, x, work)
+    q = np.empty(n)
+    csr_matvec(indptr, indices, data, x, q)
+    rr = 0.0
+    bb = 0.0
+    for k in range(n):
+        rr += (b[k] - q[k]) ** 2
+        bb += b[k] * b[k]
+    return math.sqrt(rr / bb) if bb > 0.0 else math.sqrt(rr)
 
 
 @njit(cache=True)
@@ -815,35 +833,18 @@ def solve_again(state, b, x):
     not converge within ``refactor_iterations`` the matrix is factorised afresh. Returns the
     status of :func:`solve_state`.
     """
-    (indptr, indices, _, _, perm, iperm, lp, parent, li, lx, d, data, _, _, prm) = state
-    n = b.shape[0]
+    (indptr, indices, _, _, perm, _, lp, _, li, lx, d, data, _, _, prm) = state
     if prm[L_FACTORED] != 0.0 and prm[L_CURRENT] == 0.0:
-        status, it, res = pcg_ldl(
+        status, it, _ = pcg_ldl(
             indptr, indices, data, b, x, lp, li, lx, d, perm, prm[L_REUSE_TOL],
             np.int64(prm[L_REFACTOR_IT]),
         )  # fmt: skip
         prm[L_ITERATIONS] += it
         if status == 0:
             return 0
-    if prm[L_CURRENT] == 0.0:
-        prm[L_FACTORED] = 0.0
-        k = ldl_numeric(n, indptr, indices, data, perm, iperm, lp, parent, li, lx, d)
-        if k < n:
-            return 1
-        prm[L_FACTORED] = 1.0
-        prm[L_CURRENT] = 1.0
-        prm[L_FACTORISATIONS] += 1.0
-    work = np.empty(n)
-    ldl_solve(n, lp, li, lx, d, perm, b, x, work)
-    q = np.empty(n)
-    csr_matvec(indptr, indices, data, x, q)
-    rr = 0.0
-    bb = 0.0
-    for k in range(n):
-        rr += (b[k] - q[k]) ** 2
-        bb += b[k] * b[k]
-    res = math.sqrt(rr / bb) if bb > 0.0 else math.sqrt(rr)
-    if not res <= prm[L_CHECK_TOL]:
+    if prm[L_CURRENT] == 0.0 and not _factor(state):
+        return 1
+    if not _direct_solve(state, b, x) <= prm[L_CHECK_TOL]:
         return 2
     return 0
 
