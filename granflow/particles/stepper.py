@@ -137,6 +137,17 @@ def _mobile_nonaffine_max(na, n_mobile):
 
 
 @njit(inline="always")
+def parameters(prm):
+    """The kernel's parameters from ``prm``: ``(l_x, k_n, k_t, mu_p, P_ext l_x, kappa l_x,
+    dmax, P_DTC, shear, skin, reach, abort)``."""
+    width = prm[P_WIDTH]
+    return (
+        width, prm[P_KN], prm[P_KT], prm[P_MU], prm[P_PEXT] * width, prm[P_KAPPA] * width,
+        prm[P_DMAX], prm[P_DTC], prm[P_SHEAR], prm[P_SKIN], prm[P_REACH], prm[P_ABORT],
+    )  # fmt: skip
+
+
+@njit(inline="always")
 def set_wall_velocity(vel, top_start, u_x, v_y):
     """The top-wall disks move as one rigid body with ``(u_x, v_y)``."""
     for k in range(top_start, vel.shape[0]):
@@ -222,18 +233,7 @@ def _advance_impl(
     """
     n = pos.shape[0]
     m = pairs.shape[0]
-    width = prm[P_WIDTH]
-    k_n = prm[P_KN]
-    k_t = prm[P_KT]
-    mu = prm[P_MU]
-    P_lx = prm[P_PEXT] * width
-    kappa_lx = prm[P_KAPPA] * width
-    dmax = prm[P_DMAX]
-    dt_c = prm[P_DTC]
-    shear = prm[P_SHEAR]
-    skin = prm[P_SKIN]
-    reach = prm[P_REACH]
-    abort = prm[P_ABORT]
+    width, k_n, k_t, mu, P_lx, kappa_lx, dmax, dt_c, shear, skin, reach, abort = parameters(prm)
     force = np.zeros((n, 2))
     torque = np.zeros(n)
     fpair = np.zeros((m, 2))

@@ -180,18 +180,7 @@ def _advance_lubricated_impl(
     cache cannot key kernels that take other kernels as arguments across processes)."""
     n = pos.shape[0]
     m = pairs.shape[0]
-    width = prm[st.P_WIDTH]
-    k_n = prm[st.P_KN]
-    k_t = prm[st.P_KT]
-    mu = prm[st.P_MU]
-    P_lx = prm[st.P_PEXT] * width
-    kappa_lx = prm[st.P_KAPPA] * width
-    dmax = prm[st.P_DMAX]
-    dt_c = prm[st.P_DTC]
-    shear = prm[st.P_SHEAR]
-    skin = prm[st.P_SKIN]
-    reach = prm[st.P_REACH]
-    abort = prm[st.P_ABORT]
+    width, k_n, k_t, mu, P_lx, kappa_lx, dmax, dt_c, shear, skin, reach, abort = st.parameters(prm)
     kappa_eff = kappa_lx
     if kappa_eff <= 0.0:
         kappa_eff = FREE_WALL_DRAG * np.sum(c_t[:n_mobile])
