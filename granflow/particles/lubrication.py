@@ -104,6 +104,22 @@ def gap_functions(xi, delta, xi_c, continuous):
     return inv, log_l
 
 
+@njit(cache=True, inline="always")
+def pair_gap(pos, radii, i, j, width, delta, gap_cutoff, continuous):
+    """``(n_x, n_y, L, ln L)`` of the pair ``(i, j)``: the unit vector from ``i`` to ``j``
+    (minimum image over the box width) and :func:`gap_functions` at its reduced gap; all zero
+    beyond the cut-off (the pair does not act)."""
+    rx = pos[j, 0] - pos[i, 0]
+    rx -= width * np.rint(rx / width)
+    ry = pos[j, 1] - pos[i, 1]
+    r = math.sqrt(rx * rx + ry * ry)
+    xi = 2.0 * r / (radii[i] + radii[j]) - 2.0
+    lub, log_lub = gap_functions(xi, delta, gap_cutoff, continuous)
+    if lub == 0.0 and log_lub == 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    return rx / r, ry / r, lub, log_lub
+
+
 @njit(cache=True)
 def pair_coefficients(ai, aj, lub, log_lub):
     """Dimensional leading-order resistance coefficients of a pair (engine units).
@@ -429,15 +445,10 @@ def lubrication_stresslets(
             continue
         ai = radii[i]
         aj = radii[j]
-        rx = pos[j, 0] - pos[i, 0]
-        rx -= width * np.rint(rx / width)
-        ry = pos[j, 1] - pos[i, 1]
-        r = math.sqrt(rx * rx + ry * ry)
-        xi = 2.0 * r / (ai + aj) - 2.0
-        lub, log_lub = gap_functions(xi, delta, gap_cutoff, continuous)
+        nx, ny, lub, log_lub = pair_gap(pos, radii, i, j, width, delta, gap_cutoff, continuous)
         if lub == 0.0 and log_lub == 0.0:
             continue
-        pair_stresslets(ai, aj, rx / r, ry / r, vel[i], vel[j], exx, exy, eyy, lub, log_lub, buf)
+        pair_stresslets(ai, aj, nx, ny, vel[i], vel[j], exx, exy, eyy, lub, log_lub, buf)
         for k in range(6):
             out[p, k] = buf[k]
 

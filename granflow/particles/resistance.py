@@ -55,8 +55,8 @@ from granflow.particles.lubrication import (
     DELTA,
     GAP_CUTOFF,
     fill_pair_block,
-    gap_functions,
     pair_coefficients,
+    pair_gap,
     pair_strain_forces,
 )
 
@@ -297,17 +297,10 @@ def assemble_system(
             continue
         ai = radii[i]
         aj = radii[j]
-        rx = pos[j, 0] - pos[i, 0]
-        rx -= width * np.rint(rx / width)
-        ry = pos[j, 1] - pos[i, 1]
-        r = math.sqrt(rx * rx + ry * ry)
-        xi = 2.0 * r / (ai + aj) - 2.0
-        lub, log_lub = gap_functions(xi, delta, gap_cutoff, continuous)
+        nx, ny, lub, log_lub = pair_gap(pos, radii, i, j, width, delta, gap_cutoff, continuous)
         if lub == 0.0 and log_lub == 0.0:
             continue
         n_active += 1
-        nx = rx / r
-        ny = ry / r
         xa, ya, yb_i, yb_j, yc_ii, yc_ij, yc_jj = pair_coefficients(ai, aj, lub, log_lub)
         fill_pair_block(nx, ny, xa, ya, yb_i, yb_j, yc_ii, yc_ij, yc_jj, blk)
         pair_strain_forces(ai, aj, nx, ny, 0.0, exy, 0.0, xa, ya, yb_i, yb_j, fe)
@@ -379,16 +372,9 @@ def lubrication_pair_forces(
             continue
         ai = radii[i]
         aj = radii[j]
-        rx = pos[j, 0] - pos[i, 0]
-        rx -= width * np.rint(rx / width)
-        ry = pos[j, 1] - pos[i, 1]
-        r = math.sqrt(rx * rx + ry * ry)
-        xi = 2.0 * r / (ai + aj) - 2.0
-        lub, log_lub = gap_functions(xi, delta, gap_cutoff, continuous)
+        nx, ny, lub, log_lub = pair_gap(pos, radii, i, j, width, delta, gap_cutoff, continuous)
         if lub == 0.0 and log_lub == 0.0:
             continue
-        nx = rx / r
-        ny = ry / r
         xa, ya, yb_i, yb_j, yc_ii, yc_ij, yc_jj = pair_coefficients(ai, aj, lub, log_lub)
         fill_pair_block(nx, ny, xa, ya, yb_i, yb_j, yc_ii, yc_ij, yc_jj, blk)
         pair_strain_forces(ai, aj, nx, ny, 0.0, exy, 0.0, xa, ya, yb_i, yb_j, fe)
