@@ -97,6 +97,7 @@ class Simulation:
     def __init__(self, scene, member: int = 0, *, _state: dict | None = None):
         self.scene = scene
         self.member = int(member)
+        self.stop = None  # a threading.Event that stops advance_to (run_members' Ctrl-C)
         part: ParticleSection = scene.particles
         radii_pair = scene.suspension.radii
         # engine.skin "auto": its value for this scene (with lubrication the list is longer)
@@ -366,7 +367,10 @@ class Simulation:
             reach = LubricatedStepper.required_reach(self.radii)
             self.prm[stepper.P_REACH] = reach
             self.prm[stepper.P_SKIN] = self.cutoff + self.opts.skin - reach
+        stop = self.stop
         while self.out[stepper.O_STRAIN] < goal:
+            if stop is not None and stop.is_set():  # another thread took Ctrl-C
+                raise KeyboardInterrupt
             self.out[stepper.O_OVERLAP] = 0.0
             if kernel is not stepper.advance:  # the scheme _contact_time chose at this k_n
                 self._lubricated.implicit = self.implicit_springs
@@ -700,11 +704,16 @@ def _events(scene):
     return [(float(s), s in recs, s in prof, s in cpset) for s in all_s if s <= p.strain]
 
 
-def run_member(scene, hooks=(), member: int = 0, state: dict | None = None) -> Simulation:
+def run_member(
+    scene, hooks=(), member: int = 0, state: dict | None = None, stop=None
+) -> Simulation:
     """Run one member (``particles.seed + member``) to the end, or continue from ``state``
-    (a checkpoint dict, see :meth:`Simulation.state_dict`)."""
+    (a checkpoint dict, see :meth:`Simulation.state_dict`). ``stop``: a
+    :class:`threading.Event`; once set, the member raises ``KeyboardInterrupt`` at its next
+    kernel call (within a pair-list rebuild's worth of steps), keeping what it wrote."""
     hk = hooks if isinstance(hooks, Hooks) else Hooks(hooks)
     sim = Simulation(scene, member) if state is None else Simulation.from_state(scene, state)
+    sim.stop = stop
     p = scene.protocol
     hk.start(_run_info(scene))
     J_i = p.J_initial
@@ -868,10 +877,10 @@ def quick_scene(scene):
     return scene.with_overrides(over)
 
 
-def _member_job(scene, member_hooks_list, k, state):
+def _member_job(scene, member_hooks_list, k, state, stop=None):
     hk = Hooks(member_hooks_list)
     try:
-        run_member(scene, hk, member=k, state=state)
+        run_member(scene, hk, member=k, state=state, stop=stop)
     except KeyboardInterrupt:
         hk.finish("interrupted", "interrupted")
         raise
@@ -904,13 +913,24 @@ def run_members(scene, hooks=(), resume: dict | None = None):
         for k, mh, state in jobs:
             _member_job(scene, mh, k, state)
         return
-    from concurrent.futures import ThreadPoolExecutor
+    import threading
+    from concurrent.futures import ThreadPoolExecutor, wait
 
-    # threads: the time-step kernel releases the GIL (numba nogil), members share nothing
+    # threads: the time-step kernel releases the GIL (numba nogil), members share nothing.
+    # Ctrl-C (or SIGTERM, turned into it) reaches the main thread only: it sets ``stop``, and
+    # every running member stops at its next kernel call, the queued ones do not start.
+    stop = threading.Event()
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(_member_job, scene, mh, k, state) for k, mh, state in jobs]
-        for f in futures:
-            f.result()
+        futures = [pool.submit(_member_job, scene, mh, k, state, stop) for k, mh, state in jobs]
+        try:
+            for f in futures:
+                f.result()
+        except BaseException:
+            stop.set()
+            for f in futures:
+                f.cancel()
+            wait(futures)
+            raise
 
 
 def profile_length(scene) -> int:

@@ -8,7 +8,7 @@ import pytest
 import granflow
 from granflow.errors import SceneError
 from granflow.particles.solver import EXTRA_SERIES, ParticleSolver, Simulation, quick_scene
-from granflow.runs.hooks import SERIES, MemoryHook
+from granflow.runs.hooks import SERIES, Hook, MemoryHook
 
 from .conftest import small_scene
 
@@ -245,3 +245,61 @@ def test_steady_area_fraction_falls_with_the_viscous_number(full_checks):
         mu.append(np.mean([r["tau_mean_over_Pext"] for r in recs]))
     assert np.all(np.diff(phi) < -0.02)
     assert np.all((np.array(mu) > 0.2) & (np.array(mu) < 0.8))
+
+
+class _InterruptOnFirstRecord(Hook):
+    """A root hook whose member hooks note their events and press Ctrl-C (SIGINT to this
+    process, delivered to the main thread) at the first record of any member."""
+
+    def __init__(self):
+        import threading
+
+        self.events, self.sent_at, self.lock = [], None, threading.Lock()
+
+    def for_member(self, k):
+        import os
+        import signal
+        import time
+
+        root = self
+
+        class Member(Hook):
+            def start(self, info):
+                root.events.append((k, "start"))
+
+            def record(self, rec):
+                with root.lock:
+                    if root.sent_at is None:
+                        root.sent_at = time.perf_counter()
+                        os.kill(os.getpid(), signal.SIGINT)
+
+            def finish(self, status, message=""):
+                root.events.append((k, status))
+
+        return Member()
+
+
+def test_ctrl_c_stops_every_threaded_member_at_its_next_kernel_call():
+    # engine.workers = 2, three members (one queued): Ctrl-C reaches the main thread only; the
+    # running members must stop at once (they used to run to their end), the queued one never
+    # starts, and each stopped member reports "interrupted"
+    import signal
+    import time
+
+    from granflow.particles.solver import run_members
+
+    sc = small_scene(**{"particles.realizations": 3, "engine.workers": 2,
+                        "particles.preshear_strain": 0.05, "protocol.strain": 30.0,
+                        "protocol.record_profiles_at": [0.0]})  # fmt: skip
+    hook = _InterruptOnFirstRecord()
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            run_members(sc, [hook])
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    stopped_after = time.perf_counter() - hook.sent_at
+    assert stopped_after < 5.0  # s (a member runs ~30 strain: minutes)
+    started = {k for k, e in hook.events if e == "start"}
+    assert started == {0, 1}
+    assert sorted(k for k, e in hook.events if e == "interrupted") == [0, 1]
