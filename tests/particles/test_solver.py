@@ -136,7 +136,16 @@ EXTREMES = {
     "N=2000": {"particles.count": 2000, "particles.width_over_a": 60.0},
     "N=5000": {"particles.count": 5000, "particles.width_over_a": 120.0},
     "frictionless": {"particles.friction": 0.0, "protocol.J_final": 1e-1},
-}
+    # lubricated (auto springs: implicit where the stiff springs would bound the explicit step)
+    "lubricated J=1e-5": {"particles.lubrication": True, "protocol.J_initial": 1e-5,
+                          "protocol.J_final": 1e-2},
+    "lubricated J=1": {"particles.lubrication": True, "protocol.J_initial": 1.0,
+                       "protocol.J_final": 1e-3},
+    "lubricated kappa=0": {"particles.lubrication": True, "walls.top.kappa": 0.0,
+                           "protocol.J_final": 1.0},
+    "lubricated N=2000": {"particles.lubrication": True, "particles.count": 2000,
+                          "particles.width_over_a": 60.0},
+}  # fmt: skip
 
 
 @pytest.mark.slow
