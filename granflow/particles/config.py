@@ -241,9 +241,9 @@ class ParticleOptions(Law):
         (:mod:`granflow.particles.stepper_implicit`; L-stable, second order), so that the stiff
         tangential springs do not bound the step. ``"explicit"``: the Heun step of
         :mod:`granflow.particles.stepper_lubricated`. ``"auto"``: implicit where the explicit
-        contact-time bound falls below 1/8 of the displacement limit's cap on the affine
+        contact-time bound falls below 1/16 of the displacement limit's cap on the affine
         approach, ``displacement_limit / (gammadot 2 a_max)`` (stiff springs at low J: there
-        the implicit step, about twice as costly, is at least 3 times longer), else explicit;
+        the implicit step, 1.7-3.2 times as costly, is at least 3 times longer), else explicit;
         re-decided whenever the auto stiffness changes ``k_n``; frictionless scenes are explicit
         under "auto" (their normal springs are slow against the dashpots). The drag-only kernel
         is always explicit (its springs relax against the drag alone, its solve is diagonal).

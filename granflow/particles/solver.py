@@ -61,12 +61,14 @@ GROW_FINAL_RELAX = 20.0  # the last increment relaxes this many times longer
 
 #: engine.springs = "auto": the lubricated kernel integrates the springs implicitly when the
 #: explicit contact-time bound is below this share of the affine displacement cap
-#: dmax / (gammadot 2 a_max). The implicit (ROS2) step costs about twice the explicit one
-#: (three solves instead of two, a stage-1 matrix whose stiffness part changes with every
-#: contact) and is then set by the displacement limit on the non-affine velocities, measured at
-#: 0.4 of that cap at J = 1.6e-3 (benchmarks/implicit_springs.py): below 1/8 of the cap it
-#: takes at least 3 times longer steps.
-AUTO_IMPLICIT_SHARE = 0.125
+#: dmax / (gammadot 2 a_max). The implicit (ROS2) step costs 1.7 (N = 150) to 3.2 (N = 600)
+#: times the explicit one (three solves instead of two, and a stage-1 matrix whose stiffness
+#: part changes with every contact, refactorised most steps), and is then set by the
+#: displacement limit on the non-affine velocities, measured at 0.2-0.4 of that cap at
+#: J = 1.6e-3 (benchmarks/implicit_springs.py, the cost table): below 1/16 of the cap the
+#: implicit step is at least 3 times longer (1.7x faster per strain at N = 600 with k_n raised
+#: 10x, 7x with 100x).
+AUTO_IMPLICIT_SHARE = 1.0 / 16.0
 
 #: "auto" stiffness: start at k = AUTO_K0 * P_ext / max_overlap, stiffen by TUNE_UP when an
 #: overlap passes TUNE_HIGH * bound, soften by TUNE_DOWN after TUNE_WINDOW strain below
