@@ -82,3 +82,22 @@ def test_auto_stiffness_keeps_the_overlap_under_two_percent_of_the_diameter(
         worst_run.append(sim.measure(J_f)["max_overlap"])
     assert max(worst_pre) < BOUND
     assert max(worst_run) < BOUND, [round(w, 5) for w in worst_run]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("J", [1.6e-3, 1e-4], ids=["explicit springs", "implicit springs"])
+def test_the_bound_holds_over_a_lubricated_preshear_from_the_grown_layer(J, full_checks):
+    # the growth preparation leaves overlaps up to 3-3.5 % (frictionless, fixed stiffness);
+    # the lubricated pre-shear starts from them (its dashpots slow their relaxation) and must
+    # stay under the bound; at J = 1e-4 the stiff springs run implicitly ("auto")
+    seeds = (1, 2, 3, 4) if full_checks else (1,)
+    pre = 0.3 if J > 1e-3 else 0.1
+    for seed in seeds:
+        sc = small_scene(**{"particles.lubrication": True, "protocol.J_initial": J,
+                            "particles.preshear_strain": pre, "particles.seed": seed})  # fmt: skip
+        sim = Simulation(sc)
+        sim.compress()
+        sim.tune[2] = 0.0
+        sim.advance_to(pre, J)
+        assert sim.implicit_springs is (J < 1e-3)
+        assert sim.tune[2] < BOUND, (seed, sim.tune[2])
