@@ -20,13 +20,19 @@ Four tables, every ratio measured side by side in this one process:
 4. ``fraction``: the explicit (Heun) kernel at J = 1.6e-3 with ``engine.contact_time_fraction``
    0.25, 0.5, 0.8 (the lubricated "auto") and 0.95 of the proven bound 2/(k_n max mu_c): steps
    per strain and the drift of positions and H from the 0.25 run after 0.05 strain.
-5. ``dilation``: the engine end to end on a small lubricated dilation (N = 150, 0.3 strain of
+5. ``order``: the default ROS2 at fixed steps h, h/2, h/4, h/8 (h = 0.4 explicit bounds,
+   k_n = 5e5, N = 80, 0.005 strain): the change of the positions between successive halvings
+   and their ratios (4 for second order).
+6. ``dilation``: the engine end to end on a small lubricated dilation (N = 150, 0.3 strain of
    pre-shear at J = 1e-3, step to 1e-2, 0.2 strain after it: single trajectories of a sheared
    dense layer decorrelate within about a strain, so the comparison is kept shorter than
    that): H(strain) of the two schemes, their largest difference against the change of H,
    and their cost.
 
-    python benchmarks/implicit_springs.py [--quick]
+    python benchmarks/implicit_springs.py [--quick] [--tables cost,solver,...]
+
+``--tables`` (some of cost, solver, gamma, fraction, order, dilation) runs only those and
+updates them in the existing results file.
 
 Writes ``benchmarks/results/implicit_springs.json`` (``implicit_springs_quick.json``).
 """
@@ -34,6 +40,7 @@ Writes ``benchmarks/results/implicit_springs.json`` (``implicit_springs_quick.js
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import platform
@@ -240,6 +247,29 @@ def fraction_table(N):
     return rows
 
 
+def order_table():
+    sim0 = Simulation(small_scene(**{"particles.lubrication": True}))
+    sim0.compress()
+    sim0.advance_to(0.3, 1e-2)
+    base = copy_sim(sim0)
+    base._set_stiffness(5e5)
+    h = 0.4 * explicit_bound(base)
+    ends = []
+    for scale in (1, 2, 4, 8):
+        sim = copy_sim(base)
+        fixed_steps(sim, 0.005, h / scale, implicit=True)
+        ends.append(positions(sim))
+    changes = [distance(base, a, b) for a, b in itertools.pairwise(ends)]
+    ratios = [a / b for a, b in itertools.pairwise(changes)]
+    print(
+        "position changes between successive halvings:",
+        ", ".join(f"{c:.2e}" for c in changes),
+        "; ratios",
+        ", ".join(f"{r:.2f}" for r in ratios),
+    )
+    return {"h": h, "changes": changes, "ratios": ratios}
+
+
 def dilation_table(quick):
     from tests.particles.test_solver import run
 
@@ -280,35 +310,45 @@ def dilation_table(quick):
     }
 
 
+TABLES = ("cost", "solver", "gamma", "fraction", "order", "dilation")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="N = 150, shorter timings")
+    ap.add_argument("--tables", default=",".join(TABLES), help="comma-separated subset")
     args = ap.parse_args(argv)
+    tables = [t for t in args.tables.split(",") if t]
+    unknown = set(tables) - set(TABLES)
+    if unknown:
+        ap.error(f"--tables: expected some of {', '.join(TABLES)}, got {', '.join(unknown)}")
     N = 150 if args.quick else 600
     strain = 0.01 if args.quick else 0.02
-    result = {
-        "meta": {
-            "machine": platform.platform(),
-            "cpu_count": os.cpu_count(),
-            "load_average_start": os.getloadavg(),
-            "N": N,
-            "timed_strain": strain,
-        }
-    }
-    print("== cost ==")
-    result["cost"] = cost_table(N, strain)
-    print("\n== solver settings ==")
-    result["solver"] = solver_table(N, strain)
-    print("\n== gamma ==")
-    result["gamma"] = gamma_table()
-    print("\n== explicit contact-time fraction ==")
-    result["fraction"] = fraction_table(N)
-    print("\n== dilation through the engine ==")
-    result["dilation"] = dilation_table(args.quick)
-    result["meta"]["load_average_end"] = os.getloadavg()
     RESULTS.mkdir(exist_ok=True)
-    name = "implicit_springs_quick.json" if args.quick else "implicit_springs.json"
-    (RESULTS / name).write_text(json.dumps(result, indent=1))
+    path = RESULTS / ("implicit_springs_quick.json" if args.quick else "implicit_springs.json")
+    result = json.loads(path.read_text()) if path.exists() and len(tables) < len(TABLES) else {}
+    meta = {
+        "machine": platform.platform(),
+        "cpu_count": os.cpu_count(),
+        "load_average_start": os.getloadavg(),
+        "N": N,
+        "timed_strain": strain,
+    }
+    result.setdefault("meta", {})
+    result["meta"].update({f"{t}_run": meta for t in tables} if len(tables) < len(TABLES) else meta)
+    runs = {
+        "cost": lambda: cost_table(N, strain),
+        "solver": lambda: solver_table(N, strain),
+        "gamma": gamma_table,
+        "fraction": lambda: fraction_table(N),
+        "order": order_table,
+        "dilation": lambda: dilation_table(args.quick),
+    }
+    for name in tables:
+        print(f"\n== {name} ==")
+        result[name] = runs[name]()
+    result["meta"]["load_average_end"] = os.getloadavg()
+    path.write_text(json.dumps(result, indent=1))
 
 
 if __name__ == "__main__":

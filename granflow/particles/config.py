@@ -229,12 +229,14 @@ class ParticleOptions(Law):
         ``2 / (k_n max mu_c)`` (:func:`granflow.particles.stepper_lubricated.
         contact_relaxation_rate`, a proven bound for every linearised mode of the packing, its
         stiffest mode measured at 0.76 of it; the Heun step is stable for fractions below 1:
-        ``"auto"`` is 0.8, as accurate as 0.5 to 2e-6 a over 0.05 strain and 1.4 times fewer
-        steps at J = 1.6e-3, ``benchmarks/implicit_springs.py``). With implicit springs (below)
+        ``"auto"`` is 0.8, 1.5 times fewer steps than 0.5 at J = 1.6e-3, the positions then
+        drifting from a run at 0.25 by 8e-6 a over 0.05 strain, against 4e-6 a at 0.5,
+        ``benchmarks/implicit_springs.py``). With implicit springs (below)
         the tangential springs no longer bound the step and ``t_c`` is that of the normal spring
         against its dashpot, ``2 / (k_n mu_n)`` (``"auto"``: 0.8; fractions above 1 are
-        allowed there, up to 20: the implicit step is stable beyond it, at a cost in accuracy,
-        see ``benchmarks/implicit_springs.py``).
+        allowed with ``springs = "implicit"`` only, up to 20: the implicit step is stable
+        beyond 1, at a cost in accuracy, see ``benchmarks/implicit_springs.py``; an explicit
+        step never takes more than 1).
     springs : {"auto", "implicit", "explicit"}
         How the lubricated kernel integrates the contact springs. ``"implicit"``: in the
         velocity solve, by the linearly implicit Rosenbrock method ROS2
@@ -268,10 +270,13 @@ class ParticleOptions(Law):
         skin = lubrication_skin(a_max, SKIN_MARGIN) if lubrication else SKIN_MARGIN
         return attrs.evolve(self, skin=skin)
 
-    def contact_fraction(self, lubricated: bool) -> float:
-        """``contact_time_fraction`` for the drag-only or the lubricated kernel."""
+    def contact_fraction(self, lubricated: bool, implicit: bool = False) -> float:
+        """``contact_time_fraction`` for the drag-only or the lubricated kernel; an explicit
+        step (drag-only, the preparation, explicit springs) never takes more than 1 (its
+        stability limit), whatever was asked for the implicit one."""
         if self.contact_time_fraction != "auto":
-            return float(self.contact_time_fraction)
+            f = float(self.contact_time_fraction)
+            return f if implicit else min(f, 1.0)
         return LUBRICATED_CONTACT_FRACTION if lubricated else DRAG_CONTACT_FRACTION
 
     def validate(self):

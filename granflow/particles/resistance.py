@@ -21,9 +21,10 @@ By default the direct solvers also reuse their last numerical factorisation as t
 preconditioner of a warm-started CG (the matrix changes little from one step to the next) and
 refactorise only when that CG needs more than 6 iterations to a relative residual of 1e-9: at
 N = 600 this halves the cost of a step at the same accuracy (``benchmarks/lubrication_solver.py``;
-6 iterations to 1e-9 instead of 12 to 1e-12: 0.72 times the time per strain of a lubricated
-layer at J = 1.6e-3, ``benchmarks/implicit_springs.py``; a direct solve is accepted at a
-relative residual of 1e-8). :func:`solve_lubricated`
+6 iterations to 1e-9 instead of 12 to 1e-12: 0.76 (N = 600) and 0.69 (N = 150) times the time
+per strain of a lubricated layer at J = 1.6e-3, one pair of runs each with about 15 % timing
+noise, ``benchmarks/implicit_springs.py``; a direct solve is accepted at a relative residual of
+1e-8). :func:`solve_lubricated`
 does the whole step (assembly, numba LDL, factor reuse) inside numba, for a numba time loop.
 
 Particle layout (the engine's): mobile disks ``[0, N)``, bottom-wall disks ``[N, top_start)``
@@ -784,6 +785,7 @@ def _factor(state):
     (indptr, indices, _, _, perm, iperm, lp, parent, li, lx, d, data, _, _, prm) = state
     n = state[12].shape[0]
     prm[L_FACTORED] = 0.0
+    prm[L_CURRENT] = 0.0
     if ldl_numeric(n, indptr, indices, data, perm, iperm, lp, parent, li, lx, d) < n:
         return False
     prm[L_FACTORED] = 1.0

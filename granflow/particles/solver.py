@@ -22,7 +22,7 @@ import numpy as np
 
 from granflow.errors import SceneError, SolverError
 from granflow.particles import cells, forces, measure, stepper, wall_stress
-from granflow.particles.config import ParticleOptions, ParticleSection
+from granflow.particles.config import LUBRICATED_CONTACT_FRACTION, ParticleOptions, ParticleSection
 from granflow.particles.packing import Layout, initial_state
 from granflow.runs.hooks import SERIES, Hooks, ProfileRecord, RunInfo
 from granflow.solvers import Solver
@@ -60,14 +60,14 @@ GROW_RELAX = 5.0
 GROW_FINAL_RELAX = 20.0  # the last increment relaxes this many times longer
 
 #: engine.springs = "auto": the lubricated kernel integrates the springs implicitly when the
-#: explicit contact-time bound is below this share of the affine displacement cap
-#: dmax / (gammadot 2 a_max). The implicit (ROS2) step costs 1.7 (N = 150) to 3.2 (N = 600)
-#: times the explicit one (three solves instead of two, and a stage-1 matrix whose stiffness
-#: part changes with every contact, refactorised most steps), and is then set by the
-#: displacement limit on the non-affine velocities, measured at 0.2-0.4 of that cap at
-#: J = 1.6e-3 (benchmarks/implicit_springs.py, the cost table): below 1/16 of the cap the
-#: implicit step is at least 3 times longer (1.7x faster per strain at N = 600 with k_n raised
-#: 10x, 7x with 100x).
+#: explicit contact-time bound (at the "auto" fraction) is below this share of the affine
+#: displacement cap dmax / (gammadot 2 a_max). The implicit (ROS2) step costs 1.7 explicit
+#: ones at the auto stiffness and 3.2-3.5 with the stiffness raised 10-100 times (N = 600:
+#: three solves instead of two, and a stage-1 matrix whose stiffness part changes with every
+#: contact, refactorised most steps), and is then set by the displacement limit on the
+#: non-affine velocities, at 0.35, 0.18 and 0.09 of that cap at 1, 10 and 100 times the
+#: stiffness of J = 1.6e-3 (benchmarks/implicit_springs.py, the cost table): below 1/16 of the
+#: cap the implicit scheme was the faster one (1.7x per strain at 10x, 7x at 100x).
 AUTO_IMPLICIT_SHARE = 1.0 / 16.0
 
 #: "auto" stiffness: start at k = AUTO_K0 * P_ext / max_overlap, stiffen by TUNE_UP when an
@@ -209,13 +209,15 @@ class Simulation:
         if lub:
             t_c = 2.0 / (k_n * self._lubricated_rate(tangential=self.part.friction > 0))
             springs = self.opts.springs
+            # (decided on the "auto" fraction: a user's smaller fraction must not switch it)
             if springs == "implicit" or (
                 springs == "auto"
                 and self.part.friction > 0
-                and frac * t_c < AUTO_IMPLICIT_SHARE * ref
+                and LUBRICATED_CONTACT_FRACTION * t_c < AUTO_IMPLICIT_SHARE * ref
             ):
                 self.implicit_springs = True
                 t_c = 2.0 / (k_n * self._lubricated_rate(tangential=False))
+                frac = self.opts.contact_fraction(lub, implicit=True)
         else:
             t_c = float(self.c_t.min()) / k_n
         dt = min(frac * t_c, cap)
@@ -810,11 +812,11 @@ class ParticleSolver(Solver):
                     opts.skin,
                 )
         frac = opts.contact_time_fraction
-        if frac != "auto" and frac > 1.0 and not opts.implicit_springs(part.lubrication):
+        if frac != "auto" and frac > 1.0 and not (part.lubrication and opts.springs == "implicit"):
             raise SceneError(
                 "engine.contact_time_fraction",
-                "a fraction <= 1 of the contact relaxation time with explicit springs (above 1 "
-                "only with particles.lubrication = true and engine.springs implicit)",
+                "a fraction <= 1 of the contact relaxation time (above 1 only with "
+                'particles.lubrication = true and engine.springs = "implicit")',
                 frac,
             )
         if scene.protocol.J_initial <= 0:
@@ -927,7 +929,7 @@ def run_members(scene, hooks=(), resume: dict | None = None):
         try:
             for f in futures:
                 f.result()
-        except BaseException:
+        except KeyboardInterrupt:  # (a failed member leaves the others to run to their end)
             stop.set()
             for f in futures:
                 f.cancel()

@@ -295,7 +295,8 @@ def _advance_impl(
         corrector(pos, pos1, xi, na, wall, vel0, vel1, rate0, rate1, vy0, vy1, H0, H1, off0, Fw,
                   dt, shear, width, n_mobile)  # fmt: skip
         out[O_STRAIN] = strain_goal if last else out[O_STRAIN] + dt
-        out[O_DT] = dt
+        if not last:  # the last full step (not one cut short to land on the goal)
+            out[O_DT] = dt
         steps += 1
         if needs_rebuild(na, n_mobile, wall, reach, skin):
             out[O_STATUS] = STATUS_REBUILD

@@ -109,16 +109,34 @@ def test_the_stiffness_added_to_the_resistance_is_that_of_the_contact_springs(sh
     assert n_contacts == counts[NORMAL_ONLY] + counts[STICKING] == len(kind) - counts[APART]
     A = sp.csr_matrix((data, system.indices, system.indptr), shape=R.shape).toarray()
     assert np.abs(A - (R + h * K)).max() < 1e-12 * np.abs(K).max()
-    # the right-hand side: minus h K on the affine velocities of the unknowns
+    # the right-hand side: minus h K on the affine velocities of the unknowns, plus the top
+    # wall's imposed sliding u_top on the tangential springs of its sticking contacts
     u_aff = np.zeros(R.shape[0])
     u_aff[0 : 3 * nm : 3] = sim.pos[:nm, 1]
     u_aff[2 : 3 * nm : 3] = -0.5
+    expected = -h * K @ u_aff
+    sliding = 0
+    for p, (i, j) in enumerate(sim.pairs):
+        if max(i, j) < lay.top_start or kind[p] != STICKING:
+            continue
+        rx = sim.pos[j, 0] - sim.pos[i, 0]
+        rx -= lay.width * np.rint(rx / lay.width)
+        nv = np.array([rx, sim.pos[j, 1] - sim.pos[i, 1]])
+        nv /= np.hypot(*nv)
+        tv = np.array([-nv[1], nv[0]])
+        bt = np.zeros(R.shape[0])  # b_t on the unknowns (as in _contact_matrices)
+        for k, sgn in ((i, -1.0), (j, 1.0)):
+            if k < nm:
+                bt[3 * k : 3 * k + 2] += sgn * tv
+                bt[3 * k + 2] -= sim.radii[k]
+            else:
+                bt[-1] += sgn * tv[1]
+                wall_rate = sgn * tv[0] * u_top  # the wall disk's imposed x velocity
+        expected -= h * sim.prm[stepper.P_KT] * wall_rate * bt
+        sliding += 1
+    assert sliding > 0  # a sticking top-wall contact is exercised
     shift = rhs - system.rhs
-    # (plus the top wall's imposed sliding on its sticking springs, checked by the order test)
-    wall_free = shift + h * K @ u_aff
-    top = [p for p, (i, j) in enumerate(sim.pairs) if max(i, j) >= lay.top_start]
-    if not any(kind[p] == STICKING for p in top):
-        assert np.abs(wall_free).max() < 1e-12 * np.abs(h * K @ u_aff).max()
+    assert np.abs(shift - expected).max() < 1e-12 * np.abs(expected).max()
     # K applied to a velocity field (imposed ones zero) and its spring rates
     r = np.random.default_rng(1).normal(size=R.shape[0])
     vel, om = np.zeros((lay.n_total, 2)), np.zeros(lay.n_total)
@@ -221,6 +239,31 @@ def test_auto_springs_are_implicit_only_where_the_explicit_contact_bound_is_shor
         assert forced.implicit_springs is implicit
 
 
+def test_the_auto_choice_does_not_follow_the_users_fraction(sheared):
+    # a smaller fraction asks for shorter steps: it must not switch to the implicit springs
+    sim = copy_sim(sheared)
+    sim.prm[stepper.P_DMAX] = sim.part.displacement_limit
+    sim.prm[stepper.P_SHEAR] = 1.0
+    cap = sim.part.displacement_limit / (2.0 * sim.radii.max())
+    # the explicit bound at the auto fraction: 1/8 of the cap (explicit under "auto")
+    k = 0.8 * explicit_bound(sim) * sim.k_n / (cap / 8)
+    sim._set_stiffness(k)
+    assert not sim.implicit_springs
+    sim.opts = attrs.evolve(sim.opts, contact_time_fraction=0.1)
+    sim._contact_time()
+    assert not sim.implicit_springs
+    assert sim.prm[stepper.P_DTC] == pytest.approx(0.1 * explicit_bound(sim), rel=1e-12)
+
+
+def test_an_explicit_step_never_takes_a_fraction_above_one():
+    # a fraction above 1 is for the implicit springs: the drag-only preparation keeps 1
+    sim = Simulation(
+        small_scene(**{"particles.lubrication": True, "engine.springs": "implicit",
+                       "engine.contact_time_fraction": 4.0})
+    )  # fmt: skip
+    assert sim.prm[stepper.P_DTC] == pytest.approx(sim.c_t.min() / sim.k_n, rel=1e-12)
+
+
 def test_a_frictionless_auto_scene_keeps_explicit_springs():
     sim = Simulation(small_scene(**{"particles.lubrication": True, "particles.friction": 0.0}))
     sim.compress()
@@ -231,7 +274,8 @@ def test_a_frictionless_auto_scene_keeps_explicit_springs():
 
 def test_a_dilation_with_implicit_springs_follows_the_explicit_one_with_longer_steps():
     # through the engine (pre-shear at J = 1e-3, stiff springs; step to 1e-2): the same H(t)
-    # to a few % of its change, within the overlap bound, with much longer steps at the end
+    # to a few % of its change, within the overlap bound, with longer steps at the end (the
+    # recorded dt of both kernels is their last full step)
     from .test_solver import run
 
     series = {}
@@ -247,7 +291,7 @@ def test_a_dilation_with_implicit_springs_follows_the_explicit_one_with_longer_s
     change = e["H_over_a"][-1] - e["H_over_a"][0]
     assert change > 0.3  # a (the layer dilates)
     assert np.abs(i["H_over_a"] - e["H_over_a"]).max() < 0.03 * change
-    assert i["dt"][-1] > 5 * e["dt"][-1]
+    assert i["dt"][-1] > 1.5 * e["dt"][-1]
 
 
 @pytest.mark.parametrize(
@@ -257,6 +301,7 @@ def test_a_dilation_with_implicit_springs_follows_the_explicit_one_with_longer_s
         ({"engine.springs": "explicit", "engine.contact_time_fraction": 4.0},
          "engine.contact_time_fraction"),
         ({"engine.contact_time_fraction": 50.0}, "contact_time_fraction"),
+        ({"engine.contact_time_fraction": 4.0}, "engine.contact_time_fraction"),  # "auto"
     ],
 )  # fmt: skip
 def test_bad_spring_options_are_refused_naming_the_key(over, expected):
