@@ -1,15 +1,16 @@
 """Implicit against explicit contact springs in the lubricated particle engine (issue 4).
 
-Four tables, every ratio measured side by side in this one process:
+Six tables, every ratio measured side by side in this one process:
 
 1. ``cost``: N = 600 (``--quick``: 150), box 66 a * N / 600; a layer grown and sheared 1 strain
    drag-only at J, then sheared with lubrication, explicit (Heun, ``engine.springs =
    "explicit"``), implicit (ROS2, ``"implicit"``) and ``"auto"``, each from the same state:
    steps and seconds per strain, microseconds per particle-step, the mean step, stage-1
-   retries per step. At J = 1.6e-3 (the pre-shear of ``particles-dilation``), 1e-2 and 1e-1
-   at the auto stiffness, and at J = 1.6e-3 with the stiffness raised 10 and 100 times (as
-   the auto stiffness does at lower J: the explicit bound shrinks as 1/k_n, the implicit step
-   stays set by the displacement limit).
+   retries per step, and the factorisations per step (of the explicit kernel's state, or of
+   the implicit kernel's stage-1 and plain states). At J = 1.6e-3 (the pre-shear of
+   ``particles-dilation``), 1e-2 and 1e-1 at the auto stiffness, and at J = 1.6e-3 with the
+   stiffness raised 10 and 100 times (as the auto stiffness does at lower J: the explicit
+   bound shrinks as 1/k_n, the implicit step stays set by the displacement limit).
 2. ``solver``: the explicit kernel at J = 1.6e-3 with the old CG-reuse defaults (12 iterations
    to 1e-12) and the new ones (6 to 1e-9): time per strain, and how far the two trajectories
    drift apart in 0.02 strain next to the drift between two step sizes (dt and dt/2).
@@ -91,6 +92,43 @@ def prepared_state(N, J):
     return sim.state_dict()
 
 
+def _count_factorisations(sim):
+    """Count the numba LDL factorisations of the lubricated solve states from now on (the
+    states are rebuilt at every pair-list rebuild: counted per state object, each held so that
+    its id is not reused). Returns a function giving the totals ``(stage-1 or explicit state,
+    implicit plain state)``."""
+    from granflow.particles.resistance import L_FACTORISATIONS
+
+    lub = sim._lubricated
+    held = {}  # id -> (slot, state, count at the start)
+
+    def note(st, slot, start):
+        if st is not None and id(st) not in held:
+            held[id(st)] = (slot, st, float(st[14][L_FACTORISATIONS]) if start else 0.0)
+
+    note(lub.state, 0, True)
+    note(lub.state_m, 1, True)
+    original = lub.advance
+
+    def advance(*args):
+        note(lub.state, 0, False)  # a state made at a rebuild starts from zero
+        note(lub.state_m, 1, False)
+        original(*args)
+        note(lub.state, 0, False)
+        note(lub.state_m, 1, False)
+
+    lub.advance = advance
+
+    def totals():
+        lub.advance = original
+        out = [0.0, 0.0]
+        for slot, st, start in held.values():
+            out[slot] += float(st[14][L_FACTORISATIONS]) - start
+        return out
+
+    return totals
+
+
 def timed(N, J, springs, state, strain, k_factor=1.0, solver=None):
     sim = Simulation.from_state(scene(N, J, springs), state)
     if solver is not None:
@@ -102,10 +140,12 @@ def timed(N, J, springs, state, strain, k_factor=1.0, solver=None):
     sim._contact_time()
     sim.advance_to(sim.strain + 0.005, J)  # compile, settle the step
     s0, n0, r0 = sim.strain, sim.out[stepper.O_STEPS], sim.out[stepper.O_RETRIES]
+    counts = _count_factorisations(sim)
     t0 = time.perf_counter()
     sim.advance_to(s0 + strain, J)
     elapsed = time.perf_counter() - t0
     n = int(sim.out[stepper.O_STEPS] - n0)
+    fact = counts()
     return sim, {
         "N": N,
         "J": J,
@@ -119,6 +159,8 @@ def timed(N, J, springs, state, strain, k_factor=1.0, solver=None):
         "mean_dt": strain / n,
         "contact_time_bound": float(sim.prm[stepper.P_DTC]),
         "retries_per_step": float(sim.out[stepper.O_RETRIES] - r0) / n,
+        "factorisations_per_step_stage1": fact[0] / n,
+        "factorisations_per_step_plain": fact[1] / n,
     }
 
 
@@ -127,7 +169,7 @@ def cost_table(N, strain):
     cases = [(1.6e-3, 1.0), (1e-2, 1.0), (1e-1, 1.0), (1.6e-3, 10.0), (1.6e-3, 100.0)]
     states = {}
     print(f"{'J':>8} {'k x':>5} {'springs':>9} {'steps/strain':>12} {'s/strain':>9} "
-          f"{'us/p-step':>9} {'dt':>9} {'P_DTC':>9}  implicit?")  # fmt: skip
+          f"{'us/p-step':>9} {'dt':>9} {'P_DTC':>9} {'fact/step':>9}  implicit?")  # fmt: skip
     for J, kf in cases:
         if J not in states:
             states[J] = prepared_state(N, J)
@@ -137,8 +179,9 @@ def cost_table(N, strain):
             rows.append(r)
             print(f"{J:8.1e} {kf:5.0f} {springs:>9} {r['steps_per_strain']:12.0f} "
                   f"{r['seconds_per_strain']:9.1f} {r['us_per_particle_step']:9.2f} "
-                  f"{r['mean_dt']:9.2e} {r['contact_time_bound']:9.2e}  "
-                  f"{r['implicit_used']}", flush=True)  # fmt: skip
+                  f"{r['mean_dt']:9.2e} {r['contact_time_bound']:9.2e} "
+                  f"{r['factorisations_per_step_stage1']:4.2f}+{r['factorisations_per_step_plain']:4.2f}"
+                  f"  {r['implicit_used']}", flush=True)  # fmt: skip
     print("\n  J      k x   time per strain implicit/explicit   auto/best")
     for J, kf in cases:
         sel = {r["springs"]: r for r in rows if r["J"] == J and r["k_factor"] == kf}

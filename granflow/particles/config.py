@@ -245,7 +245,7 @@ class ParticleOptions(Law):
         :mod:`granflow.particles.stepper_lubricated`. ``"auto"``: implicit where the explicit
         contact-time bound falls below 1/16 of the displacement limit's cap on the affine
         approach, ``displacement_limit / (gammadot 2 a_max)`` (stiff springs at low J: there
-        the implicit step, 1.7-3.2 times as costly, is at least 3 times longer), else explicit;
+        the implicit step, 1.7-3.6 times as costly, is at least 3 times longer), else explicit;
         re-decided whenever the auto stiffness changes ``k_n``; frictionless scenes are explicit
         under "auto" (their normal springs are slow against the dashpots). The drag-only kernel
         is always explicit (its springs relax against the drag alone, its solve is diagonal).

@@ -61,10 +61,10 @@ GROW_FINAL_RELAX = 20.0  # the last increment relaxes this many times longer
 
 #: engine.springs = "auto": the lubricated kernel integrates the springs implicitly when the
 #: explicit contact-time bound (at the "auto" fraction) is below this share of the affine
-#: displacement cap dmax / (gammadot 2 a_max). The implicit (ROS2) step costs 1.7 explicit
-#: ones at the auto stiffness and 3.2-3.5 with the stiffness raised 10-100 times (N = 600:
+#: displacement cap dmax / (gammadot 2 a_max). The implicit (ROS2) step costs 1.7-2.0 explicit
+#: ones at the auto stiffness and 3.1-3.6 with the stiffness raised 10-100 times (N = 600:
 #: three solves instead of two, and a stage-1 matrix whose stiffness part changes with every
-#: contact, refactorised most steps), and is then set by the displacement limit on the
+#: contact, refactorised at 0.45-1 steps in 1), and is then set by the displacement limit on the
 #: non-affine velocities, at 0.35, 0.18 and 0.09 of that cap at 1, 10 and 100 times the
 #: stiffness of J = 1.6e-3 (benchmarks/implicit_springs.py, the cost table): below 1/16 of the
 #: cap the implicit scheme was the faster one (1.7x per strain at 10x, 7x at 100x).
