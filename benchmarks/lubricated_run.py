@@ -16,7 +16,10 @@ the load), split into the pre-shear and the run after the step; ``--full-run --p
 --post S`` runs a shortened copy (pre-shear P, strain S, same N) and extrapolates
 each part linearly in strain to 20 + 50 (said as such in the output).
 
-    python benchmarks/lubricated_run.py [--quick] [--full-run [--pre 2 --post 5]]
+    python benchmarks/lubricated_run.py [--quick] [--full-run [--scene NAME] [--pre 2 --post 5]]
+
+(``--scene particles-compaction``: ``results/lubricated_full_run_particles-compaction.json``;
+``--springs S`` adds ``_S`` to the name.)
 
 Writes ``benchmarks/results/lubricated_run.json`` (the table) and
 ``benchmarks/results/lubricated_full_run.json``.
@@ -170,10 +173,10 @@ class _Clock(Hook):
         pass
 
 
-def full_run(pre: float | None, post: float | None):
+def full_run(pre: float | None, post: float | None, name: str = "particles-dilation", springs=None):
     from granflow.particles.solver import ParticleSolver
 
-    scene = granflow.load_scene("particles-dilation")
+    scene = granflow.load_scene(name, {"engine.springs": springs} if springs else None)
     full_pre, full_post = scene.particles.preshear_strain, scene.protocol.strain
     shortened = pre is not None or post is not None
     if shortened:
@@ -195,7 +198,8 @@ def full_run(pre: float | None, post: float | None):
     s = {k: np.array([r[k] for r in clock.rows]) for k in clock.rows[0]}
     i = int(np.argmin(np.abs(s["strain"] - 0.01)))
     row = {
-        "scene": "particles-dilation",
+        "scene": name,
+        "springs": scene.engine.options.springs,
         "lubrication": scene.particles.lubrication,
         "N": scene.particles.count,
         "preshear_strain": pre,
@@ -220,11 +224,16 @@ def full_run(pre: float | None, post: float | None):
         row["extrapolated_full_cpu_seconds"] = c_pre * full_pre / pre + c_post * full_post / post
         row["note"] = (
             f"EXTRAPOLATED from a shortened run (pre-shear {pre}, strain {post}, same N): "
-            "each part scaled linearly in strain to 20 + 50"
+            f"each part scaled linearly in strain to {full_pre:g} + {full_post:g}"
         )
     print(json.dumps(row, indent=1))
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "lubricated_full_run.json").write_text(json.dumps(row, indent=1))
+    out = (
+        "lubricated_full_run.json"
+        if name == "particles-dilation"
+        else f"lubricated_full_run_{name}.json"
+    )
+    (RESULTS / out).write_text(json.dumps(row, indent=1))
     return row
 
 
@@ -234,12 +243,14 @@ def main(argv=None):
     ap.add_argument("--prep", type=float, default=1.0, help="drag-only preparation strain")
     ap.add_argument("--settle", type=float, default=0.2, help="strain before the timing")
     ap.add_argument("--strain", type=float, default=0.1, help="timed strain (halved N=600, J<5e-3)")
-    ap.add_argument("--full-run", action="store_true", help="particles-dilation end to end")
+    ap.add_argument("--full-run", action="store_true", help="a built-in scene end to end")
+    ap.add_argument("--scene", default="particles-dilation", help="the --full-run scene")
+    ap.add_argument("--springs", default=None, help="--full-run: engine.springs override")
     ap.add_argument("--pre", type=float, default=None, help="shortened full run: pre-shear")
     ap.add_argument("--post", type=float, default=None, help="shortened full run: strain")
     args = ap.parse_args(argv)
     if args.full_run:
-        return full_run(args.pre, args.post)
+        return full_run(args.pre, args.post, args.scene, args.springs)
     return table(args)
 
 
