@@ -228,11 +228,8 @@ def full_run(pre: float | None, post: float | None, name: str = "particles-dilat
         )
     print(json.dumps(row, indent=1))
     RESULTS.mkdir(exist_ok=True)
-    out = (
-        "lubricated_full_run.json"
-        if name == "particles-dilation"
-        else f"lubricated_full_run_{name}.json"
-    )
+    out = "lubricated_full_run" + ("" if name == "particles-dilation" else f"_{name}")
+    out += ("" if springs is None else f"_{springs}") + ".json"
     (RESULTS / out).write_text(json.dumps(row, indent=1))
     return row
 
