@@ -857,6 +857,19 @@ def write_velocities(x, pos, n_mobile, top_start, shear, vel, omega):
 
 
 @njit(cache=True)
+def assemble_state(state, pos, radii, pairs, width, c_t, c_r, n_mobile, top_start, shear, u_top,
+                   force, torque, wall_force_y, kappa_lx):  # fmt: skip
+    """:func:`assemble_system` into the ``data`` and ``rhs`` of a numba solve ``state``, with
+    its lubrication parameters and scatter map."""
+    prm = state[14]
+    assemble_system(
+        pos, radii, pairs, width, n_mobile, top_start, shear, u_top, c_t, c_r, force, torque,
+        wall_force_y, kappa_lx, prm[L_DELTA], prm[L_CUTOFF], prm[L_CONTINUOUS] != 0.0,
+        state[2], state[3], np.int64(prm[L_WALL_SLOT]), state[11], state[12],
+    )  # fmt: skip
+
+
+@njit(cache=True)
 def solve_lubricated(
     force,
     torque,
@@ -886,42 +899,14 @@ def solve_lubricated(
     wall's vertical velocity, and 0 (solved), 1 (matrix not positive definite) or 2 (residual
     above ``check_tol``): on a non-zero status nothing is written and the caller must stop.
     """
-    slots, diag_slots, data, rhs, x, prm = (
-        state[2],
-        state[3],
-        state[11],
-        state[12],
-        state[13],
-        state[14],
-    )
-    assemble_system(
-        pos,
-        radii,
-        pairs,
-        width,
-        n_mobile,
-        top_start,
-        shear,
-        u_top,
-        c_t,
-        c_r,
-        force,
-        torque,
-        wall_force_y,
-        kappa_lx,
-        prm[L_DELTA],
-        prm[L_CUTOFF],
-        prm[L_CONTINUOUS] != 0.0,
-        slots,
-        diag_slots,
-        np.int64(prm[L_WALL_SLOT]),
-        data,
-        rhs,
-    )
+    assemble_state(
+        state, pos, radii, pairs, width, c_t, c_r, n_mobile, top_start, shear, u_top, force,
+        torque, wall_force_y, kappa_lx,
+    )  # fmt: skip
     status = solve_state(state)
     if status != 0:
         return 0.0, 0.0, status
-    vmax, vy = write_velocities(x, pos, n_mobile, top_start, shear, vel, omega)
+    vmax, vy = write_velocities(state[13], pos, n_mobile, top_start, shear, vel, omega)
     return vmax, vy, 0
 
 

@@ -62,11 +62,7 @@ from granflow.particles import forces
 from granflow.particles import stepper as st
 from granflow.particles.contact_stiffness import add_contact_stiffness, apply_contact_stiffness
 from granflow.particles.resistance import (
-    L_CONTINUOUS,
-    L_CUTOFF,
-    L_DELTA,
-    L_WALL_SLOT,
-    assemble_system,
+    assemble_state,
     solve_again,
     solve_state,
     write_velocities,
@@ -88,17 +84,6 @@ MAX_TRIES = 8
 #: step is shortened (the step is chosen from the last step's velocities, which change a
 #: little from one step to the next: without the slack every other step would be solved twice)
 DT_SLACK = 1.1
-
-
-@njit
-def _assemble(pos, radii, pairs, width, c_t, c_r, n_mobile, top_start, shear, u_top, force,
-              torque, wall_force_y, kappa_eff, state):  # fmt: skip
-    prm = state[14]
-    assemble_system(
-        pos, radii, pairs, width, n_mobile, top_start, shear, u_top, c_t, c_r, force, torque,
-        wall_force_y, kappa_eff, prm[L_DELTA], prm[L_CUTOFF], prm[L_CONTINUOUS] != 0.0,
-        state[2], state[3], np.int64(prm[L_WALL_SLOT]), state[11], state[12],
-    )  # fmt: skip
 
 
 @njit(nogil=True)
@@ -182,8 +167,8 @@ def _advance_implicit_impl(
         vmax = 0.0
         for attempt in range(MAX_TRIES):
             dt = min(dt, remaining)
-            _assemble(pos, radii, pairs, width, c_t, c_r, n_mobile, top_start, shear,
-                      shear * H0, force, torque, Fw - P_lx, kappa_eff, state_a)  # fmt: skip
+            assemble_state(state_a, pos, radii, pairs, width, c_t, c_r, n_mobile, top_start,
+                           shear, shear * H0, force, torque, Fw - P_lx, kappa_eff)  # fmt: skip
             add_contact_stiffness(
                 pos, radii, pairs, xi, width, n_mobile, top_start, k_n, k_t, mu, with_friction,
                 gamma * dt, shear, shear * H0, state_a[2], state_a[11], rhs_a, kind,
@@ -227,8 +212,8 @@ def _advance_implicit_impl(
         ov = pair_forces(pos1, radii, pairs, xi1, width, k_n, k_t, mu, force, torque, fpair)
         worst = max(worst, ov)
         Fw1 = _top_wall_force(fpair, top_pairs)
-        _assemble(pos1, radii, pairs, width, c_t, c_r, n_mobile, top_start, shear, shear * H1,
-                  force, torque, Fw1 - P_lx, kappa_eff, state_m)  # fmt: skip
+        assemble_state(state_m, pos1, radii, pairs, width, c_t, c_r, n_mobile, top_start, shear,
+                       shear * H1, force, torque, Fw1 - P_lx, kappa_eff)  # fmt: skip
         if solve_state(state_m) != 0:
             failed = True
             break
