@@ -86,6 +86,10 @@ class Hook:
     def checkpoint(self, state: dict[str, Any]) -> None:
         pass
 
+    def keep_state(self, strain: float, state: dict[str, Any]) -> None:
+        """A restart state to keep for good (strain relative to the step; the run store's
+        ``states/``, :mod:`granflow.states`): what ``particles.start_from`` branches from."""
+
     def finish(self, status: str, message: str = "") -> None:
         pass
 
@@ -111,6 +115,12 @@ class Hooks(Hook):
     def checkpoint(self, state):
         for h in self.hooks:
             h.checkpoint(state)
+
+    def keep_state(self, strain, state):
+        for h in self.hooks:
+            keep = getattr(h, "keep_state", None)  # (a hook written before keep_state)
+            if keep is not None:
+                keep(strain, state)
 
     def finish(self, status, message=""):
         for h in self.hooks:

@@ -50,6 +50,16 @@ class _TimedHooks(Hooks):
     def checkpoint(self, state):
         self._call("checkpoint", state)
 
+    def keep_state(self, strain, state):
+        t0 = time.perf_counter()
+        try:
+            for h in self.hooks:
+                keep = getattr(h, "keep_state", None)
+                if keep is not None:
+                    keep(strain, state)
+        finally:
+            self.seconds += time.perf_counter() - t0
+
     def __iter__(self):  # a solver may treat its hooks as a sequence
         return iter([self])
 

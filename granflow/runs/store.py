@@ -498,6 +498,15 @@ class StoreWriter(Hook):
         )
         ck.update_attributes({"current": slot, "sequence": seq})
 
+    @_timed
+    @_uninterrupted
+    def keep_state(self, strain: float, state: Mapping[str, Any]) -> None:
+        """Keep a restart state for good in ``states/`` (:func:`granflow.states.write_state`;
+        never replaced by later checkpoints): what ``particles.start_from`` branches from."""
+        from granflow import states
+
+        states.write_state(self._group, strain, dict(state), {"written": _now()})
+
     @_uninterrupted
     def finish(self, status: str, message: str = "") -> None:
         if self._group is None or self._finished:
