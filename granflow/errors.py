@@ -6,6 +6,18 @@ prints its one-line message and exits with a non-zero status instead of a traceb
 
 from __future__ import annotations
 
+#: longest given value quoted whole in a message (a 400-digit number is shortened)
+MAX_GIVEN = 120
+
+
+def shorten(value: object, limit: int = MAX_GIVEN) -> str:
+    """``repr(value)``, its middle cut out if it is longer than ``limit`` characters."""
+    text = repr(value)
+    if len(text) <= limit:
+        return text
+    half = (limit - 5) // 2
+    return f"{text[:half]}...{text[-half:]} ({len(text)} characters)"
+
 
 class GranflowError(Exception):
     """Base class of the errors a user can cause (bad input, impossible run)."""
@@ -25,7 +37,7 @@ class SceneError(GranflowError, ValueError):
         self.given = given
         msg = f"scene key '{key}': expected {expected}"
         if given is not None:
-            msg += f", got {given!r}"
+            msg += f", got {shorten(given)}"
         if hint:
             msg += f" ({hint})"
         super().__init__(msg)
@@ -50,6 +62,17 @@ class UnknownKeyError(SceneError):
 
 class LawNotFoundError(GranflowError, LookupError):
     """A law name is not registered in its entry-point group."""
+
+
+class PluginError(GranflowError):
+    """A registered law or solver is broken: it fails to import, is not a class of its
+    entry-point group's kind, or fails when granflow builds it from a scene.
+
+    The message names the entry point, its group and the distribution (and version) that
+    registered it; the CLI exits with 3 (the scene may be fine: the plugin cannot go on).
+    """
+
+    exit_code = 3
 
 
 class SolverError(GranflowError, RuntimeError):

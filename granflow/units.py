@@ -8,6 +8,7 @@ per length). Pint is only used at the boundary: scene files, the CLI and run-sto
 from __future__ import annotations
 
 import math
+import re
 
 import attrs
 import pint
@@ -39,11 +40,59 @@ EXAMPLES = {
 }
 
 
+#: a decimal number (an optional sign, digits with an optional point, an optional exponent);
+#: inf and nan are read so that they are refused as "not finite" rather than as "not a number"
+_NUMBER = re.compile(
+    r"\s*(?P<number>[+-]?(?:(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?|inf(?:inity)?|nan))",
+    re.IGNORECASE,
+)
+#: the tokens of a unit expression: names (mPa, um, µm), operators, parentheses, exponents
+_UNIT_TOKEN = re.compile(r"\s+|\*\*|[*/^·⋅()]|[^\W\d]\w*|[+-]?\d+(?:\.\d+)?")
+
+
+def _split_quantity(text: str) -> tuple[str, str] | None:
+    """``"1.5 mPa*s"`` -> (``"1.5"``, ``"mPa*s"``); None unless the text is one number then one
+    unit expression. The unit may start with ``/`` (``"10 / s"``, as :func:`quantity_string`
+    writes it) or ``1/`` (``"10 1/s"``); it holds no other number than exponents (``m^-1``), so
+    ``"1,5 mPa*s"``, ``"1 2 mPa*s"``, ``"1 mPa*s; 3"`` or ``"[1, 2] Pa*s"`` (which pint reads as
+    15, 2, 3 and 2 mPa*s) are refused instead of misread."""
+    m = _NUMBER.match(text)
+    if m is None:
+        return None
+    number, unit = m.group("number"), text[m.end() :].strip()
+    if unit[:1].isdigit() and not re.match(r"1\s*/", unit):
+        return None  # "1 2 mPa*s", "1e3e3 Pa" ...
+    tokens = []
+    pos = 0
+    while pos < len(unit):
+        t = _UNIT_TOKEN.match(unit, pos)
+        if t is None:
+            return None  # a comma, a semicolon, brackets ...
+        pos = t.end()
+        if not t.group().isspace():
+            tokens.append(t.group())
+    for i, tok in enumerate(tokens):
+        if tok[-1].isdigit():
+            after_power = i > 0 and tokens[i - 1] in ("^", "**")
+            in_power = i > 1 and tokens[i - 1] == "(" and tokens[i - 2] in ("^", "**")
+            per = i == 0 and tok == "1" and len(tokens) > 1 and tokens[1] == "/"
+            if not (after_power or in_power or per):
+                return None
+        elif tok in ("*", "**", "^", "·", "⋅") and (i == 0 or i == len(tokens) - 1):
+            return None
+    if tokens and tokens[-1] == "/":
+        return None
+    return number, unit
+
+
 def parse_quantity(key: str, value: object, dimensionality: str) -> pint.Quantity:
     """Parse ``value`` (a string such as ``"1 mPa*s"`` or a Quantity) and check its dimension.
 
-    Raises :class:`SceneError` naming ``key`` on a parse failure, a bare number, or a wrong
-    dimension. A Quantity of another pint registry is re-read into granflow's.
+    A string is one number and one unit (``"1.5 mPa*s"``, ``"10 1/s"``, ``"50 um"``,
+    ``"1e-3 N/m"``); anything else (a decimal comma, two numbers, a list) is refused rather
+    than passed to pint, which would misread it. Raises :class:`SceneError` naming ``key`` on
+    a parse failure, a bare number, a non-finite magnitude or a wrong dimension. A Quantity of
+    another pint registry is re-read into granflow's.
     """
     example = EXAMPLES.get(dimensionality, "")
     wanted = f"a quantity with units of {dimensionality}" + (
@@ -51,29 +100,40 @@ def parse_quantity(key: str, value: object, dimensionality: str) -> pint.Quantit
     )
     if isinstance(value, bool) or value is None or isinstance(value, (int, float)):
         raise SceneError(key, wanted, value)
-    try:
-        if isinstance(value, pint.Quantity) and value._REGISTRY is not ureg:
-            value = f"{value.magnitude} {value.units:~}"
-        q = value if isinstance(value, pint.Quantity) else Q_(str(value))
-    except Exception as exc:  # pint raises several error types on bad strings
-        raise SceneError(key, wanted, value) from exc
-    if not isinstance(q, pint.Quantity) or not q.check(dimensionality):
-        dim = q.dimensionality if isinstance(q, pint.Quantity) else "dimensionless"
+    if isinstance(value, pint.Quantity):
+        if value._REGISTRY is not ureg:
+            value = Q_(value.magnitude, str(value.units))
+        q = value
+    elif isinstance(value, str):
+        parts = _split_quantity(value)
+        if parts is None:
+            one = f"one number and one unit{f' such as {example!r}' if example else ''}"
+            hint = "a decimal point, not a comma" if re.search(r"\d,\d", value) else ""
+            raise SceneError(key, f"{one}, with units of {dimensionality}", value, hint)
+        number = float(parts[0])
+        if not math.isfinite(number):
+            raise SceneError(key, "a finite quantity", value)
+        try:
+            q = Q_(value)
+        except Exception as exc:  # pint raises several error types on bad strings
+            raise SceneError(key, wanted, value) from exc
+        if not isinstance(q, pint.Quantity) or float(q.magnitude) != number:
+            raise SceneError(key, f"one number and one unit, with units of {dimensionality}", value)
+    else:
+        raise SceneError(key, wanted, value)
+    if not q.check(dimensionality):
+        dim = q.dimensionality
         hint = ""
-        if (
-            dimensionality == "[force]/[length]"
-            and isinstance(q, pint.Quantity)
-            and q.check("[pressure]")
-        ):
+        if dimensionality == "[force]/[length]" and q.check("[pressure]"):
             hint = "2D pressures are forces per length (N/m); set dimension = 3 for Pa"
-        elif (
-            dimensionality == "[pressure]"
-            and isinstance(q, pint.Quantity)
-            and q.check("[force]/[length]")
-        ):
+        elif dimensionality == "[pressure]" and q.check("[force]/[length]"):
             hint = "3D pressures are forces per area (Pa); dimension = 2 takes N/m"
         raise SceneError(key, f"units of {dimensionality}", f"{value} ({dim})", hint)
-    if not math.isfinite(q.magnitude):
+    try:
+        finite = math.isfinite(q.magnitude)
+    except (OverflowError, TypeError):  # an integer too large for a float, an array
+        finite = False
+    if not finite:
         raise SceneError(key, "a finite quantity", value)
     return q
 
