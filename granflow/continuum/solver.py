@@ -72,7 +72,7 @@ import scipy.linalg
 from granflow.continuum import kernels, stepper
 from granflow.continuum.grid import LagrangianGrid
 from granflow.continuum.options import ContinuumOptions
-from granflow.errors import SceneError, SolverError
+from granflow.errors import GranflowError, SceneError, SolverError
 from granflow.laws.closures import DarcyReynolds, SteadyState
 from granflow.laws.rheology import PowerLaw
 from granflow.runs.hooks import SERIES, Hook, Hooks, ProfileRecord, RunInfo
@@ -98,8 +98,29 @@ EXTRA_UNITS = {
     "solver_seconds": "s",
 }
 
-#: landing strains per call of the numba loop (records are emitted after each call)
+#: the Newton convergence memory (:func:`granflow.continuum.stepper.newton_accepts`) restarts
+#: every CHUNK landing strains and at every jump (as when these were the calls of the numba
+#: loop: the trajectories are unchanged, and independent of where the calls stop)
 CHUNK = 64
+
+#: wall time aimed at per call of the step loop: the records reached are handed to the hooks
+#: after every call and Ctrl-C acts between calls. Numba code cannot read the clock, so a call
+#: is bounded by a number of step attempts sized from the measured time per attempt.
+CALL_SECONDS = 0.15
+#: step attempts of the first call, and the largest growth of the budget from one call to the
+#: next (a first call that includes compiling measures a slow step: the budget catches up)
+FIRST_BUDGET = 32
+BUDGET_GROWTH = 4
+
+#: ``engine.fixed_step`` is refused when the run would need more steps than this
+MAX_FIXED_STEPS = 1e10
+
+#: a rate closure's run is refused when the round-off of the volume rate, integrated over
+#: the closure's relaxation strain, exceeds this many times the tolerance on ``1/phi`` (the
+#: measured round-off errors of such runs are 0.07 to 0.6 times that estimate)
+ROUNDOFF_LIMIT = 2.0
+#: ``phi_c - phi_SS(J)`` must exceed this many round-offs of ``phi_c``
+JAMMING_ROUNDOFFS = 1e6
 
 #: one touching layer of mean-size wall disks per unit length (``kappa = "auto"`` -> 3 pi)
 WALL_PARTICLES_PER_LENGTH = 0.5
@@ -107,6 +128,33 @@ WALL_PARTICLES_PER_LENGTH = 0.5
 
 class _NewtonFailure(Exception):
     pass
+
+
+class _Inadmissible(_NewtonFailure):
+    """A Newton iterate or the converged state has a cell at or above ``phi_c`` or a
+    non-finite or non-positive ``1/phi`` or ``P``."""
+
+
+def law_label(section: str, law) -> str:
+    """``"closure law 'name' (module.Class)"``: how error messages name a scene's law."""
+    cls = type(law)
+    name = getattr(law, "name", "") or "?"
+    return f"{section} law '{name}' ({cls.__module__}.{cls.__qualname__})"
+
+
+def _one_line(text, limit=200) -> str:
+    text = " ".join(str(text).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _ordinary(*arrays) -> np.ndarray:
+    """Cells where every input is an ordinary finite number (no overflow of ``1/x``): a law
+    must return finite values there."""
+    ok = True
+    for a in arrays:
+        a = np.abs(np.asarray(a, dtype=float))
+        ok = ok & np.isfinite(a) & (a < 1e300)
+    return np.asarray(ok)
 
 
 class ContinuumEngine:
@@ -155,44 +203,169 @@ class ContinuumEngine:
         self._tb = np.zeros(n)
         self._tc = np.zeros(n)
         self._tx = np.zeros(n)
-        self._const_drag = bool(self.drag.is_constant)
+        self._const_drag = bool(self._call("drag", "is_constant"))
+        rc = getattr(self.rheology, "phi_c", math.inf)
+        self.phi_c = float(rc) if isinstance(rc, (int, float)) and rc > 0 else math.inf
         if self._const_drag:
-            R = float(np.asarray(self.drag.resistance(np.array([self.phi_i])))[0])
+            phi = np.array([self.phi_i])
+            R = float(self._values("drag", "resistance", (phi,), 1, phi=phi)[0])
+            if not (math.isfinite(R) and R > 0):
+                raise SolverError(
+                    f"continuum solver: the {law_label('drag', self.drag)} gives the "
+                    f"resistance R = {R!r} at phi = {self.phi_i:.6g}; expected a finite R > 0"
+                )
             self._m = np.full(n, 1.0 / R)
             self._dm = np.zeros(n)
         self.newton_iterations = 0
         self.banded_fallbacks = 0
-        self._newton_memory = np.array([-1.0, 0.0])
+        #: step attempts per call of the step loop; None: sized from the measured step time
+        self.step_budget: int | None = None
+        #: accepted, rejected, Newton iterations, order: live during :meth:`run`
+        self.counters = np.zeros(4, dtype=np.int64)
+
+    # ------------------------------------------------------------------ calling the laws
+    def _law(self, section):
+        return {"closure": self.closure, "rheology": self.rheology, "drag": self.drag}[section]
+
+    def _culprit(self, exc, section):
+        """The scene law (section, law, method) whose own code raised ``exc``: the innermost
+        frame of the traceback that is a method of one of the laws (else ``section``'s)."""
+        laws = {id(self._law(k)): k for k in ("closure", "rheology", "drag")}
+        found = None
+        tb = exc.__traceback__
+        while tb is not None:
+            owner = tb.tb_frame.f_locals.get("self")
+            if id(owner) in laws and owner is self._law(laws[id(owner)]):
+                found = (laws[id(owner)], owner, tb.tb_frame.f_code.co_name)
+            tb = tb.tb_next
+        return found
+
+    def _call(self, section, method, *args):
+        """``law.method(*args)`` for the scene law of ``section``; an exception inside a law
+        becomes a one-line :class:`SolverError` naming the law (registered name and class).
+        """
+        law = self._law(section)
+        try:
+            attr = getattr(law, method)
+            return attr(*args) if callable(attr) else attr
+        except (GranflowError, KeyboardInterrupt):
+            raise
+        except Exception as exc:
+            sec, culprit, where = self._culprit(exc, section) or (section, law, method)
+            raise SolverError(
+                f"continuum solver: the {law_label(sec, culprit)} raised "
+                f"{type(exc).__name__} in {where}: {_one_line(exc)}"
+            ) from exc
+
+    def _array(self, section, method, out, n):
+        """``out`` as a float array of ``n`` values (a scalar or a 1-element array is
+        broadcast); anything else is a :class:`SolverError` naming the law."""
+        try:
+            a = np.asarray(out, dtype=float)
+        except (TypeError, ValueError):
+            a = None
+        if a is None or a.dtype == object:
+            raise SolverError(
+                f"continuum solver: the {law_label(section, self._law(section))} returned "
+                f"{_one_line(repr(out), 60)} from {method}; expected an array of {n} numbers"
+            )
+        if a.shape != (n,):
+            if a.size != 1 or a.ndim > 1:
+                raise SolverError(
+                    f"continuum solver: the {law_label(section, self._law(section))} returned "
+                    f"an array of shape {a.shape} from {method} for {n} cells; expected "
+                    f"shape ({n},)"
+                )
+            a = np.broadcast_to(a.reshape(()), (n,))
+        return np.ascontiguousarray(a)
+
+    def _values(self, section, method, args, n, **inputs):
+        """:meth:`_call` then :meth:`_array`; a NaN where every input in ``inputs`` is an
+        ordinary number is a :class:`SolverError` naming the law, the method and the cell."""
+        a = self._array(section, method, self._call(section, method, *args), n)
+        self._check_nan(section, method, a, inputs)
+        return a
+
+    def _check_nan(self, section, method, a, inputs):
+        bad = np.isnan(a)
+        if not bad.any():
+            return
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            for x in inputs.values():
+                x = np.broadcast_to(np.asarray(x, dtype=float), a.shape)
+                bad = bad & _ordinary(x, 1.0 / x)
+        if not bad.any():
+            return
+        i = int(np.flatnonzero(bad)[0])
+        where = ", ".join(
+            f"{k} = {float(np.broadcast_to(x, a.shape)[i]):.6g}" for k, x in inputs.items()
+        )
+        sec, law = section, self._law(section)
+        if section == "closure" and "P" in inputs:
+            # the closure calls the rheology: blame the rheology if it gives the NaN
+            P = np.atleast_1d(np.broadcast_to(inputs["P"], a.shape)[i : i + 1])
+            for m in ("phi_ss_of_P", "dphi_ss_dlogP"):
+                val = np.asarray(self._call("rheology", m, P), dtype=float)
+                if not np.all(np.isfinite(val)):
+                    sec, law, method = "rheology", self.rheology, m
+                    break
+        raise SolverError(
+            f"continuum solver: the {law_label(sec, law)} returned NaN from {method} at "
+            f"{where} (cell {i} of {a.size}); a law must give finite values there"
+        )
 
     # ------------------------------------------------------------------ local laws
     def mobility(self, v):
         """``m = 1/R(phi)`` and ``dm/dv`` per cell."""
         if self._const_drag:
             return self._m, self._dm
-        phi = 1.0 / v
-        R = self._vec(self.drag.resistance(phi))
-        dR = self._vec(self.drag.dresistance_dphi(phi))
-        return 1.0 / R, dR * phi * phi / (R * R)
-
-    def _vec(self, a):
-        a = np.asarray(a, dtype=float)
-        if a.shape != (self.n,):
-            a = np.broadcast_to(a, (self.n,))
-        return np.ascontiguousarray(a)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            phi = 1.0 / v
+        R = self._values("drag", "resistance", (phi,), self.n, phi=phi)
+        dR = self._values("drag", "dresistance_dphi", (phi,), self.n, phi=phi)
+        ok = _ordinary(phi) & (phi < self.phi_c)
+        wrong = ok & ~(np.isfinite(R) & (R > 0) & np.isfinite(dR))
+        if wrong.any():
+            i = int(np.flatnonzero(wrong)[0])
+            raise SolverError(
+                f"continuum solver: the {law_label('drag', self.drag)} gives R = {R[i]!r}, "
+                f"dR/dphi = {dR[i]!r} at phi = {phi[i]:.6g} (cell {i} of {self.n}); expected "
+                "a finite resistance R > 0 and a finite derivative"
+            )
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            return 1.0 / R, dR * phi * phi / (R * R)
 
     def closure_terms(self, v, q, f):
         """``F`` and its partials at ``phi = 1/v``, ``phidot = -phi^2 f``, ``P = e^q``.
 
         Floating-point errors of a wild Newton iterate give non-finite values here (not an
-        exception); the callers treat them as a failed iteration.
+        exception); the callers treat them as a failed iteration. A law that raises, returns
+        the wrong shape or NaN at ordinary inputs is a :class:`SolverError` naming it.
         """
+        n = v.size
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             phi = 1.0 / v
             pd = -phi * phi * f
             P = np.exp(q)
-            F = self._vec(self.closure.residual(phi, pd, P, self.rheology))
-            Fphi, Fdot, FP = self.closure.partials(phi, pd, P, self.rheology)
-        return F, self._vec(Fphi), self._vec(Fdot), self._vec(FP)
+            inputs = {"phi": phi, "phidot": pd, "P": P}
+            args = (phi, pd, P, self.rheology)
+            F = self._values("closure", "residual", args, n, **inputs)
+            Fphi, Fdot, FP = self._partials(args, n, inputs)
+        return F, Fphi, Fdot, FP
+
+    def _partials(self, args, n, inputs):
+        """The closure's ``partials`` checked like :meth:`_values` (three arrays)."""
+        parts = self._call("closure", "partials", *args)
+        if not (isinstance(parts, (tuple, list)) and len(parts) == 3):
+            raise SolverError(
+                f"continuum solver: the {law_label('closure', self.closure)} returned "
+                f"{_one_line(repr(parts), 60)} from partials; expected the three arrays "
+                "(dF/dphi, dF/dphidot, dF/dP)"
+            )
+        out = [self._array("closure", "partials", a, n) for a in parts]
+        for a in out:
+            self._check_nan("closure", "partials", a, inputs)
+        return out
 
     def flux(self, v, q, Pext, dz=None):
         m, dm = self.mobility(v)
@@ -255,10 +428,12 @@ class ContinuumEngine:
             # P = P_b + k z^2/2 with the curvature k = R phidot/phi^2 of the local rate
             # phidot = -F(phi, 0, P_b)/F_dot that the closure asks for at P = P_b
             def k_of(Pb):
-                one = np.array([phi_t])
-                F = self.closure.residual(one, np.zeros(1), np.array([Pb]), self.rheology)
-                _, Fd, _ = self.closure.partials(one, np.zeros(1), np.array([Pb]), self.rheology)
-                rate = -float(np.asarray(F).ravel()[0]) / float(np.asarray(Fd).ravel()[0])
+                one, zero, P = np.array([phi_t]), np.zeros(1), np.array([Pb])
+                args, ins = (one, zero, P, self.rheology), {"phi": one, "phidot": zero, "P": P}
+                F = self._values("closure", "residual", args, 1, **ins)
+                _, Fd, _ = self._partials(args, 1, ins)
+                with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                    rate = -float(F[0]) / float(Fd[0])
                 return R * rate / phi_t**2
 
             span = 0.5 * Z * Z + self.kappa * Z / R
@@ -274,11 +449,13 @@ class ContinuumEngine:
             P = Pb + k_of(Pb) * 0.5 * self.z**2
             return np.log(np.maximum(P, Pext))
         P_t = math.exp(q_prev[top])
-        one = np.array([phi_t])
-        _, Fd, FP = self.closure.partials(one, np.zeros(1), np.array([P_t]), self.rheology)
-        Fd = float(np.asarray(Fd).ravel()[0])
-        FP = float(np.asarray(FP).ravel()[0])
-        lam2 = -FP * R / (Fd * phi_t**2) if Fd != 0 else math.inf
+        one, zero, P = np.array([phi_t]), np.zeros(1), np.array([P_t])
+        _, Fd, FP = self._partials(
+            (one, zero, P, self.rheology), 1, {"phi": one, "phidot": zero, "P": P}
+        )
+        Fd, FP = float(Fd[0]), float(FP[0])
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            lam2 = -FP * R / (Fd * phi_t**2) if Fd != 0 else math.inf
         dq = math.log(Pext / P_prev_ext)
         if not (np.isfinite(lam2) and lam2 > 0):
             return q_prev + dq
@@ -296,38 +473,87 @@ class ContinuumEngine:
         """``q`` with ``G(v, q) = 0`` at the imposed pressure ``Pext`` (the strain-0+ pressure
         of a rate closure; for an algebraic closure the local inverse of the steady law).
 
+        Newton from the linearised profile (:meth:`_guess_q`); if that fails, continuation in
+        the particle content (``Z s``, ``s`` from 1e-4 up to 1: at ``s -> 0`` the uniform
+        ``P = Pext`` is exact), then continuation in ``ln P_ext`` from ``P_prev_ext``, where
+        ``q_prev`` is consistent.
+
         Raises
         ------
         SolverError
-            If neither Newton from the guess nor the continuation converges.
+            If none converges (naming the closure and the protocol keys).
         """
         guess = self._guess_q(v, q_prev, P_prev_ext, Pext, jammed)
         q = self._constraint_newton(v, guess, Pext, self.dz)
         if q is not None:
             return q
-        # continuation in the particle content: at s -> 0 the uniform P = Pext is exact
+        q, why = self._depth_continuation(v, Pext)
+        if q is not None:
+            return q
+        if q_prev is not None and P_prev_ext is not None and P_prev_ext != Pext:
+            q = self._pressure_continuation(v, q_prev, P_prev_ext, Pext)
+            if q is not None:
+                return q
+            why += "; continuation in J_ext from the state before the step failed too"
+        roundoff = self._roundoff()
+        if roundoff:
+            raise SolverError(
+                f"continuum solver: no consistent initial pressure at J_ext = {1 / Pext:.3g}: "
+                f"{roundoff}"
+            )
+        raise SolverError(
+            f"continuum solver: no consistent initial pressure at J_ext = {1 / Pext:.3g} for "
+            f"the {law_label('closure', self.closure)} ({why}; {self._protocol_keys()}); "
+            "try more engine.cells or a smaller step in J_ext"
+        )
+
+    def _depth_continuation(self, v, Pext):
+        """Continuation in the particle content; ``(q, None)`` or ``(None, why)``."""
         s, ds_log = 1e-4, math.log(10.0)
         q = self._constraint_newton(v, np.full(self.n, math.log(Pext)), Pext, self.dz * s)
         if q is None:
-            raise SolverError(
-                f"continuum solver: no consistent initial pressure at J_ext = {1 / Pext:.3g} "
-                "(Newton failed even for a thin layer)"
-            )
+            return None, "Newton failed even for a thin layer"
         while s < 1.0:
             s_try = min(1.0, s * math.exp(ds_log))
             q_try = self._constraint_newton(v, q, Pext, self.dz * s_try)
             if q_try is None:
                 ds_log *= 0.5
                 if ds_log < 1e-4:
-                    raise SolverError(
-                        f"continuum solver: no consistent initial pressure at "
-                        f"J_ext = {1 / Pext:.3g} (continuation in the layer depth stalled at "
-                        f"{s:.3g} of the depth); try more engine.cells"
-                    )
+                    return None, f"continuation in the layer depth stalled at {s:.3g} of it"
                 continue
             s, q = s_try, q_try
             ds_log = min(ds_log * 2.0, math.log(10.0))
+        return q, None
+
+    def _pressure_continuation(self, v, q, P0, P1):
+        """Continuation in ``ln P_ext`` from ``P0`` (``q`` consistent there) to ``P1``."""
+        a, b = math.log(P0), math.log(P1)
+        x, dx = 0.0, 0.125
+        while x < 1.0:
+            x_try = min(1.0, x + dx)
+            Pa, Pb = math.exp(a + (b - a) * x), math.exp(a + (b - a) * x_try)
+            q_try = self._constraint_newton(v, self._guess_q(v, q, Pa, Pb, False), Pb, self.dz)
+            if q_try is None:
+                dx *= 0.5
+                if dx < 1e-6:
+                    return None
+                continue
+            x, q = x_try, q_try
+            dx = min(2.0 * dx, 0.5)
         return q
+
+    def _protocol_keys(self) -> str:
+        """The protocol keys of the step as the scene gave them, for messages."""
+        given = dict(getattr(self.scene.protocol, "given", ()) or ())
+        if not given:
+            given = {"J_initial": self.schedule.J_initial, "J_final": self.schedule.J_final}
+        Js = [g.J for g in self.schedule.segments]
+        return ", ".join(
+            f"protocol.{k} = {v:g}"
+            if isinstance(v, (int, float))
+            else f"protocol.{k} (J_ext from {min(Js):g} to {max(Js):g})"
+            for k, v in given.items()
+        )
 
     # ------------------------------------------------------------------ one implicit step
     def newton(self, v, q, psi, c, Pext, ns=None, iw=None):
@@ -375,6 +601,8 @@ class ContinuumEngine:
             nrm = s * kernels.rms_weighted(dv, dq, iw, 1.0 / (o.atol + o.rtol))
             if not math.isfinite(nrm):
                 raise _NewtonFailure("non-finite Newton update")
+            if not stepper.admissible(v, q, self.phi_c):
+                raise _Inadmissible("a Newton iterate left the admissible states")
             if ns is None:
                 ns = np.array([-1.0, 0.0])
             if stepper.newton_accepts(ns, it, nrm, prev, s, o.newton_tol):
@@ -383,8 +611,8 @@ class ContinuumEngine:
                     v, q, m, dm, self.dz, Pext, self.kappa, self.f, *self.bands
                 )
                 v = psi + c * self.f
-                if np.any(v <= 0):
-                    raise _NewtonFailure("negative volume per particle")
+                if not stepper.admissible(v, q, self.phi_c):
+                    raise _Inadmissible("the converged state is not admissible")
                 return v, q, ut, it
             if it >= 3 and nrm > prev:
                 raise _NewtonFailure("Newton iteration diverging")
@@ -407,6 +635,95 @@ class ContinuumEngine:
             "Pp_mean_over_Pext": self.grid.depth_average(P, v) * J_ext,
             "tau_mean_over_Pext": self.grid.depth_average(mu * P, v) * J_ext,
         }
+
+    def check_representable(self):
+        """Refuse (:class:`SolverError` naming the keys) a scene whose flow double precision
+        cannot represent on this grid.
+
+        - ``phi_c - phi_SS(J)`` at the smallest ``J_ext`` must be many round-offs of ``phi_c``.
+        - Rate closures: the pressure differences between cells that drive the flow must be
+          resolved by ``P`` in double precision. One round-off of ``P`` (relative
+          ``max(ulp(ln P), eps)``) in a cell changes its volume rate by
+          ``df = 2 m P max(ulp(ln P), eps) / dz^2`` (mobility ``m = 1/R``); over the closure's
+          relaxation strain ``gamma0`` that is an error ``gamma0 df`` in ``1/phi``, which must
+          stay within :data:`ROUNDOFF_LIMIT` times the tolerance ``atol + rtol/phi``. Beyond
+          it the solution is round-off noise (at ``J_ext = 1e-12`` on 200 cells the profiles
+          scattered 30 times the step's own change, and phi went past phi_c).
+        """
+        J_i = self.schedule.J_initial
+        Js = [J for J in (J_i, *(g.J for g in self.schedule.segments)) if J > 0]
+        if J_i > 0 and max(Js) == min(Js):
+            return  # no change of J_ext: the steady state is exact to round-off
+        J_min = min(Js)
+        if math.isfinite(self.phi_c):
+            phi = self._values("rheology", "phi_ss", (np.array([J_min]),), 1)[0]
+            gap, ulp = self.phi_c - float(phi), float(np.spacing(self.phi_c))
+            if not gap > JAMMING_ROUNDOFFS * ulp:
+                raise SolverError(
+                    f"continuum solver: J_ext = {J_min:g} is too close to jamming for double "
+                    f"precision ({self._protocol_keys()}): phi_c - phi_SS = {gap:.3g} is "
+                    f"{gap / ulp:.3g} round-offs of phi_c = {self.phi_c:g}, at least "
+                    f"{JAMMING_ROUNDOFFS:.0e} needed; use a larger J_ext"
+                )
+        why = self._roundoff()
+        if why:
+            raise SolverError(f"continuum solver: round-off would dominate this flow: {why}")
+
+    def _roundoff(self) -> str:
+        """Why a rate closure's flow is below the round-off of ``P`` on this grid (see
+        :meth:`check_representable`), with the keys and what would do; "" if it is not."""
+        J_i = self.schedule.J_initial
+        Js = [J for J in (J_i, *(g.J for g in self.schedule.segments)) if J > 0]
+        if not self.closure.uses_rate or (J_i > 0 and max(Js) == min(Js)):
+            return ""
+        J_min = min(Js)
+        g0 = float(self._call("closure", "relaxation_strain"))
+        if not (math.isfinite(g0) and g0 > 0):
+            return ""
+        o = self.options
+        phis = np.array(
+            [
+                self.phi_i,
+                *self._values("rheology", "phi_ss", (np.asarray(Js, dtype=float),), len(Js)),
+            ]
+        )
+        if self._const_drag:
+            m = float(self._m[0])
+        else:
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                R = self._values("drag", "resistance", (phis,), phis.size, phi=phis)
+            m = float(np.max(1.0 / R))
+        tol = o.atol + o.rtol / float(np.min(phis))
+
+        def error(J, cells):
+            P = 1.0 / J
+            rel = max(float(np.spacing(abs(math.log(P)))), float(np.finfo(float).eps))
+            return g0 * 2.0 * m * P * rel / (self.grid.Z / cells) ** 2
+
+        err = error(J_min, self.n)
+        limit = ROUNDOFF_LIMIT * tol
+        if err <= limit:
+            return ""
+        hints = []
+        lo, hi = math.log(J_min), math.log(max(Js))
+        if error(math.exp(hi), self.n) <= limit:
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if error(math.exp(mid), self.n) > limit else (lo, mid)
+            hints.append(f"J_ext >= {math.exp(hi):.2g}")
+        cells = int(self.n * math.sqrt(limit / err))
+        if cells >= 4:
+            hints.append(f"at most {cells} engine.cells")
+        R = getattr(self.drag, "resistance_", None)
+        drag = f"drag.resistance = {R:g}" if isinstance(R, (int, float)) else f"R = {1 / m:.3g}"
+        return (
+            "the pressure differences between cells that drive it are below the resolution "
+            f"of P = {1 / J_min:.3g} in double precision (the rate round-off over the "
+            f"relaxation strain, {err:.2g} in 1/phi, exceeds {ROUNDOFF_LIMIT:g} times the "
+            f"tolerance {tol:.2g}; it grows as 1/J_ext, 1/R and cells^2: "
+            f"{self._protocol_keys()}, {drag}, engine.cells = {self.n})"
+            + (f"; use {' or '.join(hints)}" if hints else "")
+        )
 
     def initial(self):
         """``(v, q)`` just after the step (strain 0+)."""
@@ -475,6 +792,7 @@ class ContinuumEngine:
             h0 = o.fixed_step if o.fixed_step is not None else o.first_step
             return self._rate(v, q, 1.0 / J), h0
 
+        self.check_representable()
         v, q = self.initial()
         W = self.grid.height(v)
         J0 = sched(0.0)
@@ -508,47 +826,67 @@ class ContinuumEngine:
             o.max_step or 0.0,
             o.max_order,
         )
-        k0 = 0
+        # Calls of the step loop are bounded by a budget of step attempts (about CALL_SECONDS
+        # of work): after each call the records reached go to the hooks, then ``hooks.tick()``
+        # if they have one, and Ctrl-C takes effect. A call that spends its budget returns
+        # PAUSED with the whole state in (t, h, nh, the history, ostate, ns) and the next one
+        # resumes exactly there: the trajectory does not depend on the budget.
+        self.counters = counters
+        ns = np.array([-1.0, 0.0])  # Newton convergence memory
+        budget = np.zeros(1, dtype=np.int64)
+        size = int(self.step_budget) if self.step_budget else FIRST_BUDGET
+        tick = getattr(hooks, "tick", None)
+        k0 = chunk_end = 0
         while k0 < targets.size:
-            # a chunk ends at a jump (re-initialised in Python) or after CHUNK targets
-            k1 = min(k0 + CHUNK, targets.size)
-            jj = np.flatnonzero(is_jump[k0:k1])
-            if jj.size:
-                k1 = k0 + int(jj[0]) + 1
+            if k0 >= chunk_end:
+                # a chunk ends at a jump (re-initialised in Python) or after CHUNK targets
+                chunk_end = min(k0 + CHUNK, targets.size)
+                jj = np.flatnonzero(is_jump[k0:chunk_end])
+                if jj.size:
+                    chunk_end = k0 + int(jj[0]) + 1
+                ns[:] = (-1.0, 0.0)
+            k1 = chunk_end
             m_ = k1 - k0
             out_v, out_q = np.empty((m_, n)), np.empty((m_, n))
             out_W, out_h = np.empty(m_), np.empty(m_)
             out_c = np.empty((m_, 4), dtype=np.int64)
             args = (t, targets[k0:k1], la[k0:k1], lb[k0:k1], h, hv, hq, hW, ht, nh, f_n)
+            budget[0] = size
+            tried, t_call = int(counters[0] + counters[1]), time.perf_counter()
             if jit is not None:
                 m, dm = self.mobility(hv[0])
-                status, done, t_r, h, nh = stepper.advance_targets(
+                status, done, t, h, nh = stepper.advance_targets(
                     *args, self.dz, self.kappa, m, dm, jit, opts, counters,
-                    out_v, out_q, out_W, out_h, out_c, ostate,
+                    out_v, out_q, out_W, out_h, out_c, ostate, ns, budget,
                 )  # fmt: skip
             else:
-                status, done, t_r, h, nh = self._advance_targets(
-                    *args, counters, out_v, out_q, out_W, out_h, out_c, ostate
+                status, done, t, h, nh = self._advance_targets(
+                    *args, counters, out_v, out_q, out_W, out_h, out_c, ostate, ns, budget
                 )
+            if not self.step_budget:
+                size = _next_budget(size, int(counters[0] + counters[1]) - tried, t_call)
             ts = targets[k0 : k0 + done]
             Js = np.exp(la[k0 : k0 + done] + lb[k0 : k0 + done] * ts)
-            if status != stepper.REACHED:
+            if status not in (stepper.REACHED, stepper.PAUSED):
                 self._emit(
                     hooks, t_wall, ts, out_v, out_q, out_W, Js, out_h, out_c, records, profiles
                 )
-                raise SolverError(_failure_message(status, t_r, h, o))
-            t = float(targets[k1 - 1])
-            if is_jump[k1 - 1]:
-                v, q, W = out_v[-1].copy(), out_q[-1].copy(), float(out_W[-1])
-                J_after = sched(t)
-                if self.closure.uses_rate:
-                    q = self.consistent_q(v, q, 1.0 / Js[-1], 1.0 / J_after)
-                out_q[-1] = q
-                Js[-1] = J_after
-                f_n, h = restart(v, q, W, J_after)
-                nh = 1
+                raise SolverError(self._failure_message(status, t, h))
+            if status == stepper.REACHED:
+                t = float(targets[k1 - 1])
+                if is_jump[k1 - 1]:
+                    v, q, W = out_v[-1].copy(), out_q[-1].copy(), float(out_W[-1])
+                    J_after = sched(t)
+                    if self.closure.uses_rate:
+                        q = self.consistent_q(v, q, 1.0 / Js[-1], 1.0 / J_after)
+                    out_q[-1] = q
+                    Js[-1] = J_after
+                    f_n, h = restart(v, q, W, J_after)
+                    nh = 1
             self._emit(hooks, t_wall, ts, out_v, out_q, out_W, Js, out_h, out_c, records, profiles)
-            k0 = k1
+            k0 += done
+            if tick is not None:
+                tick()
         self.steps, self.rejected = int(counters[0]), int(counters[1])
         self.newton_iterations += int(counters[2])
 
@@ -598,14 +936,14 @@ class ContinuumEngine:
                 hooks.profile(ProfileRecord(t, self.grid.y_centres(vs[j]), 1.0 / vs[j], P[j] * J))
 
     def _advance_targets(
-        self, t, targets, la, lb, h, hv, hq, hW, ht, nh, f_n, counters, ov, oq, oW, oh, oc, ostate
+        self, t, targets, la, lb, h, hv, hq, hW, ht, nh, f_n, counters, ov, oq, oW, oh, oc, *st
     ):
-        """The Python path of :func:`granflow.continuum.stepper.advance_targets`."""
+        """The Python path of :func:`granflow.continuum.stepper.advance_targets` (``st``:
+        ``ostate, ns, budget``)."""
         done, last_h = 0, 0.0
-        self._newton_memory = np.array([-1.0, 0.0])  # per chunk, as in the numba path
         for k in range(targets.size):
             status, t, h, nh, lh = self._advance(
-                t, float(targets[k]), h, hv, hq, hW, ht, nh, f_n, la[k], lb[k], counters, ostate
+                t, float(targets[k]), h, hv, hq, hW, ht, nh, f_n, la[k], lb[k], counters, *st
             )
             if status != stepper.REACHED:
                 return status, done, t, h, nh
@@ -631,21 +969,55 @@ class ContinuumEngine:
             return (stepper.DARCY_REYNOLDS, float(self.closure.gamma0), rh.phi_c, rh.K, rh.beta)
         return None
 
+    def _failure_message(self, status, t, h):
+        o = self.options
+        where = f"at strain {t:.6g}"
+        jam = f"a cell at or above phi_c = {self.phi_c:g}"
+        if status == stepper.NEWTON_FAILED_FIXED:
+            return (
+                f"continuum solver: Newton failed with engine.fixed_step = {o.fixed_step:g} "
+                f"{where}; use a smaller engine.fixed_step"
+            )
+        if status == stepper.JAMMED_FIXED:
+            return (
+                f"continuum solver: engine.fixed_step = {o.fixed_step:g} puts {jam} {where} "
+                f"({self._protocol_keys()}); use a smaller engine.fixed_step or adaptive steps"
+            )
+        if status == stepper.STEP_TOO_SMALL_JAMMED:
+            return (
+                f"continuum solver: every strain step down to {h:.3g} {where} puts {jam} "
+                f"(the flow is too close to jamming for this grid and tolerance: "
+                f"{self._protocol_keys()}); use a larger J_ext or fewer engine.cells"
+            )
+        if status == stepper.STEP_TOO_SMALL_ERROR:
+            return (
+                f"continuum solver: the strain step fell below {h:.3g} {where} (the local error "
+                f"stays above the tolerance; {self._protocol_keys()}); loosen engine.rtol"
+            )
+        return (
+            f"continuum solver: the strain step fell below {h:.3g} {where} (Newton does not "
+            f"converge; {self._protocol_keys()}); try more engine.cells or a smaller "
+            "engine.first_step"
+        )
+
     def _rate(self, v, q, Pext):
         self.flux(v, q, Pext)
         return self.f.copy()
 
-    def _advance(self, t, target, h, hv, hq, hW, ht, nh, f_n, logJ_a, logJ_b, counters, ostate):
+    def _advance(
+        self, t, target, h, hv, hq, hW, ht, nh, f_n, logJ_a, logJ_b, counters, ostate, ns, budget
+    ):
         """The Python path of :func:`granflow.continuum.stepper.advance` (same algorithm, the
         closure called through its Python methods)."""
         o = self.options
         adaptive = o.fixed_step is None
-        h_min = 1e-14
         last_h = 0.0
         rows = hv.shape[0]
         cpsi, cpred = np.empty(rows), np.empty(rows)
-        ns = self._newton_memory
         while t < target:
+            if budget[0] <= 0:
+                return stepper.PAUSED, t, h, nh, last_h
+            budget[0] -= 1
             rem = target - t
             if o.max_step is not None:
                 h = min(h, o.max_step)
@@ -666,18 +1038,28 @@ class ContinuumEngine:
             else:
                 vp, qp = cpred[:mp] @ hv[:mp], cpred[:mp] @ hq[:mp]
                 vp = np.maximum(vp, 0.5 * hv[0])  # an extrapolated volume stays positive
+            its = self.newton_iterations
             try:
                 iw = np.empty(self.n)
                 iwq = 1.0 / (o.atol + o.rtol)
                 kernels.inverse_weights(hv[0], o.rtol, o.atol, iw)
                 v, q, ut, _ = self.newton(vp, qp, psi, c, Pext, ns, iw)
-            except _NewtonFailure:
+                counters[2] += self.newton_iterations - its
+                self.newton_iterations = its
+            except _NewtonFailure as exc:
+                counters[2] += self.newton_iterations - its  # counted per step, as in numba
+                self.newton_iterations = its
+                jammed = isinstance(exc, _Inadmissible)
                 counters[1] += 1
                 if not adaptive:
+                    if jammed:
+                        return stepper.JAMMED_FIXED, t, h_try, nh, last_h
                     return stepper.NEWTON_FAILED_FIXED, t, h_try, nh, last_h
                 stepper.drop_order(ostate)
                 h = 0.25 * h_try
-                if h < h_min * max(1.0, t):
+                if h < stepper.smallest_step(t):
+                    if jammed:
+                        return stepper.STEP_TOO_SMALL_JAMMED, t, h, nh, last_h
                     return stepper.STEP_TOO_SMALL_NEWTON, t, h, nh, last_h
                 continue
             err = 0.0
@@ -695,7 +1077,7 @@ class ContinuumEngine:
                     h = stepper.retry_step(
                         hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, ostate
                     )
-                    if h < h_min * max(1.0, t):
+                    if h < stepper.smallest_step(t):
                         return stepper.STEP_TOO_SMALL_ERROR, t, h, nh, last_h
                     continue
             if adaptive:
@@ -736,22 +1118,14 @@ def _log_J_coefficients(schedule, lo, hi):
     return a, b
 
 
-def _failure_message(status, t, h, o):
-    where = f"at strain {t:.6g}"
-    if status == stepper.NEWTON_FAILED_FIXED:
-        return (
-            f"continuum solver: Newton failed with engine.fixed_step = {o.fixed_step:g} {where}; "
-            "use a smaller step"
-        )
-    if status == stepper.STEP_TOO_SMALL_ERROR:
-        return (
-            f"continuum solver: the strain step fell below {h:.3g} {where} (the local error "
-            "stays above the tolerance); loosen engine.rtol"
-        )
-    return (
-        f"continuum solver: the strain step fell below {h:.3g} {where} (Newton does not "
-        "converge); try more engine.cells or a smaller engine.first_step"
-    )
+def _next_budget(size, used, t_call):
+    """The step budget of the next call: :data:`CALL_SECONDS` at the time per attempt measured
+    over the last call (``used`` attempts since ``t_call``), growing at most
+    :data:`BUDGET_GROWTH` times per call."""
+    if used <= 0:
+        return size
+    spent = max(time.perf_counter() - t_call, 1e-9)
+    return int(max(1.0, min(CALL_SECONDS * used / spent, BUDGET_GROWTH * size, 1e8)))
 
 
 def initial_state(scene, cells: int | None = None):
@@ -782,6 +1156,18 @@ class ContinuumSolver(Solver):
                 "the initial layer height H_i/a (> 0) for the continuum solver",
                 None,
             )
+        opts = scene.engine.options
+        fixed = getattr(opts, "fixed_step", None) if isinstance(opts, ContinuumOptions) else None
+        if fixed is not None:
+            final = float(scene.protocol.strain)
+            if final / fixed > MAX_FIXED_STEPS or fixed < 1e-50:
+                raise SceneError(
+                    "engine.fixed_step",
+                    f"a step >= {max(final / MAX_FIXED_STEPS, 1e-50):.3g} (protocol.strain = "
+                    f"{final:g} in at most {MAX_FIXED_STEPS:.0e} steps)",
+                    fixed,
+                    f"too small to advance: it would need {final / fixed:.3g} steps",
+                )
 
     def run(self, scene, hooks: Sequence[Hook] | Hook = (), quick: bool = False):
         """Run ``scene`` to ``protocol.strain`` (see :meth:`ContinuumEngine.run`).

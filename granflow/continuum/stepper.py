@@ -36,6 +36,42 @@ NEWTON_FAILED_FIXED = 1
 STEP_TOO_SMALL_NEWTON = 2
 STEP_TOO_SMALL_ERROR = 3
 SINGULAR = 4
+#: the step budget of the call is spent: the state is kept, call again to resume
+PAUSED = 5
+#: a fixed step put a cell at or above ``phi_c``
+JAMMED_FIXED = 6
+#: steps cut below the smallest step because every try put a cell at or above ``phi_c``
+STEP_TOO_SMALL_JAMMED = 7
+
+#: results of :func:`newton`
+CONVERGED = 0
+DIVERGED = 1
+INADMISSIBLE = 2
+
+#: smallest strain step ``H_MIN * max(H_FLOOR, t)``: relative to the strain (``t + h`` keeps
+#: about two digits of ``h``); at strain 0 (the start) down to ``H_MIN * H_FLOOR``
+H_MIN = 1e-14
+H_FLOOR = 1e-16
+
+
+@njit(cache=True, error_model="numpy")
+def smallest_step(t):
+    """The smallest strain step allowed at strain ``t`` (a step cut below it fails)."""
+    return H_MIN * max(H_FLOOR, t)
+
+
+@njit(cache=True, error_model="numpy")
+def admissible(v, q, phi_c):
+    """Whether every cell has a finite ``v = 1/phi > 0`` with ``phi < phi_c`` and a finite
+    ``q = ln P`` (``P`` finite and > 0)."""
+    for i in range(v.size):
+        vi = v[i]
+        if not (vi > 0.0 and math.isfinite(vi) and 1.0 / vi < phi_c):
+            return False
+        qi = q[i]
+        if not (math.isfinite(qi) and math.exp(qi) > 0.0 and math.isfinite(math.exp(qi))):
+            return False
+    return True
 
 
 @njit(cache=True, error_model="numpy")
@@ -100,7 +136,11 @@ def newton(v, q, psi, c, Pext, dz, kappa, m, dm, law, iw, iwq, newton_tol, max_n
     """Newton for ``v - psi - c f = 0, F = 0`` from the predictor in ``(v, q)`` (overwritten).
 
     ``law = (kind, gamma0, phi_c, K, beta)``; ``w`` is the work tuple; ``ns`` the
-    convergence memory of :func:`newton_accepts`. Returns ``(converged, iterations, u_top)``.
+    convergence memory of :func:`newton_accepts`. Returns ``(result, iterations, u_top)``:
+    :data:`CONVERGED`, :data:`DIVERGED` (no convergence, divergence, a singular or
+    non-finite system) or :data:`INADMISSIBLE` (an iterate or the converged state has a cell
+    at or above ``phi_c``, or a non-finite or non-positive ``1/phi`` or ``P``: the step is
+    cut, never the state clipped).
     """
     kind, gamma0, phi_c, K, beta = law
     f, fvL, fvD, fvU, fqL, fqD, fqU, F, Fphi, Fdot, FP, A, B, C, r, x, P, Cp, dp = w
@@ -111,14 +151,14 @@ def newton(v, q, psi, c, Pext, dz, kappa, m, dm, law, iw, iwq, newton_tol, max_n
             P[i] = math.exp(q[i])
         flux_divergence_p(v, P, m, dm, dz, Pext, kappa, f, fvL, fvD, fvU, fqL, fqD, fqU)
         if not closure_terms(kind, gamma0, phi_c, K, beta, v, q, P, f, F, Fphi, Fdot, FP):
-            return False, it, 0.0
+            return DIVERGED, it, 0.0
         assemble_step_p(
             v, P, psi, c, f, fvL, fvD, fvU, fqL, fqD, fqU, F, Fphi, Fdot, FP, A, B, C, r
         )
         # the numba path has a constant drag: v couples only within a cell
         if not reduced_thomas(A, B, C, r, x, P_work(Cp), dp[:, 0]):
             if not block_thomas_work(A, B, C, r, x, Cp, dp):
-                return False, it, 0.0
+                return DIVERGED, it, 0.0
         s = 1.0
         big = 0.0
         for i in range(n):
@@ -143,20 +183,22 @@ def newton(v, q, psi, c, Pext, dz, kappa, m, dm, law, iw, iwq, newton_tol, max_n
             acc += e * e
         nrm = math.sqrt(acc / (2 * n))
         if not math.isfinite(nrm):
-            return False, it, 0.0
+            return DIVERGED, it, 0.0
+        if not admissible(v, q, phi_c):
+            return INADMISSIBLE, it, 0.0
         if newton_accepts(ns, it, nrm, prev, s, newton_tol):
             for i in range(n):
                 P[i] = math.exp(q[i])
             ut = flux_divergence_p(v, P, m, dm, dz, Pext, kappa, f, fvL, fvD, fvU, fqL, fqD, fqU)
             for i in range(n):
                 v[i] = psi[i] + c * f[i]
-                if not v[i] > 0:
-                    return False, it, 0.0
-            return True, it, ut
+            if not admissible(v, q, phi_c):
+                return INADMISSIBLE, it, 0.0
+            return CONVERGED, it, ut
         if it >= 3 and nrm > prev:
-            return False, it, 0.0
+            return DIVERGED, it, 0.0
         prev = nrm if s == 1.0 else np.inf
-    return False, max_newton, 0.0
+    return DIVERGED, max_newton, 0.0
 
 
 #: largest step growth per step at orders 1..5 (variable-step BDF zero stability: below the
@@ -345,7 +387,7 @@ def bdf_setup(ht, nh, t_new, max_order, cpsi, cpred):
 @njit(cache=True, error_model="numpy")
 def work_arrays(n):
     """The work arrays of :func:`advance` for ``n`` cells (allocated once per call of
-    :func:`advance_targets`)."""
+    :func:`advance_targets`) and a fresh Newton convergence memory."""
     w = (
         np.empty(n),
         np.empty(n),
@@ -393,8 +435,10 @@ def advance(
     counters,
     work,
     ostate,
+    budget,
 ):
-    """Advance the BDF history from ``t`` to ``target`` (landed on exactly).
+    """Advance the BDF history from ``t`` to ``target`` (landed on exactly), or until the
+    step budget is spent.
 
     Parameters
     ----------
@@ -427,6 +471,12 @@ def advance(
         ``[order, accepted steps at that order]`` of the adaptive order selection
         (:func:`next_step`; ``[1, 0]`` after a restart). Fixed steps take the order
         ``min(max_order, nh)``.
+    budget : (1,) int64 array
+        Step attempts (accepted or rejected) left in this call, decremented. At 0 the call
+        returns :data:`PAUSED` before the next attempt with everything the loop needs in
+        its arguments and results (``t, h, nh``, the history, ``ostate``, the Newton memory
+        in ``work``): calling again with them continues exactly as if it had not stopped,
+        so the trajectory does not depend on the budget.
 
     Returns
     -------
@@ -439,10 +489,12 @@ def advance(
     iw = np.empty(n)
     iwq = 1.0 / (atol + rtol)
     adaptive = fixed == 0.0
-    h_min = 1e-14
     w, psi, vp, qp, v, q, ns = work
     last_h = 0.0
     while t < target:
+        if budget[0] <= 0:
+            return PAUSED, t, h, nh, last_h
+        budget[0] -= 1
         rem = target - t
         if max_step > 0.0 and h > max_step:
             h = max_step
@@ -482,17 +534,21 @@ def advance(
             v[i] = a1
             q[i] = a2
         inverse_weights(hv[0], rtol, atol, iw)
-        ok, its, ut = newton(
+        res, its, ut = newton(
             v, q, psi, c, Pext, dz, kappa, m, dm, law, iw, iwq, newton_tol, max_newton, w, ns
         )
         counters[2] += its
-        if not ok:
+        if res != CONVERGED:
             counters[1] += 1
             if not adaptive:
+                if res == INADMISSIBLE:
+                    return JAMMED_FIXED, t, h_try, nh, last_h
                 return NEWTON_FAILED_FIXED, t, h_try, nh, last_h
             drop_order(ostate)
             h = 0.25 * h_try
-            if h < h_min * max(1.0, t):
+            if h < smallest_step(t):
+                if res == INADMISSIBLE:
+                    return STEP_TOO_SMALL_JAMMED, t, h, nh, last_h
                 return STEP_TOO_SMALL_NEWTON, t, h, nh, last_h
             continue
         err = 0.0
@@ -514,7 +570,7 @@ def advance(
             if err > 1.0:
                 counters[1] += 1
                 h = retry_step(hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, ostate)
-                if h < h_min * max(1.0, t):
+                if h < smallest_step(t):
                     return STEP_TOO_SMALL_ERROR, t, h, nh, last_h
                 continue
         # accept: the next step (order selection on the unshifted history), shift the history
@@ -576,19 +632,25 @@ def advance_targets(
     out_h,
     out_c,
     ostate,
+    ns,
+    budget,
 ):
     """:func:`advance` through the landing strains ``targets`` in turn (no jump inside: a
     jump may only be the last one), storing the state at each in the ``out_*`` rows.
 
-    Returns ``(status, done, t, h, nh)``: ``done`` targets were reached.
+    ``ns`` is the Newton convergence memory (:func:`newton_accepts`, updated) and ``budget``
+    the step attempts this call may make (:func:`advance`). Returns
+    ``(status, done, t, h, nh)``: ``done`` targets were reached; with :data:`PAUSED` the
+    state is on the way to target ``done`` (call again from there).
     """
     done = 0
     last_h = 0.0
-    work = work_arrays(hv.shape[1])
+    w, psi, vp, qp, v, q, _ = work_arrays(hv.shape[1])
+    work = (w, psi, vp, qp, v, q, ns)
     for k in range(targets.size):
         status, t, h, nh, lh = advance(
             t, targets[k], h, hv, hq, hW, ht, nh, f_n, logJ_a[k], logJ_b[k], dz, kappa, m, dm,
-            law, opts, counters, work, ostate,
+            law, opts, counters, work, ostate, budget,
         )  # fmt: skip
         if status != REACHED:
             return status, done, t, h, nh
