@@ -60,7 +60,7 @@ def write_state(group, strain: float, state: dict[str, Any], meta: dict[str, Any
     scalars: dict[str, Any] = {}
     for key, value in state.items():
         if isinstance(value, (np.ndarray, np.generic)):
-            a = np.ascontiguousarray(value)
+            a = np.array(value, order="C")  # (ascontiguousarray makes 0-d arrays 1-d)
             arr = g.create_array(
                 key,
                 shape=a.shape,
@@ -153,7 +153,7 @@ def read_state(spec: str, member: int | None = None) -> tuple[dict[str, Any], di
         if member is None:
             raise StateError(
                 f"state store {str(path)!r} holds realisations: name one as "
-                f"{str(path)}/members/<k>:STRAIN, or branch a run with as many realisations"
+                f"{path!s}/members/<k>:STRAIN, or branch a run with as many realisations"
             )
         key = str(int(member))
         if key not in root["members"]:

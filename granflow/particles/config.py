@@ -29,11 +29,49 @@ def _optional_positive(inst, attribute, value):
         positive(inst, attribute, value)
 
 
+#: memory of one mobile particle: its state (positions, velocities, forces, the Heun stages),
+#: about 15 listed pairs with their springs and gaps, and their blocks of the resistance matrix
+#: and its factor (a low estimate: only counts that cannot fit are refused)
+BYTES_PER_PARTICLE = 4096
+
+
+def _count(inst, attribute, value):
+    _integer_at_least(MIN_COUNT)(inst, attribute, value)
+    from granflow.scene import format_bytes, memory_bytes
+
+    need, limit = value * BYTES_PER_PARTICLE, memory_bytes()
+    if need > limit:
+        raise ValueError(
+            f"a particle count whose arrays fit in memory (about {BYTES_PER_PARTICLE} bytes per "
+            f"particle with its neighbour and resistance structures: {format_bytes(need)}, more "
+            f"than the {format_bytes(limit)} of this machine)|{value!r}"
+        )
+
+
 def _stiffness(inst, attribute, value):
     if value == "auto":
         return
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
-        raise ValueError(f'a spring constant > 0 (units eta_f gammadot) or "auto"|{value!r}')
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not math.isfinite(value)
+        or not value > 0
+    ):
+        raise ValueError(f'a finite spring constant > 0 (units eta_f gammadot) or "auto"|{value!r}')
+
+
+def _spec_list(value):
+    return list(value) if isinstance(value, tuple) else value
+
+
+def _start_from(inst, attribute, value):
+    if isinstance(value, str):
+        return
+    if isinstance(value, (list, tuple)) and value and all(isinstance(v, str) and v for v in value):
+        return
+    raise ValueError(
+        f'a state spec "RUN.zarr[:STRAIN]" or a list of them, one per realisation|{value!r}'
+    )
 
 
 def _lubrication(inst, attribute, value):
@@ -86,11 +124,23 @@ class ParticleSection(Law):
         Largest non-affine displacement of a particle per time step, in ``a``.
     max_overlap : float
         Overlap bound of the ``"auto"`` stiffness, as a fraction of the pair's mean diameter.
+    start_from : str or list of str
+        Branch from kept states of other runs instead of preparing a layer
+        (:mod:`granflow.states`, CLI ``--from``): ``"RUN.zarr"`` (the state at the step),
+        ``"RUN.zarr:STRAIN"`` (strain relative to the step, negative in the pre-shear); for a
+        source with realisations member ``k`` takes the source's member ``k``; a list gives
+        one spec per realisation. The branch pre-shears for ``preshear_strain`` at
+        ``J_initial`` from the state (0: the step at once) with this scene's contact model,
+        stiffness and numerics. ``""`` (default): a new layer.
+    keep_states_every : float
+        Keep a restart state every this many strain of the pre-shear, counted back from the
+        step (0, the default: only at the end of the preparation and at the step): states of
+        one long pre-shear, several correlation times apart, to branch realisations from.
     """
 
     name = "particles"
 
-    count: int = attrs.field(default=600, validator=_integer_at_least(MIN_COUNT))
+    count: int = attrs.field(default=600, validator=_count)
     width_over_a: float | None = attrs.field(default=None, validator=_optional_positive)
     aspect_ratio: float | None = attrs.field(default=None, validator=_optional_positive)
     large_area_share: float = attrs.field(default=0.5, validator=unit_interval)
@@ -102,6 +152,17 @@ class ParticleSection(Law):
     lubrication: bool = attrs.field(default=False, validator=_lubrication)
     displacement_limit: float = attrs.field(default=1e-3, validator=positive)
     max_overlap: float = attrs.field(default=0.02, validator=unit_interval)
+    start_from: str | list = attrs.field(default="", validator=_start_from, converter=_spec_list)
+    keep_states_every: float = attrs.field(default=0.0, validator=non_negative)
+
+    def start_specs(self) -> list[str]:
+        """One state spec per realisation (empty: no branch). A single spec for several
+        realisations names a source with realisations: member ``k`` of it for member ``k``."""
+        if not self.start_from:
+            return []
+        if isinstance(self.start_from, str):
+            return [self.start_from] * self.realizations
+        return list(self.start_from)
 
     def validate(self):
         if self.width_over_a is not None and self.aspect_ratio is not None:
@@ -119,6 +180,12 @@ class ParticleSection(Law):
             )
         if self.max_overlap > 0.1:
             raise SceneError("max_overlap", "an overlap bound <= 0.1", self.max_overlap)
+        if isinstance(self.start_from, list) and len(self.start_from) != self.realizations:
+            raise SceneError(
+                "start_from",
+                f"one state spec per realisation ({self.realizations}, particles.realizations)",
+                self.start_from,
+            )
 
     def box_width(self, radii: tuple[float, float], phi_c: float) -> float:
         """``l_x / a`` from ``width_over_a`` or ``aspect_ratio``."""
@@ -189,6 +256,26 @@ def _fraction(inst, attribute, value):
     positive(inst, attribute, value)
 
 
+def _wall_seconds(value) -> float:
+    if isinstance(value, str):
+        from granflow import units
+
+        q = units.parse_quantity("engine.checkpoint_wall", value, "[time]")
+        return float(q.to("s").magnitude)
+    return float(value)
+
+
+def _wall_time(inst, attribute, value):
+    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+        raise ValueError(f'a wall time in seconds or with units ("10 min")|{value!r}')
+    try:
+        seconds = _wall_seconds(value)
+    except SceneError as exc:
+        raise ValueError(f'a wall time in seconds or with units ("10 min")|{value!r}') from exc
+    if not (math.isfinite(seconds) and seconds > 0):
+        raise ValueError(f'a wall time > 0 (seconds, or "10 min")|{value!r}')
+
+
 #: values of ``engine.springs``
 SPRING_SCHEMES = ("auto", "implicit", "explicit")
 
@@ -218,8 +305,14 @@ class ParticleOptions(Law):
         the motion between rebuilds, so ``GAP_CUTOFF a_max + 0.4`` (0.98 at size ratio 1.4).
         A number smaller than ``GAP_CUTOFF a_max + 0.05`` with lubrication is refused.
     checkpoint_every : float
-        Strain between checkpoints (pre-shear included); at fixed strains, so that runs with
-        and without resume stay bit-for-bit equal.
+        Strain between checkpoints (pre-shear included): a checkpoint is taken at the first
+        return of the time-step kernel past each multiple (never a kernel goal), and always at
+        the end of the preparation and at the step. A checkpoint changes nothing in the
+        trajectory (the lubricated solve's warm state is kept with it), so runs with and
+        without resume, and with any checkpoint interval, are bit-for-bit equal.
+    checkpoint_wall : float or str
+        Longest wall time between two checkpoints (seconds, or a time such as ``"10 min"``;
+        default 10 min): the habit of cluster users facing preemption.
     workers : int
         Threads running realisation members at once (the time-step kernel releases the GIL).
     contact_time_fraction : float or "auto"
@@ -255,9 +348,15 @@ class ParticleOptions(Law):
 
     skin: float | str = attrs.field(default="auto", validator=_skin)
     checkpoint_every: float = attrs.field(default=5.0, validator=positive)
+    checkpoint_wall: float | str = attrs.field(default="10 min", validator=_wall_time)
     workers: int = attrs.field(default=1, validator=_integer_at_least(1))
     contact_time_fraction: float | str = attrs.field(default="auto", validator=_fraction)
     springs: str = attrs.field(default="auto", validator=_springs)
+
+    @property
+    def checkpoint_wall_seconds(self) -> float:
+        """``checkpoint_wall`` in seconds."""
+        return _wall_seconds(self.checkpoint_wall)
 
     def implicit_springs(self, lubricated: bool) -> bool:
         """Whether the lubricated kernel may integrate the springs implicitly."""

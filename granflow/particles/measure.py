@@ -289,3 +289,31 @@ def drag_forces(force, pos, c_t, n_mobile, shear=1.0):
     rel = vel[:n_mobile].copy()
     rel[:, 0] -= shear * pos[:n_mobile, 1]
     return -c_t[:n_mobile, None] * rel
+
+
+def contact_pairs(pos, radii, pairs, width) -> np.ndarray:
+    """The listed pairs ``(i, j)`` in contact (centre distance below ``a_i + a_j``, periodic
+    in x with period ``width``), ``(c, 2)`` int64."""
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
+    d[:, 0] -= width * np.round(d[:, 0] / width)
+    touching = np.hypot(d[:, 0], d[:, 1]) < radii[pairs[:, 0]] + radii[pairs[:, 1]]
+    return pairs[touching]
+
+
+def shared_contact_fraction(state_a, state_b) -> float:
+    """Fraction of the contacts between mobile disks of state ``b`` (a
+    :meth:`~granflow.particles.solver.Simulation.state_dict`) that state ``a`` also has:
+    1 for the same state, near the random level once the contact network has rearranged
+    (how far apart kept states must be to seed independent realisations)."""
+
+    def mobile_contacts(st):
+        n_mobile = int(st["layout"][0])
+        c = contact_pairs(
+            np.asarray(st["pos"]), np.asarray(st["radii"]), st["pairs"], float(st["width"])
+        )
+        c = c[c[:, 1] < n_mobile]
+        return {(int(i), int(j)) for i, j in np.sort(c, axis=1)}
+
+    ca, cb = mobile_contacts(state_a), mobile_contacts(state_b)
+    return len(ca & cb) / max(len(cb), 1)

@@ -84,6 +84,11 @@ TUNE_COOLDOWN = 5.0  # in contact relaxation times median(c)/k_n
 #: window shorter than that would soften springs whose overlaps have not yet built up
 LUB_WINDOW_RELAX = 2.0
 
+#: slots of :meth:`LubricatedSystem.numba_state` a checkpoint keeps: all of them (the kernels
+#: change the factorisation's row pattern ``li`` and values ``lx, d``, the matrix values, the
+#: right-hand side, the last solution and the counters; the rest is checked for its shape)
+WARM_SLOTS = tuple(range(15))
+
 
 class Simulation:
     """One member of a particle run: its state, the stepping loop and the measurements.
@@ -100,6 +105,8 @@ class Simulation:
         self.scene = scene
         self.member = int(member)
         self.stop = None  # a threading.Event that stops advance_to (run_members' Ctrl-C)
+        self.on_return = None  # called after every kernel return (run_member's checkpoints)
+        self.events_done = 0  # run-phase events (records, profiles, ...) already handled
         part: ParticleSection = scene.particles
         radii_pair = scene.suspension.radii
         # engine.skin "auto": its value for this scene (with lubrication the list is longer)
@@ -284,19 +291,57 @@ class Simulation:
             self._contact_time()
 
     def checkpoint_state(self) -> dict[str, np.ndarray]:
-        """:meth:`state_dict` at a restart point: the lubricated solve's warm state (its last
-        factorisation, the CG preconditioner, and last solution) is dropped as well, so that
-        the run that goes on and a run resumed from this checkpoint take the same steps
-        bit-for-bit (the warm state changes the solution at round-off)."""
-        lubricated = getattr(self, "_lubricated", None)
-        if lubricated is not None:
-            lubricated.state = None
+        """:meth:`state_dict` at a restart point (the run goes on unchanged: a checkpoint
+        changes nothing in the trajectory)."""
         return self.state_dict()
 
+    def _warm_state(self) -> dict[str, np.ndarray]:
+        """The lubricated solve's warm state (its last factorisation, used as the CG
+        preconditioner, and its last solution and counters) while it belongs to the present
+        pair list: the solution depends on it at round-off, so a resumed run needs it to take
+        the same steps bit-for-bit. Empty when there is none (a new pair list starts cold in
+        the run that goes on as in a resumed one)."""
+        lub = getattr(self, "_lubricated", None)
+        if lub is None or lub.state is None or lub._pairs is not self.pairs:
+            return {}
+        out = {}
+        for tag, st in (("lub", lub.state), ("lubm", lub.state_m)):
+            if st is None:
+                continue
+            for i in WARM_SLOTS:
+                out[f"{tag}_{i}"] = np.array(st[i], copy=True)
+        return out
+
+    def _restore_warm(self, st) -> None:
+        if "lub_" + str(WARM_SLOTS[0]) not in st:
+            return
+        from granflow.particles.stepper_lubricated import LubricatedStepper
+
+        lay = self.layout
+        lub = LubricatedStepper(lay.n_mobile, lay.top_start, lay.n_total)
+        for tag in ("lub", "lubm"):
+            if f"{tag}_{WARM_SLOTS[0]}" not in st:
+                continue
+            fresh = list(lub.system.numba_state(self.pairs))
+            for i in WARM_SLOTS:
+                saved = np.asarray(st[f"{tag}_{i}"], dtype=fresh[i].dtype)
+                if saved.shape != fresh[i].shape:
+                    return  # not this pair list's: start cold
+                fresh[i][...] = saved
+            if tag == "lub":
+                lub.state = tuple(fresh)
+            else:
+                lub.state_m = tuple(fresh)
+        lub._pairs = self.pairs
+        self._lubricated = lub
+
     def state_dict(self) -> dict[str, np.ndarray]:
-        """Everything needed to continue bit-for-bit (plain numpy arrays)."""
+        """Everything needed to continue bit-for-bit (plain numpy arrays), the lubricated
+        solve's warm state included (:meth:`_warm_state`)."""
         lay = self.layout
         return {
+            **self._warm_state(),
+            "events_done": np.array(self.events_done),
             "member": np.array(self.member),
             "phase": np.array(self.phase),
             "layout": np.array([lay.n_mobile, lay.n_bottom, lay.n_top]),
@@ -329,11 +374,73 @@ class Simulation:
         lay = self.layout
         r_top = self.radii[lay.top_start :]
         self.kappa = float(self.scene.walls.top.particle_kappa(float(r_top.sum()) / lay.width))
+        self.events_done = int(st["events_done"]) if "events_done" in st else -1
+        self._restore_warm(st)
 
     @classmethod
     def from_state(cls, scene, state: dict) -> Simulation:
         """A simulation continuing from :meth:`state_dict` (bit-for-bit)."""
         return cls(scene, int(state["member"]), _state=state)
+
+    @classmethod
+    def branch(cls, scene, state: dict, member: int = 0, source: str = "") -> Simulation:
+        """A new run of ``scene`` starting from a kept state of another run (``source`` names
+        it in messages): the disks, walls, springs and solve state of ``state`` with this
+        scene's contact model, stiffness, friction, drag, top-wall resistance and numerics,
+        about to pre-shear for this scene's ``particles.preshear_strain`` at ``J_initial``
+        (0: the step comes at once).
+
+        The geometry must be the source's: ``particles.count``, the box width and the size
+        ratio are checked against the state (a clear :class:`SceneError` naming the key).
+        With the source's own settings and no pre-shear the branch continues the source run
+        bit-for-bit, so a branch differs from its source only by what its scene changes.
+        A fixed ``particles.stiffness`` replaces the state's ``k_n`` (tangential forces kept
+        continuous, normal ones follow the overlaps: pre-shear a few strain to let the layer
+        settle at the new stiffness); ``"auto"`` keeps the state's and retunes from there.
+        """
+        sim = cls(scene, member, _state=state)
+        part = scene.particles
+        lay = sim.layout
+        where = f" (the state {source})" if source else ""
+        if lay.n_mobile != part.count:
+            raise SceneError(
+                "particles.count",
+                f"the {lay.n_mobile} mobile disks of the state branched from{where}",
+                part.count,
+            )
+        width = part.box_width(scene.suspension.radii, scene.rheology.phi_c)
+        if abs(width - lay.width) > 1e-9 * lay.width:
+            key = "particles." + ("aspect_ratio" if part.aspect_ratio else "width_over_a")
+            raise SceneError(key, f"the box width {lay.width:.6g} a of the state{where}", width)
+        radii = np.unique(np.round(sim.radii[: lay.n_mobile], 12))
+        want = np.round(np.array(scene.suspension.radii), 12)
+        if radii.size > 2 or not np.all(np.isin(radii, want)):
+            raise SceneError(
+                "suspension.size_ratio",
+                f"the radii {', '.join(f'{r:.6g}' for r in radii)} a of the state{where}",
+                scene.suspension.size_ratio,
+            )
+        sim.member = int(member)
+        sim.events_done = 0
+        sim.prm[stepper.P_MU] = part.friction
+        if part.friction == 0.0:
+            sim.xi[...] = 0.0
+        sim.prm[stepper.P_KAPPA] = sim.kappa
+        sim.prm[stepper.P_ABORT] = TUNE_ABORT * sim.bound if sim.auto_stiffness else np.inf
+        if sim.drag.needs_local_phi:
+            phi = forces.local_area_fraction(
+                sim.pos, sim.radii, sim.pairs, lay.n_mobile, lay.width, sim.cutoff
+            )
+            sim.c_t, sim.c_r = sim._drag_coefficients(phi)
+        else:
+            sim.c_t, sim.c_r = sim._drag_coefficients(None)
+        if not sim.auto_stiffness and float(part.stiffness) != sim.k_n:
+            sim._set_stiffness(float(part.stiffness))
+        if not part.lubrication:
+            sim._lubricated = None
+        sim.start_phase(PHASE_PRESHEAR)
+        sim._contact_time()
+        return sim
 
     # ------------------------------------------------------------------ stepping
 
@@ -407,6 +514,8 @@ class Simulation:
             self._retune(ov)
             if self.out[stepper.O_STATUS] in (stepper.STATUS_REBUILD, stepper.STATUS_OVERLAP):
                 self.rebuild()
+            if self.on_return is not None and self.out[stepper.O_STRAIN] < goal:
+                self.on_return(self)  # between two kernel calls: a state like any other
 
     def _retune(self, ov: float):
         """The "auto" stiffness: stiffen when the largest overlap grows past
@@ -691,60 +800,137 @@ class Simulation:
 
 
 def _events(scene):
-    """Run-phase events: (strain, record, profile, checkpoint), sorted."""
+    """Run-phase events: (strain, record, profile), sorted: the kernel lands exactly on each.
+
+    Checkpoints are not events (they are taken between kernel calls, where the run would go on
+    unchanged, :class:`_Checkpoints`), so the checkpoint interval changes nothing in the
+    trajectory."""
     p = scene.protocol
     rec = np.asarray(p.record_strains())  # the record grid every engine shares
-    every = scene.engine.options.checkpoint_every
-    cps = np.arange(every, p.strain, every)
     sched = list(p.schedule.kinks()) + list(p.schedule.jumps())
     fine = []
     for i, g in enumerate(p.schedule.segments):  # resolve ramps in 100 pieces
         if g.kind == "ramp":
             fine.extend(np.linspace(p.schedule.segments[i - 1].strain, g.strain, 101)[1:-1])
-    all_s = np.unique(np.concatenate([rec, cps, sched, fine]))
+    all_s = np.unique(np.concatenate([rec, sched, fine]))
     prof = set(np.asarray(p.record_profiles_at, float).tolist())
     recs = set(rec.tolist())
-    cpset = set(cps.tolist())
-    return [(float(s), s in recs, s in prof, s in cpset) for s in all_s if s <= p.strain]
+    return [(float(s), s in recs, s in prof) for s in all_s if s <= p.strain]
+
+
+def _preshear_marks(scene) -> list[tuple[float, float]]:
+    """Pre-shear strains that are kernel goals, with their strain relative to the step: the
+    kept states (``particles.keep_states_every``, counted back from the step: ``-k every``
+    exactly) and the end ``(total, 0)``."""
+    total = float(scene.particles.preshear_strain)
+    every = float(scene.particles.keep_states_every)
+    marks = [(total, 0.0)]
+    if every > 0 and total > 0:
+        k = 1
+        while total - k * every > 1e-9 * max(total, 1.0):
+            marks.append((total - k * every, -k * every))
+            k += 1
+    return sorted(marks)
+
+
+class _Checkpoints:
+    """When to checkpoint: at the first kernel return past every ``engine.checkpoint_every``
+    strain of a phase and after ``engine.checkpoint_wall`` of wall time, and at the phase
+    boundaries (the end of the preparation, the end of the pre-shear); never a kernel goal,
+    so a checkpoint changes nothing in the trajectory."""
+
+    def __init__(self, scene, hooks):
+        import time
+
+        self._clock = time.monotonic
+        opts = scene.engine.options
+        self.every = float(opts.checkpoint_every)
+        self.wall = float(opts.checkpoint_wall_seconds)
+        self.hooks = hooks
+        self.last_wall = self._clock()
+        self.next_strain = None
+
+    def phase_started(self, sim) -> None:
+        self.next_strain = sim.strain + self.every
+
+    def now(self, sim) -> None:
+        self.hooks.checkpoint(sim.checkpoint_state())
+        self.last_wall = self._clock()
+        self.next_strain = sim.strain + self.every
+
+    def __call__(self, sim) -> None:  # Simulation.on_return
+        if sim.phase == PHASE_COMPRESS:
+            return  # the preparation restarts from scratch on resume
+        if self.next_strain is None:
+            self.phase_started(sim)
+        if sim.strain >= self.next_strain or self._clock() - self.last_wall >= self.wall:
+            self.now(sim)
+
+
+def _keep_state(hooks, strain: float, sim) -> None:
+    """Hand a restart state to the hooks that keep them (the run store's ``states/``)."""
+    keep = getattr(hooks, "keep_state", None)
+    if keep is not None:
+        keep(float(strain), sim.state_dict())
 
 
 def run_member(
-    scene, hooks=(), member: int = 0, state: dict | None = None, stop=None
-) -> Simulation:
+    scene, hooks=(), member: int = 0, state: dict | None = None, stop=None,
+    start: dict | None = None, start_source: str = "",
+) -> Simulation:  # fmt: skip
     """Run one member (``particles.seed + member``) to the end, or continue from ``state``
-    (a checkpoint dict, see :meth:`Simulation.state_dict`). ``stop``: a
-    :class:`threading.Event`; once set, the member raises ``KeyboardInterrupt`` at its next
-    kernel call (within a pair-list rebuild's worth of steps), keeping what it wrote."""
+    (a checkpoint dict, see :meth:`Simulation.state_dict`), or branch from ``start`` (a kept
+    state of another run, :meth:`Simulation.branch`). ``stop``: a :class:`threading.Event`;
+    once set, the member raises ``KeyboardInterrupt`` at its next kernel call (within a
+    pair-list rebuild's worth of steps), keeping what it wrote.
+
+    Kept states (``hooks.keep_state(strain, state)``, strain relative to the step): the end of
+    the preparation (``-preshear_strain``), every ``particles.keep_states_every`` strain of the
+    pre-shear counted back from the step, and the step itself (0: the end of the pre-shear).
+    """
     hk = hooks if isinstance(hooks, Hooks) else Hooks(hooks)
-    sim = Simulation(scene, member) if state is None else Simulation.from_state(scene, state)
+    if state is not None:
+        sim = Simulation.from_state(scene, state)
+    elif start is not None:
+        sim = Simulation.branch(scene, start, member, source=start_source)
+    else:
+        sim = Simulation(scene, member)
     sim.stop = stop
+    cps = _Checkpoints(scene, hk)
+    sim.on_return = cps
     p = scene.protocol
     hk.start(_run_info(scene))
     J_i = p.J_initial
+    total = float(scene.particles.preshear_strain)
     if sim.phase == PHASE_COMPRESS:
         sim.compress()
+        _keep_state(hk, -total, sim)
+        cps.now(sim)  # a phase boundary
     if sim.phase == PHASE_PRESHEAR:
-        every = scene.engine.options.checkpoint_every
-        marks = [*np.arange(every, scene.particles.preshear_strain, every).tolist()]
-        marks.append(scene.particles.preshear_strain)
-        for s in marks:
+        cps.phase_started(sim)
+        for s, relative in _preshear_marks(scene):
             if s <= sim.strain:
                 continue
             sim.advance_to(s, J_i)
-            if s < scene.particles.preshear_strain:
-                hk.checkpoint(sim.checkpoint_state())
+            if relative < 0.0:
+                _keep_state(hk, relative, sim)
         sim.check_inside()
+        _keep_state(hk, 0.0, sim)
         sim.start_phase(PHASE_RUN)
         sim.tune[2] = 0.0
-        resumed_at = -1.0
-    else:
-        resumed_at = sim.strain
-    for s, is_rec, is_prof, is_cp in _events(scene):
-        if s <= resumed_at:
-            continue
+        sim.events_done = 0
+        cps.now(sim)  # at the step
+    events = _events(scene)
+    done = sim.events_done
+    if done < 0:  # a checkpoint of an older granflow: events up to its strain are done
+        done = sum(1 for e in events if e[0] <= sim.strain)
+    cps.phase_started(sim)
+    prev = events[done - 1][0] if done > 0 else 0.0
+    for k in range(done, len(events)):
+        s, is_rec, is_prof = events[k]
         J_here = p.schedule(s)
-        # J over the interval ending at s: the schedule just before s (steps are events)
-        J_int = p.schedule(0.5 * (sim.strain + s)) if s > 0 else p.schedule(0.0)
+        # J over the interval ending at s: the schedule at its midpoint (steps are events)
+        J_int = p.schedule(0.5 * (prev + s)) if s > 0 else p.schedule(0.0)
         if s > sim.strain:
             sim.advance_to(s, J_int)
         if is_rec or is_prof:
@@ -756,8 +942,8 @@ def run_member(
         if is_prof:
             y, phi, pp, _ = sim.profiles(J_here)
             hk.profile(ProfileRecord(strain=s, y_over_a=y, phi=phi, Pp_over_Pext=pp))
-        if is_cp:
-            hk.checkpoint(sim.checkpoint_state())
+        sim.events_done = k + 1
+        prev = s
     return sim
 
 
@@ -856,9 +1042,38 @@ class ParticleSolver(Solver):
             state = resume
             if resume is not None and "members" in resume:
                 state = resume["members"].get(0)
-            run_member(scene, hooks, member=member or 0, state=state)
+            k = member or 0
+            start, source = (None, "") if state is not None else start_state(scene, k)
+            run_member(scene, hooks, member=k, state=state, start=start, start_source=source)
             return
         run_members(scene, hooks, resume)
+
+
+def start_state(scene, member: int) -> tuple[dict | None, str]:
+    """``(state, source)`` member ``member`` branches from (``particles.start_from``), or
+    ``(None, "")`` for a new layer. Raises :class:`SceneError` naming the key when the spec
+    names no readable kept state."""
+    specs = scene.particles.start_specs()
+    if not specs:
+        return None, ""
+    from granflow import states
+
+    spec = specs[member]
+    single = isinstance(scene.particles.start_from, str)
+    try:
+        path, _ = states.parse_spec(spec)
+        pick = member if (single and states.member_count(path) > 0) else None
+        if single and pick is None and scene.particles.realizations > 1:
+            raise states.StateError(
+                f"{str(path)!r} is a single run: {scene.particles.realizations} realisations "
+                "need a list of state specs (one per realisation, e.g. states of one long "
+                "pre-shear kept with particles.keep_states_every) or a source with as many "
+                "realisations"
+            )
+        state, info = states.read_state(spec, member=pick)
+    except states.StateError as exc:
+        raise SceneError("particles.start_from", "a readable kept state", spec, str(exc)) from None
+    return state, info["source"]
 
 
 def quick_scene(scene):
@@ -884,7 +1099,8 @@ def quick_scene(scene):
 def _member_job(scene, member_hooks_list, k, state, stop=None):
     hk = Hooks(member_hooks_list)
     try:
-        run_member(scene, hk, member=k, state=state, stop=stop)
+        start, source = (None, "") if state is not None else start_state(scene, k)
+        run_member(scene, hk, member=k, state=state, stop=stop, start=start, start_source=source)
     except KeyboardInterrupt:
         hk.finish("interrupted", "interrupted")
         raise

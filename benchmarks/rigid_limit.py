@@ -1,0 +1,350 @@
+"""The particle early transient against stiffness, and its rigid limit (the paper's question).
+
+One long lubricated pre-shear at ``J_i`` (the *source*) keeps a restart state every
+``--spacing`` strain (``particles.keep_states_every``); each kept state after the first
+``--settle`` strain seeds one realisation. Each stiffness ``k = f k_ref`` (``k_ref``: the auto
+stiffness of the source at its kept states, median) is one run store with those realisations:
+a branch (``particles.start_from``) that pre-shears ``--reeq`` strain at ``J_i`` with the fixed
+stiffness (the layer settles at the new stiffness: the layer's drainage time ``H^2/D`` is
+about 0.2 strain at J = 1.6e-3), then steps ``J_ext`` to ``J_f`` and records up to
+``--strain``. The analysis tabulates ``P_p(0)/P_ext`` (bottom-wall method of planes and the
+slab stress) at strains 0.01, 0.03, 0.1 and 1 against ``1/k``, with the mean and standard error
+over the realisations, and extrapolates linearly in ``1/k`` to the rigid limit (weighted least
+squares; its standard error from the fit). Profiles at the same strains are averaged by the run
+store.
+
+Every stage is resumable: rerunning the same command continues the stores that are not
+complete (``granflow.run(..., resume=True)``) and skips the complete ones.
+
+    python benchmarks/rigid_limit.py source  --case dilation       # ~30-60 min on one core
+    python benchmarks/rigid_limit.py branch  --case dilation --factor 1 2 4 8
+    python benchmarks/rigid_limit.py analyse --case dilation       # table + results JSON
+    python benchmarks/rigid_limit.py all --quick                   # N = 150, a few minutes
+
+Results: ``benchmarks/results/rigid_limit_<case>[_quick].json`` and the stores under
+``benchmarks/results/rigid_limit/<case>[_quick]/`` (the source store keeps the states, so a
+later session can branch more realisations or stiffnesses from it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import granflow
+from granflow.runs.store import open_run
+
+HERE = Path(__file__).resolve().parent
+RESULTS = Path(os.environ.get("GRANFLOW_BENCH_RESULTS", HERE / "results"))
+
+CASES = {
+    # the paper's Fig. 4 dilation and the compaction of the built-in scenes
+    "dilation": {"scene": "particles-dilation", "J_i": 1.6e-3, "J_f": 0.1},
+    "compaction": {"scene": "particles-compaction", "J_i": 1e-2, "J_f": 1e-4},
+}
+STRAINS = (0.01, 0.03, 0.1, 1.0)
+
+
+def _dirs(case: str, quick: bool) -> Path:
+    d = RESULTS / "rigid_limit" / (case + ("_quick" if quick else ""))
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+def _size(args) -> list[str]:
+    if args.quick:
+        return ["particles.count=150", "particles.width_over_a=20"]
+    return [f"particles.count={args.count}"]
+
+
+def _run(scene, out: Path):
+    """Run ``scene`` into ``out``, resuming an incomplete store; a complete one is kept."""
+    if out.exists():
+        try:
+            st = open_run(out).status
+        except Exception:
+            st = "broken"
+        if st == "complete":
+            print(f"  {out.name}: complete, kept")
+            return open_run(out)
+        if st != "broken":
+            try:
+                print(f"  {out.name}: {st}, resuming")
+                return granflow.run(None, out, resume=True, progress=False)
+            except granflow.GranflowError as exc:
+                print(f"  {out.name}: cannot resume ({exc}); starting again")
+        granflow.run(scene, out, overwrite=True, progress=False)
+        return open_run(out)
+    t0 = time.perf_counter()
+    run = granflow.run(scene, out, progress=False)
+    print(f"  {out.name}: {run.status} in {time.perf_counter() - t0:.0f} s")
+    return run
+
+
+def source(args) -> Path:
+    c = CASES[args.case]
+    d = _dirs(args.case, args.quick)
+    n = args.realizations
+    total = args.settle + (n - 1) * args.spacing
+    over = _size(args) + [
+        f"particles.preshear_strain={total}",
+        f"particles.keep_states_every={args.spacing}",
+        "particles.realizations=1",
+        f"protocol.J_initial={c['J_i']}",
+        f"protocol.J_final={c['J_f']}",
+        f"protocol.strain={args.strain}",
+        f"protocol.record_profiles_at={list(STRAINS_UPTO(args.strain))}",
+        "engine.checkpoint_wall='5 min'",
+    ]
+    scene = granflow.load_scene(c["scene"], over)
+    out = d / "source.zarr"
+    print(f"source: {c['scene']} pre-shear {total} strain, a state every {args.spacing}")
+    _run(scene, out)
+    return out
+
+
+def STRAINS_UPTO(end: float):
+    return [0.0, *[s for s in STRAINS if s < end], end]
+
+
+def _kept(src: Path, n: int, spacing: float) -> list[float]:
+    """The strains of the ``n`` kept states used as realisations (the last ``n``)."""
+    import zarr
+
+    from granflow import states
+
+    strains = states.kept_strains(zarr.open_group(str(src), mode="r"))
+    want = [-k * spacing for k in range(n)]
+    missing = [s for s in want if not any(abs(s - t) < 1e-9 for t in strains)]
+    if missing:
+        raise SystemExit(f"{src} keeps no states at {missing}: run the source stage first")
+    return sorted(want)
+
+
+def k_ref(src: Path, strains) -> float:
+    """The median auto stiffness of the source at its kept states (``prm[P_KN]``)."""
+    from granflow import states
+    from granflow.particles import stepper
+
+    ks = [float(states.read_state(f"{src}:{s}")[0]["prm"][stepper.P_KN]) for s in strains]
+    return float(np.median(ks))
+
+
+def branch(args) -> None:
+    c = CASES[args.case]
+    d = _dirs(args.case, args.quick)
+    src = Path(os.path.relpath(d / "source.zarr"))  # specs relative to the working directory
+    strains = _kept(src, args.realizations, args.spacing)
+    k0 = k_ref(src, strains)
+    print(f"branches from {src.name}: {len(strains)} states, k_ref = {k0:.4g}")
+    for f in args.factor:
+        over = _size(args) + [
+            f"particles.start_from={json.dumps([f'{src}:{s:g}' for s in strains])}",
+            f"particles.realizations={len(strains)}",
+            f"particles.preshear_strain={args.reeq}",
+            f"particles.stiffness={f * k0}",
+            f"protocol.J_initial={c['J_i']}",
+            f"protocol.J_final={c['J_f']}",
+            f"protocol.strain={args.strain}",
+            f"protocol.record_profiles_at={list(STRAINS_UPTO(args.strain))}",
+            "protocol.first_record=1e-3",
+            f"engine.workers={args.workers}",
+            "engine.checkpoint_wall='5 min'",
+        ]
+        over += list(args.set or [])
+        scene = granflow.load_scene(c["scene"], over)
+        tag = f"k{f:g}" + (f"_{args.tag}" if args.tag else "")
+        print(f"stiffness {f:g} k_ref = {f * k0:.4g}:")
+        _run(scene, d / f"{tag}.zarr")
+
+
+def _member_values(run, name: str, strain: float) -> np.ndarray:
+    return np.array([m.at_strain(name, strain) for m in run.members])
+
+
+def _fit_rigid(x, y, e):
+    """Weighted linear fit ``y = y0 + b x`` (x = k_ref/k); ``(y0, se(y0), b, chi2/dof)``."""
+    x, y, e = (np.asarray(v, float) for v in (x, y, e))
+    ok = np.isfinite(y) & np.isfinite(e) & (e > 0)
+    x, y, e = x[ok], y[ok], e[ok]
+    if x.size < 2:
+        return math.nan, math.nan, math.nan, math.nan
+    w = 1.0 / e**2
+    A = np.vstack([np.ones_like(x), x]).T
+    cov = np.linalg.inv(A.T @ (A * w[:, None]))
+    p = cov @ (A.T @ (w * y))
+    r = y - A @ p
+    dof = max(x.size - 2, 1)
+    chi2 = float(np.sum(w * r**2) / dof)
+    # inflate by the scatter when it exceeds the errors (chi2/dof > 1)
+    scale = math.sqrt(max(chi2, 1.0))
+    return float(p[0]), float(math.sqrt(cov[0, 0]) * scale), float(p[1]), chi2
+
+
+def analyse(args) -> dict:
+    c = CASES[args.case]
+    d = _dirs(args.case, args.quick)
+    src = d / "source.zarr"
+    strains = _kept(src, args.realizations, args.spacing)
+    k0 = k_ref(src, strains)
+    rows = []
+    for store in sorted(d.glob("k*.zarr")):
+        run = open_run(store)
+        if not run.members:
+            continue
+        k = float(run.scene["particles"]["stiffness"])
+        row = {
+            "store": store.name,
+            "stiffness": k,
+            "factor": k / k0,
+            "members": len(run.members),
+            "statuses": [m.status for m in run.members],
+        }
+        over = []
+        for m in run.members:
+            ov = m.series.get("max_overlap")
+            if ov is not None and ov.size:
+                over.append(float(np.nanmax(ov)))
+        row["max_overlap_after_step"] = max(over) if over else math.nan
+        for name in ("Pp_bottom_over_Pext", "Pp_mean_over_Pext", "H_over_a"):
+            for s in (0.0, *STRAINS):
+                v = _member_values(run, name, s)
+                v = v[np.isfinite(v)]
+                key = f"{name}@{s:g}"
+                if v.size:
+                    err = float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else math.nan
+                    row[key] = [float(v.mean()), err, int(v.size)]
+        # neighbouring realisations (states spaced args.spacing apart): lag-1 correlation
+        v = _member_values(run, "Pp_bottom_over_Pext", 0.01)
+        if np.isfinite(v).sum() > 3:
+            dv = v - np.nanmean(v)
+            row["lag1_correlation_Pp_bottom@0.01"] = float(
+                np.nansum(dv[1:] * dv[:-1]) / np.nansum(dv * dv)
+            )
+        rows.append(row)
+    rows.sort(key=lambda r: r["stiffness"])
+    rigid = {}
+    for name in ("Pp_bottom_over_Pext", "Pp_mean_over_Pext"):
+        for s in (0.0, *STRAINS):
+            key = f"{name}@{s:g}"
+            pts = [(1.0 / r["factor"], *r[key][:2]) for r in rows if key in r]
+            if len(pts) >= 2:
+                x, y, e = zip(*pts)
+                y0, se, slope, chi2 = _fit_rigid(x, y, e)
+                rigid[key] = {"rigid": y0, "stderr": se, "slope_per_kref_over_k": slope,
+                              "chi2_per_dof": chi2}  # fmt: skip
+    # the continuum models on the source's own pre-step state, for the comparison
+    models = continuum_reference(args, src, strains)
+    out = {
+        "case": args.case,
+        "quick": bool(args.quick),
+        "J_i": c["J_i"],
+        "J_f": c["J_f"],
+        "k_ref": k0,
+        "source_states": strains,
+        "reequilibration_strain": args.reeq,
+        "rows": rows,
+        "rigid_limit": rigid,
+        "continuum": models,
+    }
+    _print(out)
+    path = RESULTS / f"rigid_limit_{args.case}{'_quick' if args.quick else ''}.json"
+    path.write_text(json.dumps(out, indent=1, default=float))
+    print(f"written {path.relative_to(HERE.parent)}")
+    return out
+
+
+def continuum_reference(args, src: Path, strains) -> dict:
+    """Both continuum closures from the source's pre-step state (H_i, phi_i at the kept
+    states, averaged), with the scene's rheology and the paper's gamma0: P_p(0)/P_ext at the
+    strains of the table."""
+    from granflow import states
+    from granflow.particles import measure, stepper
+
+    c = CASES[args.case]
+    H, phi = [], []
+    for s in strains:
+        st, _ = states.read_state(f"{src}:{s}")
+        Hs = float(st["wall"][stepper.W_H])
+        nm = int(st["layout"][0])
+        H.append(Hs)
+        phi.append(measure.area_fraction(np.asarray(st["radii"]), nm, float(st["width"]), Hs))
+    H_i, phi_i = float(np.mean(H)), float(np.mean(phi))
+    gamma0 = 0.48 if c["J_f"] > c["J_i"] else 0.28
+    base = granflow.load_scene("dilation" if c["J_f"] > c["J_i"] else "compaction")
+    out = {"H_i": H_i, "phi_i": phi_i, "gamma0": gamma0}
+    for law in ("darcy-reynolds", "steady-state"):
+        over = [
+            f"closure.law={law}",
+            f"protocol.J_initial={c['J_i']}",
+            f"protocol.J_final={c['J_f']}",
+            f"layer.height_over_a={H_i}",
+            "protocol.strain=1",
+        ]
+        if law == "darcy-reynolds":
+            over.append(f"closure.gamma0={gamma0}")
+        run = granflow.run(base.with_overrides(over), progress=False)
+        out[law] = {f"{s:g}": run.at_strain("Pp_bottom_over_Pext", s) for s in (0.0, *STRAINS)}
+    return out
+
+
+def _print(out: dict) -> None:
+    print(f"\n{out['case']}: J {out['J_i']:g} -> {out['J_f']:g}, k_ref = {out['k_ref']:.4g}")
+    head = ["k/k_ref", "n", "max ov"] + [f"Pp(0)@{s:g}" for s in STRAINS]
+    print(" | ".join(f"{h:>16s}" for h in head))
+    for r in out["rows"]:
+        cells = [f"{r['factor']:.3g}", str(r["members"]), f"{r['max_overlap_after_step']:.3g}"]
+        for s in STRAINS:
+            v = r.get(f"Pp_bottom_over_Pext@{s:g}")
+            cells.append(f"{v[0]:.3g} +- {v[1]:.2g}" if v else "-")
+        print(" | ".join(f"{x:>16s}" for x in cells))
+    cells = ["rigid (1/k->0)", "", ""]
+    for s in STRAINS:
+        v = out["rigid_limit"].get(f"Pp_bottom_over_Pext@{s:g}")
+        cells.append(f"{v['rigid']:.3g} +- {v['stderr']:.2g}" if v else "-")
+    print(" | ".join(f"{x:>16s}" for x in cells))
+    for law in ("darcy-reynolds", "steady-state"):
+        m = out["continuum"].get(law, {})
+        cells = [law, "", ""] + [f"{m.get(f'{s:g}', math.nan):.3g}" for s in STRAINS]
+        print(" | ".join(f"{x:>16s}" for x in cells))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("stage", choices=["source", "branch", "analyse", "all"])
+    ap.add_argument("--case", choices=sorted(CASES), default="dilation")
+    ap.add_argument("--quick", action="store_true", help="N = 150 in a 20 a box, 4 states")
+    ap.add_argument("--count", type=int, default=600)
+    ap.add_argument("--realizations", type=int, default=None, help="kept states used (10)")
+    ap.add_argument("--spacing", type=float, default=None, help="strain between states (3)")
+    ap.add_argument("--settle", type=float, default=None, help="pre-shear before the first (20)")
+    ap.add_argument("--reeq", type=float, default=None, help="re-equilibration strain (2)")
+    ap.add_argument("--strain", type=float, default=1.0, help="strain after the step")
+    ap.add_argument("--factor", type=float, nargs="+", default=[1, 2, 4, 8])
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--tag", default="", help="suffix of the branch stores (ingredient runs)")
+    ap.add_argument("--set", action="append", help="more scene overrides for the branches")
+    args = ap.parse_args(argv)
+    q = args.quick
+    args.realizations = args.realizations or (4 if q else 10)
+    args.spacing = args.spacing or (1.0 if q else 3.0)
+    args.settle = args.settle if args.settle is not None else (2.0 if q else 20.0)
+    args.reeq = args.reeq if args.reeq is not None else (0.5 if q else 2.0)
+    if args.stage in ("source", "all"):
+        source(args)
+    if args.stage in ("branch", "all"):
+        branch(args)
+    if args.stage in ("analyse", "all"):
+        analyse(args)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
