@@ -93,7 +93,8 @@ def source(args) -> Path:
     d = _dirs(args.case, args.quick)
     n = args.realizations
     total = args.settle + (n - 1) * args.spacing
-    over = _size(args) + [
+    over = [
+        *_size(args),
         f"particles.preshear_strain={total}",
         f"particles.keep_states_every={args.spacing}",
         "particles.realizations=1",
@@ -145,7 +146,8 @@ def branch(args) -> None:
     k0 = k_ref(src, strains)
     print(f"branches from {src.name}: {len(strains)} states, k_ref = {k0:.4g}")
     for f in args.factor:
-        over = _size(args) + [
+        over = [
+            *_size(args),
             f"particles.start_from={json.dumps([f'{src}:{s:g}' for s in strains])}",
             f"particles.realizations={len(strains)}",
             f"particles.preshear_strain={args.reeq}",

@@ -317,3 +317,29 @@ def shared_contact_fraction(state_a, state_b) -> float:
 
     ca, cb = mobile_contacts(state_a), mobile_contacts(state_b)
     return len(ca & cb) / max(len(cb), 1)
+
+
+def state_summary(state, scene=None) -> dict[str, float]:
+    """What a continuum model needs of a particle state (a
+    :meth:`~granflow.particles.solver.Simulation.state_dict`, e.g. a kept state at the step):
+    ``H_over_a``, ``phi`` (area fraction of the mobile disks), ``n_mobile``, ``width_over_a``,
+    ``stiffness`` (``k_n``) and, with ``scene``, ``kappa`` (the top wall's hydraulic
+    resistance as the particle engine applies it: ``6 pi sum_wall a_k / l_x`` for ``"auto"``).
+    """
+    from granflow.particles import stepper
+
+    n_mobile, n_bottom, _ = (int(v) for v in np.asarray(state["layout"]).ravel())
+    width = float(state["width"])
+    radii = np.asarray(state["radii"], float)
+    H = float(np.asarray(state["wall"])[stepper.W_H])
+    out = {
+        "H_over_a": H,
+        "phi": area_fraction(radii, n_mobile, width, H),
+        "n_mobile": float(n_mobile),
+        "width_over_a": width,
+        "stiffness": float(np.asarray(state["prm"])[stepper.P_KN]),
+    }
+    if scene is not None:
+        r_top = radii[n_mobile + n_bottom :]
+        out["kappa"] = float(scene.walls.top.particle_kappa(float(r_top.sum()) / width))
+    return out
