@@ -16,7 +16,7 @@ store.
 Every stage is resumable: rerunning the same command continues the stores that are not
 complete (``granflow.run(..., resume=True)``) and skips the complete ones.
 
-    python benchmarks/rigid_limit.py source  --case dilation       # ~30-60 min on one core
+    python benchmarks/rigid_limit.py source  --case dilation       # 28 strain: ~15-30 min a core
     python benchmarks/rigid_limit.py branch  --case dilation --factor 1 2 4 8
     python benchmarks/rigid_limit.py analyse --case dilation       # table + results JSON
     python benchmarks/rigid_limit.py all --quick                   # N = 150, a few minutes
@@ -325,9 +325,9 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="N = 150 in a 20 a box, 4 states")
     ap.add_argument("--count", type=int, default=600)
     ap.add_argument("--realizations", type=int, default=None, help="kept states used (10)")
-    ap.add_argument("--spacing", type=float, default=None, help="strain between states (3)")
-    ap.add_argument("--settle", type=float, default=None, help="pre-shear before the first (20)")
-    ap.add_argument("--reeq", type=float, default=None, help="re-equilibration strain (2)")
+    ap.add_argument("--spacing", type=float, default=None, help="strain between states (2)")
+    ap.add_argument("--settle", type=float, default=None, help="pre-shear before the first (10)")
+    ap.add_argument("--reeq", type=float, default=None, help="re-equilibration strain (0.5)")
     ap.add_argument("--strain", type=float, default=1.0, help="strain after the step")
     ap.add_argument("--factor", type=float, nargs="+", default=[1, 2, 4, 8])
     ap.add_argument("--workers", type=int, default=1)
@@ -336,9 +336,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     q = args.quick
     args.realizations = args.realizations or (4 if q else 10)
-    args.spacing = args.spacing or (1.0 if q else 3.0)
-    args.settle = args.settle if args.settle is not None else (2.0 if q else 20.0)
-    args.reeq = args.reeq if args.reeq is not None else (0.5 if q else 2.0)
+    args.spacing = args.spacing or (1.0 if q else 2.0)
+    args.settle = args.settle if args.settle is not None else (2.0 if q else 10.0)
+    args.reeq = args.reeq if args.reeq is not None else (0.25 if q else 0.5)
     if args.stage in ("source", "all"):
         source(args)
     if args.stage in ("branch", "all"):
