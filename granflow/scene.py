@@ -12,9 +12,12 @@ loading it again gives an equal scene.
 
 from __future__ import annotations
 
+import codecs
 import copy
 import math
+import os
 import re
+import stat
 import tomllib
 from collections.abc import Mapping, Sequence
 from importlib import resources
@@ -26,7 +29,7 @@ import numpy as np
 import pint
 
 from granflow import registry, units
-from granflow.errors import GranflowError, SceneError, UnknownKeyError
+from granflow.errors import GranflowError, LawNotFoundError, SceneError, UnknownKeyError
 from granflow.laws.closures import Closure
 from granflow.laws.drags import Drag, bidisperse_radii
 from granflow.laws.rheology import SteadyRheology
@@ -249,18 +252,126 @@ def builtin_scenes() -> dict[str, Path]:
     return {Path(p.name).stem: Path(str(p)) for p in root.iterdir() if p.name.endswith(".toml")}
 
 
+def file_kind(path: str | Path) -> str:
+    """What is at ``path``: ``"a directory"``, ``"a regular file"``, ``"a character device"``
+    (``/dev/null``), ``"a named pipe"``, ...; ``""`` if nothing is there."""
+    try:
+        mode = os.stat(path).st_mode
+    except (OSError, ValueError):
+        return ""
+    for test, name in (
+        (stat.S_ISDIR, "a directory"),
+        (stat.S_ISREG, "a regular file"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISFIFO, "a named pipe"),
+        (stat.S_ISSOCK, "a socket"),
+    ):
+        if test(mode):
+            return name
+    return "not a regular file"  # pragma: no cover
+
+
+#: deepest nesting of lists and tables a scene may hold (the built-ins nest 3 levels)
+MAX_DEPTH = 32
+#: TOML integers are 64-bit: larger ones are refused rather than overflowing a float later
+INT_LIMIT = 2**63
+
+
+def check_values(table: Any, where: str = "") -> None:
+    """Refuse values no scene key takes, before anything recurses into them or converts them
+    to floats: nesting deeper than :data:`MAX_DEPTH` levels and integers outside TOML's 64-bit
+    range (a 400-digit integer). Iterative, so a 2000-deep list is an error, not a
+    RecursionError."""
+    stack = [(table, where, 0)]
+    while stack:
+        node, key, depth = stack.pop()
+        if isinstance(node, Mapping) or (isinstance(node, (list, tuple)) and node):
+            if depth >= MAX_DEPTH:
+                top = re.split(r"\[", key, maxsplit=1)[0] or "scene"
+                raise SceneError(
+                    top, f"lists and tables nested at most {MAX_DEPTH} levels deep", "deeper"
+                )
+            items = node.items() if isinstance(node, Mapping) else enumerate(node)
+            for k, v in items:
+                sub = (
+                    (f"{key}.{k}" if key else str(k))
+                    if isinstance(node, Mapping)
+                    else f"{key}[{k}]"
+                )
+                stack.append((v, sub, depth + 1))
+        elif isinstance(node, int) and not isinstance(node, bool):
+            if not -INT_LIMIT <= node < INT_LIMIT:
+                raise SceneError(
+                    key or "scene",
+                    "an integer within TOML's 64-bit range (|n| < 2^63; write a larger number "
+                    "as a float, such as 1e30)",
+                    node,
+                )
+
+
+def _decode(data: bytes, path: Path) -> str:
+    """The text of a TOML file (UTF-8, a UTF-8 byte-order mark allowed); other encodings are a
+    one-line error saying what the file looks like."""
+    for bom, name in (
+        (codecs.BOM_UTF32_LE, "UTF-32"),
+        (codecs.BOM_UTF32_BE, "UTF-32"),
+        (codecs.BOM_UTF16_LE, "UTF-16"),
+        (codecs.BOM_UTF16_BE, "UTF-16"),
+    ):
+        if data.startswith(bom):
+            raise GranflowError(
+                f"scene file {path}: is {name} text; TOML files are UTF-8 (save it as UTF-8)"
+            )
+    if b"\x00" in data:
+        raise GranflowError(
+            f"scene file {path}: holds NUL bytes (UTF-16 text or a binary file?); TOML files "
+            "are UTF-8 text"
+        )
+    if data.startswith(codecs.BOM_UTF8):
+        data = data[len(codecs.BOM_UTF8) :]
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise GranflowError(
+            f"scene file {path}: is not UTF-8 text (byte 0x{data[exc.start]:02x} on line "
+            f"{line}); TOML files are UTF-8 (save it as UTF-8)"
+        ) from None
+
+
+def _toml(text: str, what: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise GranflowError(f"{what}: invalid TOML: {exc}") from None
+    except RecursionError:
+        raise GranflowError(
+            f"{what}: lists or tables nested too deeply (a scene nests at most {MAX_DEPTH} levels)"
+        ) from None
+
+
 def read_scene_table(source: str | Path | Mapping) -> tuple[dict[str, Any], str]:
     """The raw table of a scene given as a mapping, a TOML path or a built-in name."""
     if isinstance(source, Mapping):
+        check_values(source)
         return copy.deepcopy(dict(source)), "<dict>"
     text = str(source)
-    path = Path(text)
     builtins = builtin_scenes()
-    if text in builtins and not path.is_file():
+    if not text.strip():
+        raise GranflowError(
+            f"scene {text!r}: expected a TOML file or a built-in name "
+            f"({', '.join(sorted(builtins))}), got an empty name"
+        )
+    path = Path(text)
+    kind = file_kind(path)
+    if text in builtins and kind != "a regular file":
         path = builtins[text]
-    elif path.exists() and not path.is_file():
+    elif kind == "a directory":
         raise GranflowError(f"scene {text!r} is a directory, not a TOML file")
-    elif not path.exists():
+    elif kind and kind not in ("a regular file", "a named pipe"):
+        raise GranflowError(f"scene {text!r} is {kind}, not a TOML file")
+    elif not kind:
         import difflib
 
         near = difflib.get_close_matches(text, list(builtins), n=1)
@@ -270,12 +381,12 @@ def read_scene_table(source: str | Path | Mapping) -> tuple[dict[str, Any], str]
             f"(built-in: {', '.join(sorted(builtins))}){hint}"
         )
     try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh), str(path)
-    except tomllib.TOMLDecodeError as exc:
-        raise GranflowError(f"scene file {path}: invalid TOML: {exc}") from None
+        data = path.read_bytes()
     except OSError as exc:
         raise GranflowError(f"scene file {path}: cannot be read: {exc}") from None
+    table = _toml(_decode(data, path), f"scene file {path}")
+    check_values(table)
+    return table, str(path)
 
 
 def parse_override(item: str) -> tuple[str, Any]:
@@ -288,6 +399,11 @@ def parse_override(item: str) -> tuple[str, Any]:
         raise GranflowError(f"--set {item!r}: expected section.key=value")
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
+    except RecursionError:
+        raise GranflowError(
+            f"--set {key}=...: the value's lists or tables are nested too deeply (a scene "
+            f"nests at most {MAX_DEPTH} levels)"
+        ) from None
     except tomllib.TOMLDecodeError as exc:
         if re.fullmatch(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?", raw):
             value = float(raw)  # numbers TOML does not take, such as .05 or 1.
@@ -296,6 +412,7 @@ def parse_override(item: str) -> tuple[str, Any]:
             raise GranflowError(f"--set {item!r}: the value is not valid TOML ({exc})") from None
         else:
             value = raw  # a bare word or a quantity such as 2 mPa*s: a string
+    check_values(value, key)
     return key, value
 
 
@@ -355,6 +472,7 @@ def load_scene(
     """
     raw, where = read_scene_table(source)
     raw = apply_overrides(raw, overrides)
+    check_values(raw)
     return build_scene(raw, source_name or where)
 
 
@@ -449,7 +567,9 @@ def build_scene(raw: Mapping[str, Any], source: str = "") -> Scene:
 
     rheology = law("rheology", "rheology", raw.get("rheology"))
     closure = law("closure", "closure", raw.get("closure"))
-    drag = law("drag", "drag", raw.get("drag")).resolve(ratio)
+    drag = law("drag", "drag", raw.get("drag"))
+    with registry.plugin_code(drag, "resolving [drag] for the size ratio"):
+        drag = drag.resolve(ratio)
     walls_raw = _take(raw.get("walls"), "walls", ("top", "bottom"))
     top = law("wall", "walls.top", walls_raw.get("top"))
     bottom = law("wall", "walls.bottom", walls_raw.get("bottom"))
@@ -458,12 +578,13 @@ def build_scene(raw: Mapping[str, Any], source: str = "") -> Scene:
             raise SceneError(f"{key}.law", f"a {pos} wall law", w.name)
     walls = Walls(top, bottom)
 
-    protocol = _protocol(
-        _take(raw.get("protocol"), "protocol", PROTOCOL_KEYS), suspension, dimension, rheology
-    )
-    closure.check_initial_state(
-        _phi_initial(rheology, protocol.J_initial), protocol.J_initial, rheology
-    )
+    with registry.plugin_code(rheology, "computing phi_SS(J) of the protocol"):
+        protocol = _protocol(
+            _take(raw.get("protocol"), "protocol", PROTOCOL_KEYS), suspension, dimension, rheology
+        )
+        phi_i = _phi_initial(rheology, protocol.J_initial)
+    with registry.plugin_code(closure, "checking the initial state"):
+        closure.check_initial_state(phi_i, protocol.J_initial, rheology)
 
     # engine: the solver owns the rest of [engine] and its geometry section
     eng = raw.get("engine") or {}
@@ -471,9 +592,11 @@ def build_scene(raw: Mapping[str, Any], source: str = "") -> Scene:
         raise SceneError("engine", "a table", eng)
     eng = dict(eng)
     solver_name = eng.pop("solver", "continuum")
+    if not isinstance(solver_name, str):
+        raise SceneError("engine.solver", "the name of a registered solver", solver_name)
     try:
         solver_cls = registry.get("solver", solver_name)
-    except GranflowError as exc:
+    except LawNotFoundError as exc:
         raise SceneError("engine.solver", "a registered solver", solver_name, str(exc)) from None
     options_cls = getattr(solver_cls, "Options", None)
     if options_cls is None:
@@ -481,7 +604,8 @@ def build_scene(raw: Mapping[str, Any], source: str = "") -> Scene:
             raise UnknownKeyError(f"engine.{next(iter(eng))}", ["solver"])
         options = None
     else:
-        options = options_cls.from_table(eng, "engine", extra_keys=("solver",))
+        with registry.plugin_code(solver_cls, "when building its [engine] options"):
+            options = options_cls.from_table(eng, "engine", extra_keys=("solver",))
 
     uses = set(getattr(solver_cls, "sections", ()))
     if getattr(solver_cls, "particle_section", None) is not None:
@@ -503,7 +627,11 @@ def build_scene(raw: Mapping[str, Any], source: str = "") -> Scene:
     particles = None
     section_cls = getattr(solver_cls, "particle_section", None)
     if section_cls is not None:
-        particles = section_cls.from_table(raw.get("particles") or {}, "particles", extra_keys=())
+        with registry.plugin_code(solver_cls, "when building its [particles] section"):
+            particles = section_cls.from_table(
+                raw.get("particles") or {}, "particles", extra_keys=()
+            )
+    _check_memory(protocol, options)
 
     scene = Scene(
         dimension=dimension,
@@ -521,8 +649,87 @@ def build_scene(raw: Mapping[str, Any], source: str = "") -> Scene:
     )
     check = getattr(solver_cls, "check_scene", None)
     if check is not None:
-        check(scene)
+        with registry.plugin_code(solver_cls, "checking the scene"):
+            check(scene)
     return scene
+
+
+# ----------------------------------------------------------------------------- memory bounds
+
+#: bytes each series record costs: up to 32 series of 8 bytes, plus the Python float, list and
+#: set entries of :meth:`Protocol.record_strains` (a generous estimate)
+RECORD_BYTES = 512
+#: bytes each continuum cell costs (state, banded Jacobian, work arrays; generous)
+CELL_BYTES = 512
+#: bytes of one profile per cell (y/a, phi, P_p/P_ext and a spare, 8 bytes each)
+PROFILE_CELL_BYTES = 32
+
+
+def memory_bytes() -> float:
+    """The memory a run may use: the machine's physical memory (``os.sysconf``), or the
+    cgroup's limit if lower (containers, batch jobs). ``inf`` if neither can be read."""
+    try:
+        total = float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
+        total = math.inf
+    for limit in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
+        try:
+            text = Path(limit).read_text().strip()
+        except OSError:
+            continue
+        if text.isdigit():
+            total = min(total, float(text))
+    return total
+
+
+def format_bytes(n: float) -> str:
+    """``3.2 GB`` (decimal units)."""
+    for unit, size in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= size:
+            return f"{n / size:.3g} {unit}"
+    return f"{n:.0f} bytes"
+
+
+def estimated_records(protocol: Protocol) -> float:
+    """The number of series records :meth:`Protocol.record_strains` gives, without building
+    them: ``records_per_decade`` per decade from ``first_record`` to the end of each
+    transient, plus the exact strains."""
+    end = protocol.strain
+    starts = [0.0, *protocol.schedule.jumps()]
+    n = 2.0 + len(protocol.record_profiles_at) + len(starts) + len(protocol.schedule.kinks())
+    for i, s0 in enumerate(starts):
+        span = (starts[i + 1] if i + 1 < len(starts) else end) - s0
+        if span > protocol.first_record:
+            n += protocol.records_per_decade * math.log10(span / protocol.first_record) + 1
+    return n
+
+
+def _check_memory(protocol: Protocol, options) -> None:
+    """Refuse a scene whose records (or continuum cells) cannot fit in this machine's memory,
+    before a solver starts allocating them (100 million records per decade would otherwise
+    run without end while the memory grows)."""
+    limit = memory_bytes()
+    records = estimated_records(protocol)
+    need = records * RECORD_BYTES
+    if need > limit:
+        raise SceneError(
+            "protocol.records_per_decade",
+            f"a record count that fits in memory (about {records:.3g} records x {RECORD_BYTES} "
+            f"bytes = {format_bytes(need)}, more than the {format_bytes(limit)} of this machine)",
+            protocol.records_per_decade,
+        )
+    cells = getattr(options, "cells", None)
+    if isinstance(cells, int) and not isinstance(cells, bool):
+        per_cell = CELL_BYTES + PROFILE_CELL_BYTES * len(protocol.record_profiles_at)
+        cell_need = cells * per_cell
+        if need + cell_need > limit:
+            raise SceneError(
+                "engine.cells",
+                f"a cell count that fits in memory (about {cells:.3g} cells x {per_cell} "
+                f"bytes = {format_bytes(cell_need)}, more than the {format_bytes(limit)} of "
+                "this machine)",
+                cells,
+            )
 
 
 def _protocol(p: dict, suspension: Suspension, dimension: int, rheology) -> Protocol:
@@ -615,17 +822,28 @@ def _protocol(p: dict, suspension: Suspension, dimension: int, rheology) -> Prot
             step_by = "shear_rate"
         schedule = Schedule.single_step(J_i, J_f)
 
-    # every imposed J must have a positive steady fraction
+    # every imposed J must have a positive steady fraction; the error names the key the
+    # scene gave (a pressure or a shear rate is named as such, with the J it implies)
+    initial = "pressure_initial" if "pressure_initial" in p else "J_initial"
     Js = [J_i] + [g.J for g in schedule.segments]
     for n, J in enumerate(Js):
-        key = (
-            "protocol.J_initial"
-            if n == 0
-            else ("protocol.J_final" if which != "schedule" else f"protocol.schedule[{n - 1}].J")
-        )
+        name = initial if n == 0 else which
+        key = f"protocol.schedule[{n - 1}].J" if n and which == "schedule" else f"protocol.{name}"
         phi = float(rheology.phi_ss(J)) if J > 0 else rheology.phi_c
         if not phi > 0:
-            raise SceneError(key, "a viscous number with phi_SS(J) > 0 for this rheology", J)
+            if name in ("J_initial", "J_final", "schedule"):
+                raise SceneError(key, "a viscous number with phi_SS(J) > 0 for this rheology", J)
+            what = {
+                "pressure_initial": pname,
+                "pressure_final": pname,
+                "shear_rate_final": "a shear rate",
+            }[name]
+            raise SceneError(
+                key,
+                f"{what} giving a viscous number with phi_SS(J) > 0 for this rheology "
+                f"(it gives J = {J:.3g})",
+                p[name],
+            )
 
     strain = _number(
         "protocol.strain", p.get("strain", 50.0), lo=0.0, lo_open=True, what="a strain > 0"

@@ -244,3 +244,103 @@ def test_records_are_dense_after_every_jump_of_the_schedule():
     after_second = [s - 20 for s in r if 20 < s <= 20.01]
     assert len(after_second) == len(after_first) > 10
     assert 20.0 in r and set(p.record_profiles_at) <= set(r)
+
+
+# ----------------------------------------------------------------------------- hostile input
+
+
+def test_a_utf16_scene_file_is_a_one_line_error_saying_so(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text('title = "x"\n', encoding="utf-16")
+    with pytest.raises(GranflowError, match="UTF-16 text; TOML files are UTF-8"):
+        load_scene(path)
+
+
+def test_a_latin1_scene_file_names_the_byte_and_its_line(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_bytes('dimension = 2\ntitle = "café"\n'.encode("latin-1"))
+    with pytest.raises(GranflowError, match=r"not UTF-8 text \(byte 0xe9 on line 2\)"):
+        load_scene(path)
+
+
+def test_a_utf8_byte_order_mark_is_accepted(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text(builtin_scenes()["dilation"].read_text(), encoding="utf-8-sig")
+    assert load_scene(path) == load_scene("dilation")
+
+
+def test_a_400_digit_integer_is_refused_naming_the_key_not_an_overflow():
+    with pytest.raises(SceneError, match=r"'protocol\.strain'.*64-bit range") as info:
+        load_scene("dilation", ["protocol.strain=1" + "0" * 400])
+    assert len(str(info.value)) < 300
+
+
+def test_a_2000_deep_list_is_an_error_not_a_recursion_error(tmp_path):
+    deep = "[" * 2000 + "]" * 2000
+    path = tmp_path / "s.toml"
+    path.write_text(f"[protocol]\nrecord_profiles_at = {deep}\n")
+    with pytest.raises(GranflowError, match="nested too deeply"):
+        load_scene(path)
+    with pytest.raises(GranflowError, match="nested too deeply"):
+        load_scene("dilation", [f"protocol.record_profiles_at={deep}"])
+    nested: list = []
+    for _ in range(2000):
+        nested = [nested]
+    with pytest.raises(SceneError, match="nested at most 32 levels"):
+        load_scene({"protocol": {"record_profiles_at": nested}})
+
+
+@pytest.mark.parametrize("name, kind", [("", "an empty name"), ("/dev/null", "character device")])
+def test_an_empty_name_or_a_device_is_not_called_a_directory(name, kind):
+    with pytest.raises(GranflowError, match=kind) as info:
+        load_scene(name)
+    assert "directory" not in str(info.value)
+
+
+def test_a_tiny_final_pressure_is_blamed_on_the_pressure_given():
+    with pytest.raises(SceneError, match=r"'protocol\.pressure_final'.*J = 5e\+23") as info:
+        load_scene("dilation", ["protocol.pressure_final=1e-30 N/m"])
+    assert "J_final" not in str(info.value) and "1e-30 N/m" in str(info.value)
+
+
+def test_records_that_cannot_fit_in_memory_are_refused_with_the_estimate(monkeypatch):
+    import granflow.scene
+
+    monkeypatch.setattr(granflow.scene, "memory_bytes", lambda: 16e9)
+    with pytest.raises(SceneError, match=r"records_per_decade.*5\.7e\+08 records.*16 GB"):
+        load_scene("dilation", ["protocol.records_per_decade=100000000"])
+    with pytest.raises(SceneError, match=r"engine\.cells.*cells"):
+        load_scene("dilation", ["engine.cells=1000000000"])
+
+
+def test_the_memory_bounds_let_every_legitimate_size_through(monkeypatch):
+    import granflow.scene
+
+    monkeypatch.setattr(granflow.scene, "memory_bytes", lambda: 4e9)  # a small laptop
+    scene = load_scene("dilation", ["protocol.records_per_decade=20000", "engine.cells=100000"])
+    assert granflow.scene.estimated_records(scene.protocol) > 1e5
+    assert load_scene("particles-dilation", ["particles.count=100000"]).particles.count == 1e5
+
+
+def test_the_record_estimate_matches_the_records(monkeypatch):
+    from granflow.scene import estimated_records
+
+    for name, sets in (("dilation", []), ("compaction", ["protocol.records_per_decade=200"])):
+        protocol = load_scene(name, sets).protocol
+        n = len(protocol.record_strains())
+        assert n <= estimated_records(protocol) <= 1.2 * n + 20
+
+
+@pytest.mark.parametrize(
+    "override, fragment",
+    [
+        ("particles.count=1000000000", "particles.count"),
+        ("particles.stiffness=inf", "particles.stiffness"),
+    ],
+)
+def test_particle_sizes_and_springs_that_cannot_run_are_refused(monkeypatch, override, fragment):
+    import granflow.scene
+
+    monkeypatch.setattr(granflow.scene, "memory_bytes", lambda: 16e9)
+    with pytest.raises(SceneError, match=fragment):
+        load_scene("particles-dilation", [override])
