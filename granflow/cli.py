@@ -135,6 +135,22 @@ def _scene_name(scene: str) -> str:
     return Path(scene).stem if scene.endswith(".toml") else Path(scene).name
 
 
+def _output(option: str, value: str | None, what: str) -> Path | None:
+    """The path given to ``option`` (None if not given), refused when it cannot be one: an
+    empty string (which would silently mean the current folder or the default), or something
+    that is neither a folder nor a regular file (``/dev/null``, a pipe, a socket)."""
+    if value is None:
+        return None
+    if not value.strip():
+        raise GranflowError(f"{option} {value!r}: expected a path for {what}, got an empty name")
+    from granflow.scene import file_kind
+
+    kind = file_kind(value)
+    if kind and kind not in ("a directory", "a regular file"):
+        raise GranflowError(f"{option} {value!r} is {kind}: expected a path for {what}")
+    return Path(value)
+
+
 # ----------------------------------------------------------------------------- commands
 
 
@@ -143,7 +159,8 @@ def cmd_run(args) -> int:
     from granflow.scene import load_scene
 
     progress = not args.quiet
-    if args.resume:
+    _output("--resume", args.resume, "the run store to resume")
+    if args.resume is not None:
         if args.overrides or args.scene:
             raise GranflowError(
                 "--resume takes the scene from the run store: give no SCENE and no --set"
@@ -155,8 +172,10 @@ def cmd_run(args) -> int:
         return 0
     if args.scene is None:
         return _demo(args)
+    out = _output("-o", args.out, "the run store (a folder such as out.zarr)")
     scene = load_scene(args.scene, args.overrides)
-    out = Path(args.out) if args.out else Path(f"{_scene_name(args.scene)}.zarr")
+    if out is None:
+        out = Path(f"{_scene_name(args.scene)}.zarr")
     result = run(scene, out, overwrite=args.overwrite, quick=args.quick, progress=progress)
     if not args.quiet:
         print(summary([result]))
@@ -174,7 +193,7 @@ def _demo(args) -> int:
             "the demo runs both closures: --set closure.* is not allowed here "
             "(run a scene instead: granflow run dilation --set closure.law=...)"
         )
-    folder = Path(args.out) if args.out else Path(DEMO_OUT)
+    folder = _output("-o", args.out, "the demo's folder") or Path(DEMO_OUT)
     if folder.exists() and not folder.is_dir():
         raise GranflowError(f"demo output {str(folder)!r} exists and is not a folder")
     stores = [folder / f"{DEMO_SCENE}-{law}.zarr" for law in DEMO_CLOSURES]
@@ -209,8 +228,10 @@ def cmd_plot(args) -> int:
     from granflow.plot import plot_runs
     from granflow.runs.store import open_run
 
+    out = _output("-o", args.out, "the figure file (such as fig.png)")
     runs = [open_run(p) for p in args.runs]
-    out = Path(args.out) if args.out else Path(args.runs[0].rstrip("/")).with_suffix(".png")
+    if out is None:
+        out = Path(args.runs[0].rstrip("/")).with_suffix(".png")
     if out.is_dir():
         out = out / (Path(args.runs[0].rstrip("/")).stem + ".png")
     if not out.suffix:
@@ -252,8 +273,8 @@ def cmd_plugins(args) -> int:
     for kind, group in registry.GROUPS.items():
         for name, entry in sorted(registry.available(kind).items()):
             try:
-                entry.load()
-                state = "ok"
+                problem = registry.kind_problem(kind, entry.load())
+                state = f"broken: {problem}" if problem else "ok"
             except Exception as exc:
                 state = f"broken: {type(exc).__name__}: {exc}"
             rows.append([group, name, entry.distribution, entry.version, state])
@@ -290,18 +311,40 @@ def _on_sigterm(signum, frame):
     raise Terminated("terminated (SIGTERM)")
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None):
+    """Warnings (a plugin skipped, a name registered twice) as one ``granflow: warning:``
+    line on stderr, not the two-line source excerpt."""
+    text = " ".join(str(message).split())
+    text = text.removeprefix("granflow: ")
+    try:
+        print(f"granflow: warning: {text}", file=sys.stderr if file is None else file)
+    except (OSError, ValueError):  # pragma: no cover - stderr closed
+        pass
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``granflow`` console script; returns the exit status."""
+    """Entry point of the ``granflow`` console script; returns the exit status.
+
+    From the first line of ``import granflow`` until here, Ctrl-C exits 130 with one line
+    (see :mod:`granflow`); here the usual :exc:`KeyboardInterrupt` takes over, so that a run
+    interrupted later finishes its store as ``interrupted``.
+    """
     import signal
     import threading
+    import warnings
 
-    args = _parser().parse_args(argv)
-    if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, _on_sigterm)
-    else:  # pragma: no cover - main() called from a worker thread
-        previous = None
+    import granflow
+
+    previous = None
     try:
-        return COMMANDS[args.command](args)
+        if threading.current_thread() is threading.main_thread():
+            if signal.getsignal(signal.SIGINT) is granflow._interrupted_while_importing:
+                signal.signal(signal.SIGINT, signal.default_int_handler)
+            previous = signal.signal(signal.SIGTERM, _on_sigterm)
+        with warnings.catch_warnings():
+            warnings.showwarning = _one_line_warning
+            args = _parser().parse_args(argv)
+            return COMMANDS[args.command](args)
     except Terminated:
         print("granflow: terminated (SIGTERM)", file=sys.stderr)
         return 143
@@ -315,7 +358,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as exc:  # a file that cannot be read or written (permissions, disk full)
         if isinstance(exc, BrokenPipeError):  # `granflow show ... | head`
             return 0
-        print(f"granflow: error: {exc}", file=sys.stderr)
+        print(f"granflow: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     finally:
         if previous is not None:

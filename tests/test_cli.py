@@ -348,3 +348,34 @@ def test_a_run_still_being_written_cannot_be_resumed_under_it(tmp_path, capsys):
     finally:
         proc.kill()
         proc.wait()
+
+
+@pytest.mark.parametrize(
+    "argv, fragment",
+    [
+        (["run", "dilation", "-o", ""], "-o '': expected a path for the run store"),
+        (["run", "dilation", "-o", "/dev/null"], "-o '/dev/null' is a character device"),
+        (["run", "--resume", ""], "--resume '': expected a path"),
+        (["plot", "r.zarr", "-o", ""], "-o '': expected a path for the figure"),
+    ],
+)
+def test_an_empty_or_device_output_is_refused_not_taken_as_the_default(
+    capsys, tmp_path, monkeypatch, argv, fragment
+):
+    monkeypatch.chdir(tmp_path)
+    assert fragment in _error(capsys, argv)
+    assert not list(tmp_path.iterdir())  # nothing written in the current folder
+
+
+def test_warnings_are_one_line_each(capsys, monkeypatch):
+    import warnings
+
+    def noisy(args):
+        warnings.warn("granflow: something odd\n  in two lines", RuntimeWarning, stacklevel=1)
+        return 0
+
+    monkeypatch.setitem(__import__("granflow.cli").cli.COMMANDS, "scenes", noisy)
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        assert main(["scenes"]) == 0
+    assert capsys.readouterr().err.splitlines() == ["granflow: warning: something odd in two lines"]
