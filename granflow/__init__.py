@@ -41,20 +41,18 @@ if _started_as_command():
     except (ValueError, OSError):  # pragma: no cover - not the main thread
         pass
 
-from importlib.metadata import PackageNotFoundError, version  # noqa: E402
-
 from granflow import units as units  # noqa: E402  (sets the pint application registry)
 from granflow.errors import GranflowError, SceneError, SolverError  # noqa: E402
 from granflow.laws import Closure, Drag, Law, SteadyRheology, Wall  # noqa: E402
+from granflow.registry import own_version as _own_version  # noqa: E402
 from granflow.runs.run import run  # noqa: E402
 from granflow.runs.store import Run, open_run  # noqa: E402
 from granflow.scene import Scene, load_scene  # noqa: E402
 from granflow.solvers import Solver  # noqa: E402
 
-try:
-    __version__ = version("granflow")
-except PackageNotFoundError:  # pragma: no cover - running from a source tree
-    __version__ = "0.0.0+unknown"
+#: the version of the distribution that installed this package (another granflow metadata
+#: folder earlier on the path does not change it)
+__version__ = _own_version()
 
 __all__ = [
     "Closure",

@@ -179,6 +179,18 @@ def owns_package(dist, package_dir: Path = PACKAGE_DIR) -> bool:
     return False
 
 
+def own_version() -> str:
+    """The version of granflow's own distribution (not of another ``granflow`` metadata
+    folder earlier on the path); ``0.0.0+unknown`` when it has none (a bare source tree)."""
+    try:
+        named = list(metadata.distributions(name="granflow"))
+    except Exception:  # pragma: no cover - unreadable path entries
+        named = []
+    for dist in sorted(named, key=lambda d: not owns_package(d)):
+        return str(dist.version)
+    return "0.0.0+unknown"
+
+
 @functools.cache
 def _own_distributions() -> tuple[int, ...]:
     """Indices (in :func:`_distributions`) of granflow's own metadata folders."""

@@ -135,6 +135,7 @@ def test_a_second_granflow_metadata_folder_first_on_the_path_cannot_replace_the_
     with pytest.warns(RuntimeWarning, match=r"registered twice.*another copy"):
         assert registry.get("closure", "darcy-reynolds") is DarcyReynolds
     assert registry.available("closure")["darcy-reynolds"].version == "0.1.0"
+    assert registry.own_version() == "0.1.0"  # what run stores record as granflow_version
 
 
 def test_an_alias_of_a_builtin_class_does_not_rename_the_builtin(installed):
