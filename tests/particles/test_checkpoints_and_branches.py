@@ -205,3 +205,33 @@ def test_states_of_one_preshear_a_few_strain_apart_have_rearranged_their_contact
            for d in (0.5, 1.0, 2.0, 3.0)}  # fmt: skip
     assert lag[0.5] > lag[1.0] > lag[2.0] > lag[3.0]
     assert lag[3.0] < 1.0 / 3.0
+
+
+class StopAt(MemoryHook):
+    """Raise Ctrl-C at the ``n``-th record (a run killed part-way)."""
+
+    def __init__(self, n):
+        super().__init__()
+        self.n = n
+
+    def record(self, rec):
+        super().record(rec)
+        if len(self._rows) >= self.n:
+            raise KeyboardInterrupt
+
+
+@pytest.mark.parametrize("case", ["drag-only", "lubricated"])
+def test_an_interrupted_store_resumes_to_the_uninterrupted_series(tmp_path, case):
+    """Interrupted after a few records, with no strain checkpoint due (only the phase
+    boundaries and the wall-time ones), a run resumes from its store to the series of a run
+    that was never interrupted, bit for bit."""
+    sc = _scene(case, **{"engine.checkpoint_every": 1e3, "engine.checkpoint_wall": 1e-9})
+    whole = granflow.run(sc, tmp_path / "whole.zarr", progress=False)
+    out = tmp_path / "cut.zarr"
+    with pytest.raises(KeyboardInterrupt):
+        granflow.run(sc, out, hooks=[StopAt(6)], progress=False)
+    assert granflow.open_run(out).status == "interrupted"
+    resumed = granflow.run(None, out, resume=True, progress=False)
+    assert resumed.status == "complete"
+    for k in whole.series:
+        assert np.array_equal(whole.series[k], resumed.series[k]), k
