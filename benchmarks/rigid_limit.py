@@ -223,6 +223,12 @@ def analyse(args) -> dict:
                 if v.size:
                     err = float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else math.nan
                     row[key] = [float(v.mean()), err, int(v.size)]
+        row["profiles"] = {f"{s:g}": member_profiles(run, s) for s in STRAINS}
+        row["bottom_slab"] = {}
+        for s in STRAINS:
+            pr = row["profiles"].get(f"{s:g}")
+            if pr:
+                row["bottom_slab"][f"{s:g}"] = [pr["Pp_over_Pext"][0], pr["Pp_over_Pext_se"][0]]
         # neighbouring realisations (states spaced args.spacing apart): lag-1 correlation
         v = _member_values(run, "Pp_bottom_over_Pext", 0.01)
         if np.isfinite(v).sum() > 3:
@@ -247,6 +253,7 @@ def analyse(args) -> dict:
     out = {
         "case": args.case,
         "quick": bool(args.quick),
+        "count": 150 if args.quick else args.count,
         "J_i": c["J_i"],
         "J_f": c["J_f"],
         "k_ref": k0,
@@ -259,42 +266,169 @@ def analyse(args) -> dict:
     _print(out)
     path = RESULTS / f"rigid_limit_{args.case}{'_quick' if args.quick else ''}.json"
     path.write_text(json.dumps(out, indent=1, default=float))
-    print(f"written {path.relative_to(HERE.parent)}")
+    figure(out, d, path.with_suffix(".png"))
+    print(f"written {path} and its figure")
     return out
+
+
+#: the steady law of granflow's own lubricated particles (N = 150, J = 1e-3, 1e-2, 1e-1:
+#: benchmarks/lubricated_steady_states.py, its free fit)
+GRANFLOW_RHEOLOGY = {"phi_c": 0.7934, "K": 0.583, "beta": 0.453}
 
 
 def continuum_reference(args, src: Path, strains) -> dict:
-    """Both continuum closures from the source's pre-step state (H_i, phi_i at the kept
-    states, averaged), with the scene's rheology and the paper's gamma0: P_p(0)/P_ext at the
-    strains of the table."""
+    """Both continuum closures on the source's own pre-step state (H_i and the top wall's
+    kappa of the kept states, averaged), with the scene's rheology (the paper's K, beta) and
+    with granflow's own particle rheology, the paper's gamma0: P_p(0)/P_ext and the series
+    at the table's strains."""
     from granflow import states
-    from granflow.particles import measure, stepper
+    from granflow.particles.measure import state_summary
 
     c = CASES[args.case]
-    H, phi = [], []
-    for s in strains:
-        st, _ = states.read_state(f"{src}:{s}")
-        Hs = float(st["wall"][stepper.W_H])
-        nm = int(st["layout"][0])
-        H.append(Hs)
-        phi.append(measure.area_fraction(np.asarray(st["radii"]), nm, float(st["width"]), Hs))
-    H_i, phi_i = float(np.mean(H)), float(np.mean(phi))
-    gamma0 = 0.48 if c["J_f"] > c["J_i"] else 0.28
-    base = granflow.load_scene("dilation" if c["J_f"] > c["J_i"] else "compaction")
-    out = {"H_i": H_i, "phi_i": phi_i, "gamma0": gamma0}
-    for law in ("darcy-reynolds", "steady-state"):
-        over = [
-            f"closure.law={law}",
-            f"protocol.J_initial={c['J_i']}",
-            f"protocol.J_final={c['J_f']}",
-            f"layer.height_over_a={H_i}",
-            "protocol.strain=1",
-        ]
-        if law == "darcy-reynolds":
-            over.append(f"closure.gamma0={gamma0}")
-        run = granflow.run(base.with_overrides(over), progress=False)
-        out[law] = {f"{s:g}": run.at_strain("Pp_bottom_over_Pext", s) for s in (0.0, *STRAINS)}
+    part_scene = granflow.load_scene(c["scene"])
+    summ = [state_summary(states.read_state(f"{src}:{s}")[0], part_scene) for s in strains]
+    H_i = float(np.mean([d["H_over_a"] for d in summ]))
+    kappa = float(np.mean([d["kappa"] for d in summ]))
+    phi_i = float(np.mean([d["phi"] for d in summ]))
+    dilation = c["J_f"] > c["J_i"]
+    gamma0 = 0.48 if dilation else 0.28
+    base = granflow.load_scene("dilation" if dilation else "compaction")
+    out = {"H_i": H_i, "phi_i_particles": phi_i, "kappa": kappa, "gamma0": gamma0}
+    rheologies = {"paper": {}, "granflow": GRANFLOW_RHEOLOGY}
+    for rname, rh in rheologies.items():
+        for law in ("darcy-reynolds", "steady-state"):
+            over = [
+                f"closure.law={law}",
+                f"protocol.J_initial={c['J_i']}",
+                f"protocol.J_final={c['J_f']}",
+                f"layer.height_over_a={H_i}",
+                f"walls.top.kappa={kappa}",
+                f"protocol.strain={max(args.strain, 1.0)}",
+                f"protocol.record_profiles_at={list(STRAINS_UPTO(max(args.strain, 1.0)))}",
+            ]
+            over += [f"rheology.{k}={v}" for k, v in rh.items()]
+            if law == "darcy-reynolds":
+                over.append(f"closure.gamma0={gamma0}")
+            run = granflow.run(base.with_overrides(over), progress=False)
+            key = f"{law}/{rname}"
+            out[key] = {f"{s:g}": run.at_strain("Pp_bottom_over_Pext", s) for s in (0.0, *STRAINS)}
+            out[key + "/series"] = {
+                n: run.series[n].tolist() for n in ("strain", "Pp_bottom_over_Pext", "H_over_a")
+            }
+            pr = run.profiles
+            out[key + "/profiles"] = {
+                f"{s:g}": {
+                    "y_over_a": pr["y_over_a"][k][np.isfinite(pr["y_over_a"][k])].tolist(),
+                    "Pp_over_Pext": pr["Pp_over_Pext"][k][np.isfinite(pr["y_over_a"][k])].tolist(),
+                }
+                for k, s in enumerate(pr["strain"])
+            }
     return out
+
+
+def member_profiles(run, strain: float) -> dict:
+    """Mean and standard error over the members of the profiles at ``strain`` (each member's
+    profile on its own slabs, interpolated onto the first member's)."""
+    rows_p, rows_phi = [], []
+    y0 = None
+    for m in run.members:
+        pr = m.profiles
+        if not pr or pr["strain"].size == 0:
+            continue
+        k = int(np.argmin(np.abs(pr["strain"] - strain)))
+        if abs(pr["strain"][k] - strain) > 1e-9:
+            continue
+        y = pr["y_over_a"][k]
+        ok = np.isfinite(y)
+        if y0 is None:
+            y0 = y[ok]
+        rows_p.append(np.interp(y0, y[ok], pr["Pp_over_Pext"][k][ok]))
+        rows_phi.append(np.interp(y0, y[ok], pr["phi"][k][ok]))
+    if not rows_p:
+        return {}
+    P, F = np.vstack(rows_p), np.vstack(rows_phi)
+    n = P.shape[0]
+    se = (lambda x: x.std(axis=0, ddof=1) / math.sqrt(n)) if n > 1 else (lambda x: x * np.nan)
+    return {
+        "y_over_a": y0.tolist(),
+        "Pp_over_Pext": P.mean(axis=0).tolist(),
+        "Pp_over_Pext_se": se(P).tolist(),
+        "phi": F.mean(axis=0).tolist(),
+        "phi_se": se(F).tolist(),
+        "members": n,
+    }
+
+
+def figure(out: dict, d: Path, path: Path) -> None:
+    """P_p(0)/P_ext against strain per stiffness (mean and band of one standard error) with
+    both continuum models; the P_p(y) profiles at 0.01 and 0.1; P_p(0)/P_ext at 0.01 against
+    k_ref/k with the rigid-limit fit."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 4, figsize=(18, 4.2))
+    cmap = plt.get_cmap("viridis")
+    rows = out["rows"]
+    for i, r in enumerate(rows):
+        run = open_run(d / r["store"])
+        s = run.series["strain"]
+        m = run.series["Pp_bottom_over_Pext"]
+        e = run.series_stderr.get("Pp_bottom_over_Pext", np.zeros_like(m))
+        col = cmap(i / max(len(rows) - 1, 1))
+        lab = f"particles, k = {r['factor']:g} k_ref"
+        ok = s > 0
+        ax[0].plot(s[ok], m[ok], color=col, label=lab)
+        ax[0].fill_between(s[ok], (m - e)[ok], (m + e)[ok], color=col, alpha=0.25)
+        for j, strain in enumerate((0.01, 0.1)):
+            pr = r.get("profiles", {}).get(f"{strain:g}")
+            if pr:
+                y, p, pe = (
+                    np.asarray(pr[k]) for k in ("y_over_a", "Pp_over_Pext", "Pp_over_Pext_se")
+                )
+                ax[1 + j].plot(p, y, color=col, label=lab)
+                ax[1 + j].fill_betweenx(y, p - pe, p + pe, color=col, alpha=0.25)
+    models = (("darcy-reynolds/paper", "k-"), ("steady-state/paper", "k--"),
+              ("darcy-reynolds/granflow", "r-"), ("steady-state/granflow", "r--"))  # fmt: skip
+    for key, style in models:
+        ser = out["continuum"].get(key + "/series")
+        if ser:
+            s = np.asarray(ser["strain"])
+            ok = s > 0
+            ax[0].plot(s[ok], np.asarray(ser["Pp_bottom_over_Pext"])[ok], style, lw=1, label=key)
+        for j, strain in enumerate((0.01, 0.1)):
+            pr = out["continuum"].get(key + "/profiles", {}).get(f"{strain:g}")
+            if pr:
+                ax[1 + j].plot(pr["Pp_over_Pext"], pr["y_over_a"], style, lw=1, label=key)
+    title = f"{out['case']}: J {out['J_i']:g} -> {out['J_f']:g}, N = {out['count']}"
+    ax[0].set(xscale="log", xlabel="strain after the step", ylabel="P_p(0) / P_ext", title=title)
+    for j, strain in enumerate((0.01, 0.1)):
+        ax[1 + j].set(
+            xlabel="P_p(y) / P_ext", ylabel="y / a", title=f"profiles at strain {strain:g}"
+        )
+    x = [1.0 / r["factor"] for r in rows if "Pp_bottom_over_Pext@0.01" in r]
+    y = [r["Pp_bottom_over_Pext@0.01"][0] for r in rows if "Pp_bottom_over_Pext@0.01" in r]
+    e = [r["Pp_bottom_over_Pext@0.01"][1] for r in rows if "Pp_bottom_over_Pext@0.01" in r]
+    ax[3].errorbar(x, y, e, fmt="o", label="particles at strain 0.01")
+    fit = out["rigid_limit"].get("Pp_bottom_over_Pext@0.01")
+    if fit:
+        xx = np.linspace(0, max(x), 20)
+        ax[3].plot(
+            xx, fit["rigid"] + fit["slope_per_kref_over_k"] * xx, "C0:", label="linear in 1/k"
+        )
+        ax[3].errorbar([0], [fit["rigid"]], [fit["stderr"]], fmt="s", color="C0")
+    for key, style in (("darcy-reynolds/paper", "k-"), ("darcy-reynolds/granflow", "r-")):
+        v = out["continuum"].get(key, {}).get("0.01")
+        if v is not None:
+            ax[3].axhline(v, ls=style[1:], color=style[0], lw=1, label=key)
+    ax[3].set(xlabel="k_ref / k", ylabel="P_p(0)/P_ext at strain 0.01", xlim=(-0.05, None),
+              title="rigid limit")  # fmt: skip
+    for a in ax:
+        a.legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def _print(out: dict) -> None:
@@ -312,7 +446,8 @@ def _print(out: dict) -> None:
         v = out["rigid_limit"].get(f"Pp_bottom_over_Pext@{s:g}")
         cells.append(f"{v['rigid']:.3g} +- {v['stderr']:.2g}" if v else "-")
     print(" | ".join(f"{x:>16s}" for x in cells))
-    for law in ("darcy-reynolds", "steady-state"):
+    for law in ("darcy-reynolds/paper", "steady-state/paper", "darcy-reynolds/granflow",
+                "steady-state/granflow"):  # fmt: skip
         m = out["continuum"].get(law, {})
         cells = [law, "", ""] + [f"{m.get(f'{s:g}', math.nan):.3g}" for s in STRAINS]
         print(" | ".join(f"{x:>16s}" for x in cells))
