@@ -52,8 +52,15 @@ CASES = {
 STRAINS = (0.01, 0.03, 0.1, 1.0)
 
 
-def _dirs(case: str, quick: bool) -> Path:
-    d = RESULTS / "rigid_limit" / (case + ("_quick" if quick else ""))
+def _tag(args) -> str:
+    """``dilation``, ``dilation_N150`` (another size), ``dilation_quick``."""
+    if args.quick:
+        return args.case + "_quick"
+    return args.case + ("" if args.count == 600 else f"_N{args.count}")
+
+
+def _dirs(args) -> Path:
+    d = RESULTS / "rigid_limit" / _tag(args)
     d.mkdir(parents=True, exist_ok=True)
     return d
 
@@ -61,7 +68,7 @@ def _dirs(case: str, quick: bool) -> Path:
 def _size(args) -> list[str]:
     if args.quick:
         return ["particles.count=150", "particles.width_over_a=20"]
-    return [f"particles.count={args.count}"]
+    return [f"particles.count={args.count}", f"particles.width_over_a={args.width}"]
 
 
 def _run(scene, out: Path):
@@ -90,7 +97,7 @@ def _run(scene, out: Path):
 
 def source(args) -> Path:
     c = CASES[args.case]
-    d = _dirs(args.case, args.quick)
+    d = _dirs(args)
     n = args.realizations
     total = args.settle + (n - 1) * args.spacing
     over = [
@@ -140,7 +147,7 @@ def k_ref(src: Path, strains) -> float:
 
 def branch(args) -> None:
     c = CASES[args.case]
-    d = _dirs(args.case, args.quick)
+    d = _dirs(args)
     src = Path(os.path.relpath(d / "source.zarr"))  # specs relative to the working directory
     strains = _kept(src, args.realizations, args.spacing)
     k0 = k_ref(src, strains)
@@ -192,7 +199,7 @@ def _fit_rigid(x, y, e):
 
 def analyse(args) -> dict:
     c = CASES[args.case]
-    d = _dirs(args.case, args.quick)
+    d = _dirs(args)
     src = d / "source.zarr"
     strains = _kept(src, args.realizations, args.spacing)
     k0 = k_ref(src, strains)
@@ -254,6 +261,7 @@ def analyse(args) -> dict:
         "case": args.case,
         "quick": bool(args.quick),
         "count": 150 if args.quick else args.count,
+        "width_over_a": 20.0 if args.quick else args.width,
         "J_i": c["J_i"],
         "J_f": c["J_f"],
         "k_ref": k0,
@@ -264,7 +272,7 @@ def analyse(args) -> dict:
         "continuum": models,
     }
     _print(out)
-    path = RESULTS / f"rigid_limit_{args.case}{'_quick' if args.quick else ''}.json"
+    path = RESULTS / f"rigid_limit_{_tag(args)}.json"
     path.write_text(json.dumps(out, indent=1, default=float))
     figure(out, d, path.with_suffix(".png"))
     print(f"written {path} and its figure")
@@ -459,6 +467,7 @@ def main(argv=None) -> int:
     ap.add_argument("--case", choices=sorted(CASES), default="dilation")
     ap.add_argument("--quick", action="store_true", help="N = 150 in a 20 a box, 4 states")
     ap.add_argument("--count", type=int, default=600)
+    ap.add_argument("--width", type=float, default=None, help="l_x/a (66 at N = 600; H/a ~ 33)")
     ap.add_argument("--realizations", type=int, default=None, help="kept states used (10)")
     ap.add_argument("--spacing", type=float, default=None, help="strain between states (2)")
     ap.add_argument("--settle", type=float, default=None, help="pre-shear before the first (10)")
@@ -470,6 +479,8 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", help="more scene overrides for the branches")
     args = ap.parse_args(argv)
     q = args.quick
+    if args.width is None:  # H/a about 33 whatever N: l_x = 66 a at N = 600
+        args.width = round(66.0 * args.count / 600.0, 6)
     args.realizations = args.realizations or (4 if q else 10)
     args.spacing = args.spacing or (1.0 if q else 2.0)
     args.settle = args.settle if args.settle is not None else (2.0 if q else 10.0)
