@@ -1,12 +1,21 @@
 """The runner: build the solver of a scene, attach the hooks, run it, always record the outcome.
 
 :func:`run` is ``granflow.run``. It builds the solver named by ``engine.solver`` through the
-registry, opens the run store (:class:`~granflow.runs.store.StoreWriter`) when ``out`` is
-given, adds a progress bar for runs longer than about two seconds, calls
-``solver.run(scene, hooks)`` and then ``finish(status, message)`` on every hook: ``complete``,
-``interrupted`` on Ctrl-C (re-raised), ``failed`` with the message on any other exception
-(re-raised). The wall time of the solver itself, without the time its hooks took, is stored
-as the ``solver_seconds`` attribute.
+registry, opens the run store (:class:`~granflow.runs.writer.StoreWriter`, which takes the
+store's lock: a store another live process writes is refused) when ``out`` is given, adds a
+progress bar for runs longer than about two seconds, calls ``solver.run(scene, hooks)`` and
+then ``finish(status, message)`` on every hook: ``complete``, ``interrupted`` on Ctrl-C
+(re-raised), ``failed`` with the message on any other exception (re-raised; a ``SystemExit``
+raised inside the solver, a plugin calling ``sys.exit``, becomes a
+:class:`~granflow.errors.SolverError`: a run never ends as a clean exit it did not make). A
+writer that lost its store (another writer took it) makes the run fail with its
+:class:`~granflow.runs.store.StoreError`. The wall time of the solver itself, without the time
+its hooks took, is stored as the ``solver_seconds`` attribute.
+
+A resume takes the store's lock first, then checks the store
+(:func:`~granflow.runs.store.resume_point`, :func:`~granflow.runs.store.check_intact`: not
+complete, a readable checkpoint, the scene unedited, every committed array readable) before
+the solver starts.
 """
 
 from __future__ import annotations
@@ -18,9 +27,10 @@ from pathlib import Path
 from typing import Any
 
 from granflow import registry
-from granflow.errors import GranflowError
+from granflow.errors import GranflowError, SolverError
 from granflow.runs.hooks import Hook, Hooks, MemoryHook, ProgressHook
-from granflow.runs.store import Run, StoreError, StoreWriter, open_run
+from granflow.runs.store import Run, check_intact, open_run, resume_point
+from granflow.runs.writer import StoreWriter
 
 
 class _TimedHooks(Hooks):
@@ -68,22 +78,17 @@ class _TimedHooks(Hooks):
 
 
 def _still_running(attrs) -> bool:
-    """Whether the process that wrote a ``running`` store is alive on this host."""
+    """Whether the process that wrote a ``running`` store is alive on this host (from the
+    store's ``pid`` and ``host``; the store's lock, :mod:`granflow.runs.lock`, is what the
+    runner goes by)."""
     import os
-    import socket
+
+    from granflow.runs import lock
 
     pid, host = attrs.get("pid"), attrs.get("host")
-    if not isinstance(pid, int) or host not in (None, socket.gethostname()):
+    if host not in (None, lock.host_name()) or pid == os.getpid():
         return False
-    if pid == os.getpid():
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # alive, another user's
-        return True
-    return True
+    return lock.pid_alive(pid)
 
 
 def _solver_options(solver, options: dict[str, Any]) -> dict[str, Any]:
@@ -151,42 +156,36 @@ def run(
     from granflow.scene import Scene, load_scene
 
     checkpoint = None
+    writer = memory = None
     if resume:
         if out is None:
             raise GranflowError("resume needs the run store to continue (-o/--resume OUT.zarr)")
-        stored = open_run(out)
-        if stored.status == "complete":
-            raise StoreError(f"run store {str(out)!r} is complete: there is nothing to resume")
-        if stored.status == "running" and _still_running(stored.attrs):
-            raise StoreError(
-                f"run store {str(out)!r} is still being written by process "
-                f"{stored.attrs.get('pid')} on {stored.attrs.get('host')}: stop it first"
-            )
-        checkpoint = stored.checkpoint()
-        if stored.members:
-            # realisations: each member resumes from its own checkpoint (None: from the start)
-            checkpoint = dict(checkpoint or {})
-            index = [int(m.path.name) for m in stored.members]
-            checkpoint["members"] = {k: m.checkpoint() for k, m in zip(index, stored.members)}
-            checkpoint["member_status"] = {k: m.status for k, m in zip(index, stored.members)}
-            if len(checkpoint) == 2 and all(c is None for c in checkpoint["members"].values()):
-                checkpoint = None
-        if checkpoint is None:
-            raise StoreError(f"run store {str(out)!r} has no checkpoint to resume from")
+        # the lock first: a live writer is named, and nobody else starts while this checks
+        writer = StoreWriter(Path(out), resume=True)
+    try:
+        stored = None
+        if resume:
+            stored, checkpoint = resume_point(out)
+            if scene is None:
+                scene = load_scene(stored.scene, source_name=str(out))
         if scene is None:
-            scene = load_scene(stored.scene, source_name=str(out))
-    if scene is None:
-        raise GranflowError("no scene given")
-    if not isinstance(scene, Scene):
-        scene = load_scene(scene)
-    if solver is None:
-        solver = registry.get("solver", scene.engine.solver)()
-    opts = _solver_options(solver, {"resume": checkpoint, "quick": quick, **options})
+            raise GranflowError("no scene given")
+        if not isinstance(scene, Scene):
+            scene = load_scene(scene)
+        if solver is None:
+            solver = registry.get("solver", scene.engine.solver)()
+        opts = _solver_options(solver, {"resume": checkpoint, "quick": quick, **options})
+        if stored is not None:
+            check_intact(stored)
+    except BaseException:
+        if writer is not None:
+            writer.close()
+        raise
 
-    writer = memory = None
     all_hooks: list[Hook] = []
     if out is not None:
-        writer = StoreWriter(Path(out), overwrite=overwrite, resume=resume)
+        if writer is None:
+            writer = StoreWriter(Path(out), overwrite=overwrite)
         all_hooks.append(writer)
     else:
         memory = MemoryHook()
@@ -206,6 +205,14 @@ def run(
         status = "interrupted"
         message = f"interrupted: {exc}" if str(exc) else "interrupted by the user (Ctrl-C)"
         raise
+    except SystemExit as exc:
+        # a plugin's sys.exit inside the solver is a failure of the run, not a clean exit
+        status = "failed"
+        message = (
+            f"the solver {scene.engine.solver!r} raised SystemExit({exc.code!r}) inside "
+            "solver.run (a plugin calling sys.exit?): the run did not finish"
+        )
+        raise SolverError(message) from exc
     except GranflowError as exc:
         status, message = "failed", str(exc)
         raise
@@ -223,6 +230,8 @@ def run(
             writer.extra_attrs.update(extra)
         timed.finish(status, message)
     if writer is not None:
+        if writer.error is not None:  # the store was taken from it, or no final status
+            raise writer.error
         return open_run(out)
     info = memory.info
     attrs = {

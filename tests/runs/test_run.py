@@ -182,7 +182,8 @@ def test_a_killed_run_leaves_a_readable_store_with_the_records_flushed_so_far(
             proc.wait()
     assert proc.returncode == -signal.SIGKILL
     r = open_run(out)
-    assert r.status == "running"  # nobody could write the final status
+    # nobody could write the final status, and readers see that its writer is gone
+    assert r.stored_status == "running" and r.status == "killed"
     n = r.series["strain"].size
     assert n >= got
     scene = fake_scene("fake-endless")

@@ -175,7 +175,7 @@ def test_ctrl_c_during_a_store_write_takes_effect_when_the_write_is_done(
     import os
     import signal
 
-    from granflow.runs import store
+    from granflow.runs import writer as store_writer
 
     scene = fake_scene()
     solver = fakes.FakeSolver()
@@ -183,13 +183,13 @@ def test_ctrl_c_during_a_store_write_takes_effect_when_the_write_is_done(
     writer.start(solver.info(scene))
     for s in (0.0, 0.01):
         writer.record(solver.state(scene, s))
-    write_all = store._write_all
+    write_rows = store_writer._write_rows
 
-    def interrupted(writes):
+    def interrupted(*args):
         os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C while the arrays are being written
-        write_all(writes)
+        write_rows(*args)
 
-    monkeypatch.setattr(store, "_write_all", interrupted)
+    monkeypatch.setattr(store_writer, "_write_rows", interrupted)
     # Ctrl-C as in a terminal, also when pytest was started with SIGINT ignored
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
@@ -197,37 +197,79 @@ def test_ctrl_c_during_a_store_write_takes_effect_when_the_write_is_done(
             writer.flush()
     finally:
         signal.signal(signal.SIGINT, previous)
-        monkeypatch.setattr(store, "_write_all", write_all)
+        monkeypatch.setattr(store_writer, "_write_rows", write_rows)
     r = open_run(tmp_path / "r.zarr")  # before finish, which would write them again
     assert r.status == "running" and r.attrs["n_records"] == 2
     np.testing.assert_array_equal(r.series["strain"], [0.0, 0.01])
 
 
-def test_a_kill_in_the_middle_of_a_flush_leaves_the_records_of_the_last_whole_flush(
-    fake_scene, tmp_path, fakes
+class _Killed(BaseException):
+    """The writer process dying at this point of a commit (nothing catches it)."""
+
+
+#: where a flush (two records and a profile) is killed: after its data, after half of its
+#: arrays' new shapes, after all of them, after the series group's consolidated metadata,
+#: after both groups' (before the root's committed counts)
+KILL_POINTS = {"data": (0, 0), "half-shapes": (6, 0), "shapes": (None, 0),
+               "series-group": (None, 1), "groups": (None, 2)}  # fmt: skip
+
+
+@pytest.mark.filterwarnings("ignore:Failed to open Zarr store with consolidated metadata")
+@pytest.mark.parametrize("point", KILL_POINTS)
+def test_a_kill_in_the_middle_of_a_flush_leaves_whole_rows_for_every_reader(
+    point, fake_scene, tmp_path, fakes, monkeypatch
 ):
+    from granflow.runs import writer as store_writer
+
     scene = fake_scene()
     solver = fakes.FakeSolver()
-    writer = StoreWriter(tmp_path / "r.zarr", flush_seconds=0.0)
+    out = tmp_path / "r.zarr"
+    writer = StoreWriter(out, flush_seconds=3600.0)
     writer.start(solver.info(scene))
-    for s in (0.0, 0.01, 0.02):
+    strains = [0.0, 0.01, 0.02, 0.03, 0.04]
+    for s in strains[:3]:
         writer.record(solver.state(scene, s))
     writer.profile(solver.profile(scene, 0.02))
-    # the next batch (2 records and a profile) killed half-way: arrays are written one by one,
-    # so some are already longer (grown and filled, or grown and still NaN), others are not
-    g = zarr.open_group(str(tmp_path / "r.zarr"), mode="r+")
-    names = sorted(g["series"].array_keys())
-    for name in {"strain", *names[: len(names) // 2]}:
-        g["series"][name].resize((5,))
-    g["series"]["strain"][3:5] = [0.03, 0.04]
-    g["profiles"]["strain"].resize((2,))
-    g["profiles"]["strain"][1] = 0.04
-    r = open_run(tmp_path / "r.zarr")
+    # the next flush (two records and a profile) killed at `point`
+    n_over, n_renames = KILL_POINTS[point]
+    overwrite_all, rename_all = store_writer._overwrite_all, store_writer._rename_all
+
+    def overwrite(items):
+        overwrite_all(items[:n_over])
+        if n_over is not None:
+            raise _Killed
+
+    def rename(files):
+        rename_all(files[:n_renames])
+        raise _Killed
+
+    monkeypatch.setattr(store_writer, "_overwrite_all", overwrite)
+    monkeypatch.setattr(store_writer, "_rename_all", rename)
+    for s in strains[3:]:
+        writer.record(solver.state(scene, s))
+    with pytest.raises(_Killed):
+        writer.profile(solver.profile(scene, 0.04))
+    monkeypatch.undo()
+    want = {name: [solver.state(scene, s)[name] for s in strains] for name in SERIES}
+    # open_run: the records and profiles of the last whole flush
+    r = open_run(out)
     assert {v.size for v in r.series.values()} == {3}
-    np.testing.assert_array_equal(r.series["strain"], [0.0, 0.01, 0.02])
-    assert all(np.isfinite(v).all() for k, v in r.series.items() if k != "P_ext")
-    assert {v.shape[0] for v in r.profiles.values()} == {1}
+    for name in SERIES:
+        np.testing.assert_array_equal(r.series[name], want[name][:3])
     assert r.profiles["strain"].tolist() == [0.02]
+    # xarray (consolidated metadata): every series of one length, every row whole
+    xr = pytest.importorskip("xarray")
+    ds = xr.open_zarr(out, group="series").load()
+    assert ds.sizes["record"] == (5 if n_renames else 3)
+    for name in SERIES:
+        np.testing.assert_array_equal(ds[name].values, want[name][: ds.sizes["record"]])
+    assert not np.isnan(xr.open_zarr(out, group="profiles")["phi"].values).any()
+    # a reader of each array's own metadata: every row it sees whole
+    g = zarr.open_group(str(out), mode="r", use_consolidated=False)
+    for name in SERIES:
+        v = g["series"][name][...]
+        assert v.size in (3, 5)
+        np.testing.assert_array_equal(v, want[name][: v.size])
 
 
 # ----------------------------------------------------------------------------- checkpoints

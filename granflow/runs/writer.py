@@ -1,0 +1,1215 @@
+"""Writing a ``granflow-run/1`` store: :class:`StoreWriter`, its commit protocol, and the
+realisations' mean (:func:`write_member_mean`).
+
+:class:`StoreWriter` is the hook that writes a store while a solver runs: records are buffered
+and flushed at least every ``flush_seconds`` of wall time and at every profile (a kill loses
+at most about a second of records); ``finish`` writes the final status. Ctrl-C or SIGTERM
+during a write takes effect when the write is done (zarr writes in a background thread: an
+abandoned write could otherwise land after the final status and undo it).
+
+One live writer per store
+    A root writer takes the store's lock (:mod:`granflow.runs.lock`) when it is made, before
+    it looks at or touches the store, and keeps it until its final status is written; it
+    checks at every flush, checkpoint and at ``finish`` that the lock is still its own and
+    that the store's directory is still the one it created, and raises :class:`StoreError`
+    (and writes nothing more) when not. Member writers (``members/<k>/``) carry the root's
+    lock token and check it the same way.
+
+Commit protocol (what a reader can see)
+    A flush writes rows ``[n0, n1)`` of every series array (and, with a profile, one row of
+    every profile array) so that no reader ever sees a torn row:
+
+    1. the data: each array's new rows are written into its chunks while its stored shape
+       still says ``n0`` rows (rows beyond an array's shape are invisible to every reader);
+    2. the shapes: every array's new ``zarr.json`` is written to a temporary file, the
+       group's *consolidated metadata* (all its arrays' shapes in the group's one
+       ``zarr.json``) too, and the root's new ``n_records``/``n_profiles``; then they are
+       renamed into place one after the other (each rename is atomic), the root last.
+
+    A reader that uses consolidated metadata (``xarray.open_zarr`` by default, plain
+    ``zarr.open_group``, :func:`~granflow.runs.store.open_run`) reads every series shape
+    from one file, so all series arrays share one length at every instant. A reader that
+    opens each array's own ``zarr.json`` (``consolidated=False``) may, for a kill landing
+    in the few microseconds between the renames of one flush, see some arrays one flush
+    longer than others (each row it sees is whole); the committed counts ``n_records`` /
+    ``n_profiles`` (root attributes, renamed last) are the rows every array has, and a
+    ``--resume`` makes the shapes equal again.
+
+Resume
+    A resumed writer never discards a committed record: it rewrites the rows from the
+    checkpoint's ``n_records`` on in place (a particle run resumes bit-for-bit, so with the
+    same values), and the committed ``n_records``/``n_profiles`` only grow once the rewritten
+    rows pass them. A resumed run that ends ``complete`` with fewer rows than were committed
+    (a solver that does not resume bit-for-bit) is cut to its own rows.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import functools
+import json
+import os
+import secrets
+import signal
+import threading
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from granflow.runs import lock as _lock
+from granflow.runs.hooks import SERIES, SERIES_UNITS, Hook, ProfileRecord, RunInfo
+from granflow.runs.store import (
+    PROFILE_FIELDS,
+    SCHEMA,
+    STATUSES,
+    Run,
+    StoreError,
+    _count,
+    _create_series,
+    _current_slot,
+    _json,
+    _member_keys,
+    _now,
+    _open_root,
+    _require_group,
+    _version,
+    external_pressure,
+    is_store,
+    pressure_units,
+    scene_digest,
+)
+
+_DEFERRED = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextlib.contextmanager
+def _signals_deferred():
+    """Hold Ctrl-C and SIGTERM while the block runs, then act on the first one that came.
+
+    Only Python-level handlers (``default_int_handler``, the CLI's SIGTERM handler) are
+    deferred; an ignored or default (process-killing) disposition is left as it is. Outside
+    the main thread there is nothing to do (signals interrupt the main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list = []
+    previous = {}
+    for sig in _DEFERRED:
+        handler = signal.getsignal(sig)
+        if callable(handler):
+            previous[sig] = signal.signal(sig, lambda signum, frame: caught.append((signum, frame)))
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        if caught:
+            signum, frame = caught[0]
+            previous[signum](signum, frame)
+
+
+def _uninterrupted(fn):
+    """Run a writer method with :func:`_signals_deferred`."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with _signals_deferred():
+            return fn(*args, **kwargs)
+
+    return wrapper
+
+
+def _timed(fn):
+    """Add the wall time of a writer method to ``self.seconds``."""
+
+    def wrapper(self, *args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return fn(self, *args, **kwargs)
+        finally:
+            self.seconds += time.perf_counter() - t0
+
+    wrapper.__name__ = fn.__name__
+    wrapper.__doc__ = fn.__doc__
+    return wrapper
+
+
+# ----------------------------------------------------------------------------- commits
+
+
+def _local_dir(node) -> Path | None:
+    """The directory of a zarr array or group in a local store (None for another store)."""
+    try:
+        from zarr.storage import LocalStore
+
+        sp = node.store_path
+        if isinstance(sp.store, LocalStore):
+            return Path(sp.store.root) / sp.path if sp.path else Path(sp.store.root)
+    except (ImportError, AttributeError):
+        pass
+    return None
+
+
+def _meta_doc(arr) -> dict[str, Any]:
+    """An array's ``zarr.json`` as a dict (read once; only ``shape`` changes later)."""
+    from zarr.core.buffer import default_buffer_prototype
+
+    buf = arr.metadata.to_buffer_dict(default_buffer_prototype())["zarr.json"]
+    return json.loads(buf.to_bytes())
+
+
+def _write_data(writes) -> None:
+    """Write each ``(array, selection, values, shape)`` into the array's chunks as if the
+    array had ``shape`` already, without changing its stored shape (rows beyond it stay
+    invisible until :func:`_rename_all` commits the shape). All arrays at once, through
+    zarr's asynchronous API."""
+    try:
+        import asyncio
+
+        from zarr.core.array import _setitem
+        from zarr.core.sync import sync
+
+        jobs = []
+        for arr, sel, values, shape in writes:
+            a = arr._async_array
+            meta = a.metadata
+            if tuple(meta.shape) != tuple(shape):
+                meta = meta.update_shape(tuple(shape))
+            jobs.append((a, meta, sel, values))
+    except (ImportError, AttributeError):  # pragma: no cover - another zarr 3 layout
+        _write_all(writes)
+        return
+
+    async def every():
+        await asyncio.gather(
+            *(_setitem(a.store_path, m, a.codec_pipeline, a.config, s, v) for a, m, s, v in jobs)
+        )
+
+    sync(every())
+
+
+def _write_all(writes) -> None:
+    """The plain zarr way (resize, then write): every zarr store, without the guarantees of
+    the commit protocol (readers may see an array grown and not yet written)."""
+    for arr, sel, values, shape in writes:
+        if tuple(arr.shape) != tuple(shape):
+            arr.resize(shape)
+        arr[sel] = values
+
+
+def _rename_all(files: list[tuple[Path, Path]]) -> None:
+    """Rename every prepared ``(temporary, final)`` file into place, in order."""
+    for tmp, dst in files:
+        os.replace(tmp, dst)
+
+
+#: per-array ``zarr.json`` files are padded with spaces to a multiple of this size, so a
+#: new shape is written over the old one in place with one ``pwrite`` (a page: a kill
+#: cannot tear it) instead of a rename (which costs milliseconds on ext4 or NFS)
+META_BLOCK = 1024
+
+
+class _Node:
+    """A zarr group the writer keeps committing (the root, ``series/``, ``profiles/``): its
+    directory, its attributes and, for an arrays group, its arrays, their ``zarr.json`` and
+    the padded size of those files (0 until the writer has written them)."""
+
+    def __init__(self, group, arrays: dict[str, Any] | None = None):
+        self.group = group
+        self.dir = _local_dir(group)
+        self.arrays: dict[str, Any] = dict(arrays or {})
+        self.docs: dict[str, dict] = {}
+        self.sizes: dict[str, int] = {}
+        self.attrs = dict(group.attrs.asdict())
+        if self.dir is not None:
+            self.docs = {name: _meta_doc(a) for name, a in self.arrays.items()}
+
+
+class _Committer:
+    """One commit's metadata: array files written over in place, then files prepared in a
+    scratch directory inside the store and renamed into place (the groups' consolidated
+    metadata, the root's attributes, in that order); zarr's in-memory metadata kept in step.
+    """
+
+    def __init__(self, scratch: Path | None):
+        self.scratch = scratch
+        self.token = secrets.token_hex(6)
+        self.count = 0
+        self.inplace: list[tuple[Path, bytes]] = []
+        self.files: list[tuple[Path, Path]] = []
+        self.after: list = []
+
+    def _tmp(self, data: bytes) -> Path:
+        self.count += 1
+        tmp = self.scratch / f".granflow-{self.token}-{self.count}.partial"
+        with open(tmp, "wb") as f:
+            f.write(data)
+        return tmp
+
+    def shapes(self, node: _Node, shapes: Mapping[str, tuple], consolidate: bool = True) -> None:
+        """New shapes of arrays of ``node`` (and the group's consolidated metadata)."""
+        for name, shape in shapes.items():
+            arr = node.arrays[name]
+            shape = tuple(int(n) for n in shape)
+            size = node.sizes.get(name, 0)
+            if tuple(arr.shape) == shape and size:
+                continue
+            doc = dict(node.docs[name])
+            doc["shape"] = list(shape)
+            node.docs[name] = doc
+            data = json.dumps(doc).encode()
+            dst = node.dir / name / "zarr.json"
+            if size and len(data) <= size:
+                self.inplace.append((dst, data.ljust(size)))
+            else:  # (the first time: padded, through a rename)
+                size = -(-(len(data) + 64) // META_BLOCK) * META_BLOCK
+                node.sizes[name] = size
+                self.files.append((self._tmp(data.ljust(size)), dst))
+            if tuple(arr.shape) != shape:
+                self.after.append((arr, shape))
+        if consolidate:
+            self.consolidated(node)
+
+    def consolidated(self, node: _Node) -> None:
+        doc = {
+            "attributes": node.attrs,
+            "zarr_format": 3,
+            "consolidated_metadata": {
+                "kind": "inline",
+                "must_understand": False,
+                "metadata": node.docs,
+            },
+            "node_type": "group",
+        }
+        self.files.append((self._tmp(json.dumps(doc).encode()), node.dir / "zarr.json"))
+
+    def root(self, node: _Node, updates: Mapping[str, Any]) -> None:
+        node.attrs.update(updates)
+        doc = {"attributes": node.attrs, "zarr_format": 3, "node_type": "group"}
+        self.files.append((self._tmp(json.dumps(doc).encode()), node.dir / "zarr.json"))
+        self.after.append((node, None))
+
+    def commit(self) -> None:
+        try:
+            _overwrite_all(self.inplace)
+            _rename_all(self.files)
+        finally:
+            for tmp, _ in self.files:
+                with contextlib.suppress(OSError):
+                    tmp.unlink()  # (only those left by a failed rename)
+        for obj, shape in self.after:
+            if shape is not None:
+                a = obj._async_array
+                object.__setattr__(a, "metadata", a.metadata.update_shape(shape))
+            else:
+                g = obj.group._async_group
+                attrs = dict(obj.attrs)
+                object.__setattr__(g, "metadata", dataclasses.replace(g.metadata, attributes=attrs))
+
+
+def _overwrite_all(items: list[tuple[Path, bytes]]) -> None:
+    """Write each ``(path, data)`` over the start of its file, every file opened first so
+    that the writes follow each other within microseconds."""
+    fds = []
+    try:
+        for path, _ in items:
+            fds.append(os.open(path, os.O_WRONLY))
+        for fd, (_, data) in zip(fds, items):
+            os.pwrite(fd, data, 0)
+    finally:
+        for fd in fds:
+            os.close(fd)
+
+
+def _inplace_rows(arr) -> int | None:
+    """The chunk length of a series array whose chunks are the raw little-endian float64
+    values (no compression) in a local store: its new rows are written into the chunk files
+    in place (rows beyond the array's shape are invisible), else None."""
+    try:
+        meta = arr.metadata
+        if (
+            arr.ndim != 1
+            or _local_dir(arr) is None
+            or meta.data_type.to_native_dtype() != np.dtype("<f8")
+            or [c.to_dict() for c in meta.codecs]
+            != [{"name": "bytes", "configuration": {"endian": "little"}}]
+        ):
+            return None
+        return int(meta.chunk_grid.chunk_shape[0])
+    except (AttributeError, TypeError, ValueError, IndexError):
+        return None
+
+
+def _write_rows(arr, chunk: int, n0: int, values: np.ndarray) -> None:
+    """Rows ``[n0, n0 + len(values))`` of an :func:`_inplace_rows` array, written into its
+    chunk files (a new chunk file, filled with the fill value, appears by a rename)."""
+    d = _local_dir(arr)
+    values = np.asarray(values, dtype="<f8")
+    n1 = n0 + values.size
+    for ci in range(n0 // chunk, (n1 - 1) // chunk + 1):
+        lo, hi = max(n0, ci * chunk), min(n1, (ci + 1) * chunk)
+        path = d / arr.metadata.encode_chunk_key((ci,))
+        part = values[lo - n0 : hi - n0]
+        try:
+            fd = os.open(path, os.O_WRONLY)
+        except FileNotFoundError:
+            full = np.full(chunk, arr.fill_value, dtype="<f8")
+            full[lo - ci * chunk : hi - ci * chunk] = part
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_name(f".granflow-{secrets.token_hex(6)}.partial")
+            tmp.write_bytes(full.tobytes())
+            os.replace(tmp, path)
+            continue
+        try:
+            os.pwrite(fd, part.tobytes(), (lo - ci * chunk) * 8)
+        finally:
+            os.close(fd)
+
+
+def _sweep_partials(dirs) -> None:
+    """Remove the temporary files a killed writer left (this writer's, and zarr's own
+    ``zarr.<uuid>.partial``): a resumed writer owns the store."""
+    for d in dirs:
+        try:
+            for p in Path(d).glob("*.partial"):
+                with contextlib.suppress(OSError):
+                    p.unlink()
+        except OSError:
+            pass
+
+
+# ----------------------------------------------------------------------------- the writer
+
+
+class StoreWriter(Hook):
+    """The hook that writes a ``granflow-run/1`` store while a solver runs.
+
+    Parameters
+    ----------
+    path : str or Path
+        The store (a directory, conventionally ``*.zarr``).
+    overwrite : bool
+        Replace an existing store; otherwise an existing store is an error.
+    member : int, optional
+        Write realisation ``member`` as ``members/<member>/`` inside ``path`` (a complete run
+        store of the same schema; the root is not touched).
+    resume : bool
+        Continue the store from its last checkpoint: the records and profiles from the
+        checkpoint on are written again in place (nothing committed is dropped first), the
+        status goes back to ``running``.
+    flush_seconds : float
+        Longest wall time between two writes of buffered records.
+    lock_token : str, optional
+        For a member writer: the token of the root writer's lock (:meth:`for_member` passes
+        it); a member writer without one uses the lock a writer of this process holds, or
+        takes the store's lock itself.
+
+    A root writer takes the store's lock when it is made (:mod:`granflow.runs.lock`): a
+    store another live process writes is refused with :class:`StoreError` naming it. After
+    a writer lost its store (its lock taken or removed, the store deleted) it writes nothing
+    more; the error is raised by the flush that found it and kept as :attr:`error`.
+    """
+
+    def __init__(
+        self,
+        path,
+        *,
+        overwrite: bool = False,
+        member: int | None = None,
+        resume: bool = False,
+        flush_seconds: float = 1.0,
+        lock_token: str | None = None,
+    ):
+        self.path = Path(path)
+        self.overwrite = overwrite
+        self.member = member
+        self.resume = resume
+        self.flush_seconds = float(flush_seconds)
+        #: extra root attributes written at ``finish`` (the runner puts ``solver_seconds`` here)
+        self.extra_attrs: dict[str, Any] = {}
+        self.info: RunInfo | None = None
+        self.seconds = 0.0  # wall time spent writing
+        #: the StoreError this writer stopped on when it lost its store (None while it has it)
+        self.error: StoreError | None = None
+        self._group = None
+        self._series: dict[str, Any] = {}
+        self._profile_arrays: dict[str, Any] = {}
+        self._buffer: list[dict[str, float]] = []
+        self._n_written = 0  # the next record's row
+        self._n_profiles = 0  # the next profile's row
+        self._committed = 0  # n_records on disk (never lowered by a resume)
+        self._committed_profiles = 0
+        self._last_flush = 0.0
+        self._warned: set[str] = set()
+        self._finished = False
+        self._lock_token = lock_token
+        self._lock: _lock.StoreLock | None = None
+        self._dir_id: tuple[int, int] | None = None
+        self._nodes: dict[str, _Node] = {}
+        self._scratch: Path | None = None
+        self._inplace: dict[int, int] = {}  # id(series array): chunk length
+        if member is None:
+            if resume and not self.path.exists():  # (before the lock: nothing to create)
+                raise StoreError(
+                    f"run store {str(self.path)!r} does not exist: there is nothing to resume"
+                )
+            busy = (
+                "cannot be resumed"
+                if resume
+                else ("cannot be overwritten" if overwrite else "cannot be written")
+            )
+            self._lock = _lock.StoreLock.acquire(self.path, busy=busy)
+            try:
+                self._check_target()
+            except BaseException:
+                self._lock.release()
+                raise
+
+    def _check_target(self) -> None:
+        p = self.path
+        if self.resume:
+            if not p.exists():
+                raise StoreError(f"run store {str(p)!r} does not exist: there is nothing to resume")
+            if not is_store(p):
+                raise StoreError(f"{str(p)!r} is not a granflow run store (not a zarr group)")
+        elif p.exists():
+            if not self.overwrite:
+                raise StoreError(
+                    f"run store {str(p)!r} already exists (choose another output or overwrite it)"
+                )
+            if not is_store(p):
+                raise StoreError(
+                    f"{str(p)!r} exists and is not a zarr store; refusing to replace it"
+                )
+
+    # -- helpers
+    def for_member(self, k: int) -> StoreWriter:
+        """A writer for realisation ``k`` of this store (picklable: path, index and the
+        lock's token).
+
+        When this writer resumes, the member writer resumes that member from its own
+        checkpoint (or from its start if it has none), rewriting its records in place."""
+        token = self._lock.token if self._lock is not None else self._lock_token
+        return StoreWriter(
+            self.path,
+            member=int(k),
+            resume=self.resume,
+            flush_seconds=self.flush_seconds,
+            lock_token=token,
+        )
+
+    @property
+    def group(self):
+        return self._group
+
+    @property
+    def lock_token(self) -> str | None:
+        """The token of the store lock this writer holds or works under."""
+        return self._lock.token if self._lock is not None else self._lock_token
+
+    def close(self) -> None:
+        """Give the store up without writing anything (a run that never started): release
+        its lock. A started writer is finished with :meth:`finish` instead."""
+        if self._group is None and self._lock is not None and self._lock.owner:
+            self._lock.release()
+        self._finished = True
+
+    def _check(self) -> None:
+        """Raise (and keep) a StoreError when this writer no longer owns its store."""
+        if self.error is not None:
+            raise self.error
+        try:
+            if self._lock is not None:
+                self._lock.check()
+            if self._dir_id is not None:
+                try:
+                    st = os.stat(self.path)
+                    same = (st.st_ino, st.st_dev) == self._dir_id
+                except OSError:
+                    same = False
+                if not same:
+                    raise StoreError(
+                        f"run store {str(self.path)!r} was removed or replaced while this "
+                        f"process (pid {os.getpid()}) wrote it; stopping without writing to it"
+                    )
+        except StoreError as exc:
+            self.error = exc
+            raise
+
+    def _member_lock(self) -> _lock.StoreLock:
+        token = self._lock_token
+        if token is None:
+            info = _lock.read_lock(self.path)
+            if info is not None and _lock.is_held_here(info.token):
+                token = info.token
+        if token is not None:
+            lk = _lock.StoreLock.member(self.path, token)
+            why = lk.lost()
+            if why:
+                raise StoreError(
+                    f"run store {str(self.path)!r}: realisation {self.member} cannot be "
+                    f"written: {why}"
+                )
+            return lk
+        # a realisation written on its own: it takes the store's lock itself
+        return _lock.StoreLock.acquire(self.path, busy="cannot be written")
+
+    # -- hook methods
+    @_timed
+    def start(self, info: RunInfo) -> None:
+        try:
+            self._start(info)
+        except OSError as exc:
+            raise StoreError(f"cannot write run store {str(self.path)!r}: {exc}") from exc
+
+    @_uninterrupted
+    def _start(self, info: RunInfo) -> None:
+        import zarr
+
+        self.info = info
+        resume = self.resume
+        if self.member is not None:
+            if self._lock is None:
+                self._lock = self._member_lock()
+            root = zarr.open_group(str(self.path), mode="a", zarr_format=3)
+            self._dir_id = _dir_id(self.path)
+            members = _require_group(root, "members")  # realisations start it at once
+            name = str(self.member)
+            if resume and name in members and _resumable_member(members[name]):
+                g = members[name]
+            else:
+                resume = False
+                if name in members:
+                    del members[name]
+                g = members.create_group(name)
+        elif resume:
+            self._lock.check()
+            g = _open_root(self.path, "r+")
+            self._dir_id = _dir_id(self.path)
+        else:
+            self._lock.check()
+            # (an existing store was checked when the lock was taken: replace it)
+            g = zarr.open_group(str(self.path), mode="w", zarr_format=3)
+            self._dir_id = _dir_id(self.path)
+        self._group = g
+        if resume:
+            self._start_resumed(g, info)
+            return
+        scene = _json(info.scene)
+        sg = g.create_group("series")
+        units = {**SERIES_UNITS, **dict(info.extra_units)}
+        for name in (*SERIES, *info.extra_series):
+            self._series[name] = _create_series(sg, name, units.get(name, "dimensionless"))
+        dim = int(info.scene.get("dimension", 2)) if isinstance(info.scene, Mapping) else 2
+        self._series["P_ext"] = _create_series(sg, "P_ext", pressure_units(dim))
+        pg = g.create_group("profiles")
+        n = int(info.profile_length)
+        self._profile_arrays["strain"] = pg.create_array(
+            "strain",
+            shape=(0,),
+            chunks=(64,),
+            dtype="f8",
+            fill_value=np.nan,
+            dimension_names=("profile",),
+            attributes={"units": "dimensionless"},
+        )
+        for field in PROFILE_FIELDS:
+            self._profile_arrays[field] = pg.create_array(
+                field,
+                shape=(0, n),
+                chunks=(1, max(n, 1)),
+                dtype="f8",
+                fill_value=np.nan,
+                dimension_names=("profile", "cell"),
+                attributes={"units": "dimensionless"},
+            )
+        self._track(g, sg, pg)
+        attrs = {
+            "schema": SCHEMA,
+            "granflow_version": _version(),
+            "solver": info.solver,
+            "scene": scene,
+            "scene_digest": scene_digest(scene),
+            "status": "running",
+            "message": "",
+            "started": _now(),
+            "finished": "",
+            "profile_strains": _json(list(info.profile_strains)),
+            "extra_series": list(info.extra_series),
+            "pid": os.getpid(),
+            "host": _lock.host_name(),
+            "writer_token": self.lock_token or "",
+            "n_records": 0,
+            "n_profiles": 0,
+        }
+        self._commit_meta(
+            {name: a.shape for name, a in self._series.items()},
+            {name: a.shape for name, a in self._profile_arrays.items()},
+            attrs,
+            consolidate=True,
+        )
+        self._last_flush = time.perf_counter()
+
+    def _track(self, g, sg, pg) -> None:
+        self._nodes = {
+            "root": _Node(g),
+            "series": _Node(sg, self._series),
+            "profiles": _Node(pg, self._profile_arrays),
+        }
+        first = next(iter(self._series.values()), None)
+        self._scratch = _local_dir(first) if first is not None else None
+        if self._scratch is None or any(n.dir is None for n in self._nodes.values()):
+            self._scratch = None  # not a local store: plain zarr writes
+        self._inplace = {}
+        if self._scratch is not None:
+            for arr in self._series.values():
+                chunk = _inplace_rows(arr)
+                if chunk:
+                    self._inplace[id(arr)] = chunk
+
+    def _commit_meta(
+        self,
+        series_shapes: Mapping[str, tuple] | None = None,
+        profile_shapes: Mapping[str, tuple] | None = None,
+        root_updates: Mapping[str, Any] | None = None,
+        consolidate: bool = False,
+    ) -> None:
+        """Commit new shapes and root attributes (the second step of the protocol)."""
+        nodes = self._nodes
+        if self._scratch is None:  # another store: the plain zarr calls
+            for key, shapes in (("series", series_shapes), ("profiles", profile_shapes)):
+                for name, shape in (shapes or {}).items():
+                    arr = nodes[key].arrays[name]
+                    if tuple(arr.shape) != tuple(shape):
+                        arr.resize(tuple(shape))
+            if root_updates:
+                self._group.update_attributes(dict(root_updates))
+                nodes["root"].attrs.update(root_updates)
+            return
+        c = _Committer(self._scratch)
+        if series_shapes or consolidate:
+            c.shapes(nodes["series"], series_shapes or {})
+        if profile_shapes or consolidate:
+            c.shapes(nodes["profiles"], profile_shapes or {})
+        if root_updates:
+            c.root(nodes["root"], root_updates)
+        c.commit()
+
+    def _start_resumed(self, g, info: RunInfo) -> None:
+        """Continue ``g`` from its checkpoint: rows from the checkpoint's counts on are
+        written again in place; the committed counts stay until those rows pass them."""
+        self.info = info
+        where = str(self.path) if self.member is None else f"{self.path}/members/{self.member}"
+        ck = _current_slot(g)
+        if ck is None and "members" not in g and self.member is None:
+            raise StoreError(f"run store {where!r} has no checkpoint to resume from")
+        attrs = g.attrs.asdict()
+        committed = _count(attrs, "n_records", where)
+        committed_p = _count(attrs, "n_profiles", where)
+        pos = int(ck.attrs.get("n_records", 0)) if ck is not None else 0
+        pos_p = int(ck.attrs.get("n_profiles", 0)) if ck is not None else 0
+        if pos > committed or pos_p > committed_p:
+            raise StoreError(
+                f"cannot resume run store {where!r}: its checkpoint is at record {pos} and "
+                f"profile {pos_p}, past the committed n_records {committed} / n_profiles "
+                f"{committed_p}"
+            )
+        if "series" not in g or "profiles" not in g:
+            found = ", ".join(sorted(g.group_keys())) or "no group"
+            raise StoreError(
+                f"cannot resume run store {where!r}: expected the groups series/ and "
+                f"profiles/, found {found}"
+            )
+        sg, pg = g["series"], g["profiles"]
+        for name in sg.array_keys():
+            self._series[name] = sg[name]
+        for name in pg.array_keys():
+            self._profile_arrays[name] = pg[name]
+        for group, arrays, count in (("series", self._series, committed),
+                                     ("profiles", self._profile_arrays, committed_p)):  # fmt: skip
+            for name, arr in arrays.items():
+                if arr.shape[0] < count:
+                    raise StoreError(
+                        f"cannot resume run store {where!r}: {group}/{name} has {arr.shape[0]} "
+                        f"rows, fewer than the {count} committed"
+                    )
+        units = {**SERIES_UNITS, **dict(info.extra_units)}
+        for name in (*SERIES, *info.extra_series):
+            if name not in self._series:  # (NaN up to the committed count)
+                self._series[name] = _create_series(sg, name, units.get(name, "dimensionless"))
+        self._track(g, sg, pg)
+        if self._scratch is not None:
+            nodes = self._nodes.values()
+            _sweep_partials([n.dir for n in nodes] + [n.dir / a for n in nodes for a in n.arrays])
+        # equal shapes again (a kill between the renames of a commit): the committed counts
+        s_shapes = {name: (committed,) for name in self._series}
+        p_shapes = {
+            name: (committed_p, *arr.shape[1:]) for name, arr in self._profile_arrays.items()
+        }
+        self._commit_meta(
+            s_shapes,
+            p_shapes,
+            {
+                "status": "running",
+                "message": "",
+                "finished": "",
+                "resumed": int(attrs.get("resumed", 0) or 0) + 1,
+                "pid": os.getpid(),
+                "host": _lock.host_name(),
+                "writer_token": self.lock_token or "",
+            },
+            consolidate=True,
+        )
+        self._n_written, self._committed = pos, committed
+        self._n_profiles, self._committed_profiles = pos_p, committed_p
+        self._last_flush = time.perf_counter()
+
+    @_timed
+    def record(self, rec: Mapping[str, float]) -> None:
+        self._buffer.append(rec)
+        if time.perf_counter() - self._last_flush >= self.flush_seconds:
+            self._flush()
+
+    @_timed
+    def profile(self, prof: ProfileRecord) -> None:
+        pa = self._profile_arrays
+        k = self._n_profiles
+        n = pa["phi"].shape[1]
+        rows = max(k + 1, self._committed_profiles)
+        writes = [(pa["strain"], slice(k, k + 1), np.array([float(prof.strain)]), (rows,))]
+        for field in PROFILE_FIELDS:
+            row = np.asarray(getattr(prof, field), dtype=float).ravel()
+            if row.size > n:
+                raise StoreError(
+                    f"profile '{field}' has {row.size} points, more than the "
+                    f"profile_length {n} the solver announced"
+                )
+            padded = np.full((1, n), np.nan)
+            padded[0, : row.size] = row
+            writes.append((pa[field], (slice(k, k + 1), slice(None)), padded, (rows, n)))
+        self._flush(writes, n_profiles=k + 1)  # the records so far and the profile, at once
+
+    @_timed
+    @_uninterrupted
+    def checkpoint(self, state: Mapping[str, Any]) -> None:
+        """Replace the checkpoint with ``state`` (arrays and scalars), safely.
+
+        The new state goes to the slot not in use; only when it is complete does the
+        ``checkpoint`` group's ``current`` attribute switch to it, so a kill at any moment
+        leaves the previous checkpoint readable. The numbers of records and profiles written
+        so far are kept with it (a resumed run writes again from there).
+        """
+        self._flush()
+        self._check()
+        try:
+            self._write_checkpoint(state)
+        except OSError as exc:
+            raise StoreError(f"cannot write the checkpoint of {str(self.path)!r}: {exc}") from exc
+
+    def _write_checkpoint(self, state: Mapping[str, Any]) -> None:
+        ck = self._group.require_group("checkpoint")
+        cur = ck.attrs.get("current")
+        slot = "b" if cur == "a" else "a"
+        if slot in ck:
+            del ck[slot]
+        sg = ck.create_group(slot)
+        scalars: dict[str, Any] = {}
+        for key, value in state.items():
+            if isinstance(value, (np.ndarray, np.generic)):
+                a = np.asarray(value)
+                arr = sg.create_array(
+                    key,
+                    shape=a.shape,
+                    dtype=a.dtype,
+                    chunks=tuple(max(1, n) for n in a.shape),
+                    dimension_names=tuple(f"{key}_{i}" for i in range(a.ndim)),
+                    attributes={"units": "engine units"},
+                )
+                arr[...] = a
+            else:
+                try:
+                    json.dumps(value, allow_nan=False)
+                except (TypeError, ValueError):
+                    raise StoreError(
+                        f"checkpoint value {key!r} is neither a numpy array nor a plain JSON "
+                        f"value: {type(value).__name__}"
+                    ) from None
+                scalars[key] = value
+        seq = int(ck.attrs.get("sequence", 0)) + 1
+        sg.update_attributes(
+            {
+                "scalars": scalars,
+                "sequence": seq,
+                "n_records": self._n_written,
+                "n_profiles": self._n_profiles,
+                "written": _now(),
+                "complete": True,
+            }
+        )
+        ck.update_attributes({"current": slot, "sequence": seq})
+
+    @_timed
+    @_uninterrupted
+    def keep_state(self, strain: float, state: Mapping[str, Any]) -> None:
+        """Keep a restart state for good in ``states/`` (:func:`granflow.states.write_state`;
+        never replaced by later checkpoints): what ``particles.start_from`` branches from."""
+        from granflow import states
+
+        self._check()
+        states.write_state(self._group, strain, dict(state), {"written": _now()})
+
+    @_uninterrupted
+    def finish(self, status: str, message: str = "") -> None:
+        """Write the final status (never raises: a failure is kept in :attr:`error`)."""
+        if self._finished:
+            return
+        self._finished = True
+        if self._group is None:  # the run never started: nothing was written
+            if self._lock is not None and self._lock.owner:
+                self._lock.release()
+            return
+        try:
+            self._check()
+        except StoreError:
+            return  # the store is not this writer's any more: leave it alone
+        t0 = time.perf_counter()
+        try:
+            self._flush()
+        except Exception as exc:  # keep going: the status must be written
+            message = f"{message}; the last records could not be written: {exc}".lstrip("; ")
+        try:
+            if status == "complete":
+                self._cut_to_written()
+            if self.member is None and "members" in self._group:
+                write_member_mean(self.path)  # before the status: a kill leaves it running
+        except Exception as exc:
+            message = f"{message}; the members' mean could not be written: {exc}".lstrip("; ")
+        self.seconds += time.perf_counter() - t0
+        attrs = {
+            "status": status if status in STATUSES else "failed",
+            "message": str(message),
+            "finished": _now(),
+            "store_seconds": self.seconds,
+            **_json(self.extra_attrs),
+        }
+        try:
+            if self.member is None and "members" in self._group:
+                # write_member_mean rewrote the root's attributes: read them again
+                self._nodes["root"] = _Node(_open_root(self.path, "r+"))
+                self._group = self._nodes["root"].group
+            self._commit_meta(root_updates=attrs)
+        except Exception as exc:
+            # no final status (a full disk): the lock stays, and readers see a dead writer
+            self.error = StoreError(
+                f"cannot write the final status {status!r} of run store {str(self.path)!r}: {exc}"
+            )
+            if self._lock is not None and self._lock.owner:
+                self._lock.forget()
+            return
+        if self._lock is not None and self._lock.owner:
+            self._lock.release()
+
+    def _cut_to_written(self) -> None:
+        """A resumed run that completes short of the rows committed before: its own rows."""
+        self._flush()
+        s = self._n_written < self._committed
+        p = self._n_profiles < self._committed_profiles
+        if not (s or p):
+            return
+        self._commit_meta(
+            {name: (self._n_written,) for name in self._series} if s else None,
+            {name: (self._n_profiles, *a.shape[1:]) for name, a in self._profile_arrays.items()}
+            if p
+            else None,
+            {"n_records": self._n_written, "n_profiles": self._n_profiles},
+        )
+        self._committed, self._committed_profiles = self._n_written, self._n_profiles
+
+    def flush(self) -> None:
+        """Write the buffered records now."""
+        self._flush()
+
+    @_uninterrupted
+    def _flush(self, more: list | None = None, n_profiles: int | None = None) -> None:
+        """Write the buffered records (and the profile writes ``more``): the data, then the
+        shapes and the counts ``n_records`` / ``n_profiles`` that make them visible."""
+        self._last_flush = time.perf_counter()
+        if self._group is None or (not self._buffer and not more):
+            return
+        self._check()
+        rows = self._buffer
+        n0 = self._n_written
+        n1 = n0 + len(rows)
+        shape = max(n1, self._committed)
+        writes = list(more or [])
+        if rows:
+            for name in rows[0]:
+                if name not in self._series and name not in self._warned:
+                    import warnings
+
+                    self._warned.add(name)
+                    warnings.warn(
+                        f"granflow: series {name!r} was not announced in RunInfo.extra_series "
+                        "and is not stored",
+                        UserWarning,
+                        stacklevel=3,
+                    )
+            cols = {
+                name: np.array([float(r.get(name, np.nan)) for r in rows])
+                for name in self._series
+                if name != "P_ext"
+            }
+            if "P_ext" in self._series:
+                cols["P_ext"] = external_pressure(self.info.scene, cols.get("J_ext", np.nan))
+            writes += [
+                (self._series[name], slice(n0, n1), values, (shape,))
+                for name, values in cols.items()
+            ]
+        p_shape = self._committed_profiles
+        if n_profiles is not None:
+            p_shape = max(n_profiles, self._committed_profiles)
+        try:
+            if self._scratch is None:
+                _write_all(writes)
+            else:
+                zarr_writes = []
+                for w in writes:
+                    arr, sel, values = w[:3]
+                    chunk = self._inplace.get(id(arr))
+                    if chunk:
+                        _write_rows(arr, chunk, sel.start, values)
+                    else:
+                        zarr_writes.append(w)
+                if zarr_writes:
+                    _write_data(zarr_writes)
+            counts = {}
+            if rows and shape != self._committed:
+                counts["n_records"] = shape
+            if p_shape != self._committed_profiles:
+                counts["n_profiles"] = p_shape
+            self._commit_meta(
+                {name: (shape,) for name in self._series} if "n_records" in counts else None,
+                {name: (p_shape, *a.shape[1:]) for name, a in self._profile_arrays.items()}
+                if "n_profiles" in counts
+                else None,
+                counts or None,
+            )
+        except OSError as exc:
+            raise StoreError(f"cannot write run store {str(self.path)!r}: {exc}") from exc
+        self._n_written = n1
+        self._committed = shape
+        self._buffer = []
+        if n_profiles is not None:
+            self._n_profiles = n_profiles
+            self._committed_profiles = p_shape
+
+
+def _dir_id(path: Path) -> tuple[int, int]:
+    st = os.stat(path)
+    return (st.st_ino, st.st_dev)
+
+
+def _resumable_member(g) -> bool:
+    """Whether a realisation's group can be continued in place (its series and profiles are
+    there); otherwise it is written again from its start."""
+    try:
+        return "series" in g and "profiles" in g and g.attrs.get("schema") == SCHEMA
+    except Exception:
+        return False
+
+
+# ----------------------------------------------------------------------------- realisations
+
+
+def _aligned(members: list[dict[str, np.ndarray]], names) -> dict[str, np.ndarray] | None:
+    """Member series stacked on a common strain axis: the shortest member's strains.
+
+    Members whose strains agree with it (to 1e-9 relative) are taken as they are; others are
+    interpolated linearly in strain (they must be increasing).
+    """
+    lengths = [len(m.get("strain", ())) for m in members]
+    if not members or min(lengths) == 0:
+        return None
+    ref_k = int(np.argmin(lengths))
+    ref = members[ref_k]["strain"]
+    n = ref.size
+    stacked = {}
+    for name in names:
+        rows = []
+        for m in members:
+            values = m.get(name)
+            if values is None:
+                rows.append(np.full(n, np.nan))
+                continue
+            s = m["strain"]
+            if np.allclose(s[:n], ref, rtol=1e-9, atol=1e-12):
+                rows.append(values[:n])
+            elif np.all(np.diff(s) >= 0):
+                rows.append(np.interp(ref, s, values))
+            else:
+                rows.append(np.full(n, np.nan))
+        stacked[name] = np.vstack(rows)
+    return stacked
+
+
+def _mean_stderr(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and standard error over axis 0, ignoring NaN (NaN where undefined)."""
+    ok = np.isfinite(x)
+    n = ok.sum(axis=0)
+    filled = np.where(ok, x, 0.0)
+    mean = np.full(x.shape[1:], np.nan)
+    np.divide(filled.sum(axis=0), n, out=mean, where=n > 0)
+    dev = np.where(ok, x - np.where(np.isfinite(mean), mean, 0.0), 0.0)
+    var = np.full(x.shape[1:], np.nan)
+    np.divide((dev**2).sum(axis=0), n - 1, out=var, where=n > 1)
+    stderr = np.full(x.shape[1:], np.nan)
+    np.divide(np.sqrt(np.where(n > 1, var, 0.0)), np.sqrt(n), out=stderr, where=n > 1)
+    return mean, stderr
+
+
+def _consolidate(group) -> None:
+    """Write ``group``'s consolidated metadata (its arrays' ``zarr.json`` in its own), so
+    readers see all its arrays' shapes at once (local stores; elsewhere nothing)."""
+    d = _local_dir(group)
+    if d is None:
+        return
+    docs = {}
+    for name in group.array_keys():
+        with open(d / name / "zarr.json", "rb") as f:
+            docs[name] = json.load(f)
+    doc = {
+        "attributes": dict(group.attrs.asdict()),
+        "zarr_format": 3,
+        "consolidated_metadata": {"kind": "inline", "must_understand": False, "metadata": docs},
+        "node_type": "group",
+    }
+    tmp = d / f".granflow-{secrets.token_hex(6)}.partial"
+    tmp.write_bytes(json.dumps(doc).encode())
+    os.replace(tmp, d / "zarr.json")
+
+
+def write_member_mean(path) -> int:
+    """Write (or refresh) the root ``series/`` and ``series_stderr/`` of a realisations store.
+
+    The mean and the standard error (``std(ddof=1)/sqrt(n)``) over the members in
+    ``members/<k>/``, on the strains of the shortest member (so it can be called while the
+    members are still running); profiles are averaged too (``profiles/`` and
+    ``profiles_stderr/``) at the profile strains every member has, each member's profile
+    interpolated onto the first member's ``y_over_a``. Returns the number of members.
+    """
+    g = _open_root(path, "r+")
+    if "members" not in g:
+        raise StoreError(f"run store {str(path)!r} has no members/ to average")
+    runs = [
+        Run.from_group(g["members"][k], f"{path}/members/{k}", root=path) for k in _member_keys(g)
+    ]
+    runs = [r for r in runs if r.series]
+    if not runs:
+        return 0
+    names = [n for n in runs[0].series if n != "strain"]
+    units = runs[0].units
+    stacked = _aligned([r.series for r in runs], names)
+    if stacked is None:
+        return len(runs)
+    ref = min((r.series["strain"] for r in runs), key=len)
+    for group_name in ("series", "series_stderr"):
+        if group_name in g:
+            del g[group_name]
+    sg = g.create_group("series")
+    eg = g.create_group("series_stderr")
+    a = _create_series(sg, "strain", "dimensionless")
+    a.resize(ref.shape)
+    a[:] = ref
+    for name in names:
+        mean, err = _mean_stderr(stacked[name])
+        u = units.get(name, "dimensionless")
+        for grp, values in ((sg, mean), (eg, err)):
+            arr = _create_series(grp, name, u)
+            arr.resize(values.shape)
+            arr[:] = values
+    _consolidate(sg)
+    _consolidate(eg)
+    _write_profile_mean(g, runs)
+    attrs = dict(runs[0].attrs)
+    statuses = [r.stored_status for r in runs]
+    n_profiles = g["profiles"]["strain"].shape[0] if "profiles" in g else 0
+    root_update = {
+        "members": len(runs),
+        "member_statuses": statuses,
+        "n_records": int(ref.size),
+        "n_profiles": int(n_profiles),
+    }
+    if "schema" not in g.attrs:
+        for key in ("schema", "granflow_version", "solver", "scene", "scene_digest", "started"):
+            root_update[key] = attrs.get(key, "")
+        root_update["status"] = "running"
+        root_update["message"] = ""
+        root_update["finished"] = ""
+    g.update_attributes(root_update)
+    return len(runs)
+
+
+def _write_profile_mean(g, runs: list[Run]) -> None:
+    for name in ("profiles", "profiles_stderr"):
+        if name in g:
+            del g[name]
+    profs = [r.profiles for r in runs]
+    if any(not p or p["strain"].size == 0 for p in profs):
+        return
+    common = [
+        s for s in profs[0]["strain"] if all(np.any(np.isclose(p["strain"], s)) for p in profs)
+    ]
+    if not common:
+        return
+    y0 = profs[0]["y_over_a"]
+    rows = {"y_over_a": [], "phi": [], "Pp_over_Pext": []}
+    errs = {"phi": [], "Pp_over_Pext": []}
+    for s in common:
+        k0 = int(np.argmin(np.abs(profs[0]["strain"] - s)))
+        y = y0[k0]
+        stack = {f: [] for f in ("phi", "Pp_over_Pext")}
+        for p in profs:
+            k = int(np.argmin(np.abs(p["strain"] - s)))
+            yk = p["y_over_a"][k]
+            ok = np.isfinite(yk)
+            for f in stack:
+                vals = p[f][k]
+                if ok.sum() < 2:
+                    stack[f].append(np.full(y.shape, np.nan))
+                    continue
+                yy, vv = yk[ok], vals[ok]
+                order = np.argsort(yy)
+                interp = np.interp(y, yy[order], vv[order], left=np.nan, right=np.nan)
+                stack[f].append(np.where(np.isfinite(y), interp, np.nan))
+        rows["y_over_a"].append(y)
+        for f in stack:
+            m, e = _mean_stderr(np.vstack(stack[f]))
+            rows[f].append(m)
+            errs[f].append(e)
+    pg = g.create_group("profiles")
+    eg = g.create_group("profiles_stderr")
+    n = y0.shape[1]
+    for grp, fields in ((pg, rows), (eg, errs)):
+        st = grp.create_array(
+            "strain",
+            shape=(len(common),),
+            dtype="f8",
+            dimension_names=("profile",),
+            attributes={"units": "dimensionless"},
+        )
+        st[:] = np.asarray(common, dtype=float)
+        for f, values in fields.items():
+            arr = grp.create_array(
+                f,
+                shape=(len(common), n),
+                dtype="f8",
+                fill_value=np.nan,
+                dimension_names=("profile", "cell"),
+                attributes={"units": "dimensionless"},
+            )
+            arr[...] = np.vstack(values)
+        _consolidate(grp)
