@@ -6,7 +6,14 @@ so the stored numbers are physically shaped but cheap. Used in-process (``regist
 the registry) and as a script for the subprocess tests::
 
     python fake_solvers.py run SCENE_OVERRIDES... OUT.zarr      # the runner, fake-slow solver
-    python fake_solvers.py cli ARGV...                          # granflow.cli.main(ARGV)
+    python fake_solvers.py cli [--at T] ARGV...                 # granflow.cli.main(ARGV)
+    python fake_solvers.py write OUT.zarr                       # flushes without a pause
+
+``--at T`` waits until the wall time ``T`` (seconds since the epoch) before it starts, so two
+processes can be made to start at the same instant. ``write`` writes the records of
+:class:`EndlessSolver` (strain ``k * 0.01``) with a :class:`StoreWriter` that flushes at every
+record, and a profile every 10 records, without pause, until it is killed (for kills landing
+in the middle of a flush).
 
 As a script it always takes Ctrl-C (SIGINT) as KeyboardInterrupt, like a command run in a
 terminal: a process started in the background of a non-interactive shell (``pytest ... &``,
@@ -170,6 +177,22 @@ class EndlessSolver(FakeSolver):
         raise SolverError(f"fake-endless was not stopped within {self.limit_seconds} s")
 
 
+class ExitingSolver(FakeSolver):
+    """A plugin that calls ``sys.exit(0)`` in the middle of its run (at its 6th record)."""
+
+    name = "fake-exiting"
+
+    def run(self, scene, hooks=(), resume=None):
+        self.calls = 0
+        super().run(scene, hooks, resume)
+
+    def state(self, scene, s):
+        self.calls += 1
+        if self.calls == 6:
+            sys.exit(0)
+        return super().state(scene, s)
+
+
 class NoResumeSolver(FakeSolver):
     name = "fake-noresume"
 
@@ -254,6 +277,7 @@ FAKES = {
         CrashingSolver,
         SlowSolver,
         EndlessSolver,
+        ExitingSolver,
         NoResumeSolver,
         EnsembleSolver,
         ResumableEnsemble,
@@ -277,16 +301,44 @@ def register(monkeypatch=None):
     return get
 
 
+def write_endless(out, limit_seconds: float = 120.0) -> None:
+    """The ``write`` script mode: EndlessSolver's records, flushed one by one (a profile every
+    10 records), as fast as they can be written, until killed (or ``limit_seconds``)."""
+    from granflow import load_scene
+    from granflow.runs.store import StoreWriter
+
+    scene = load_scene("dilation", ["engine.solver=fake-endless"])
+    solver = EndlessSolver()
+    writer = StoreWriter(out, flush_seconds=0.0)
+    writer.start(solver.info(scene))
+    t_end = time.monotonic() + limit_seconds
+    k = 0
+    while time.monotonic() < t_end:
+        s = k * EndlessSolver.strain_step
+        writer.record(solver.state(scene, s))
+        if k % 10 == 9:
+            writer.profile(solver.profile(scene, s))
+        k += 1
+    writer.finish("failed", "write_endless was not killed")
+
+
 if __name__ == "__main__":
     import signal
 
     signal.signal(signal.SIGINT, signal.default_int_handler)
     register()
     what, *args = sys.argv[1:]
+    if args[:1] == ["--at"]:
+        at = float(args[1])
+        args = args[2:]
+        time.sleep(max(0.0, at - time.time()))
     if what == "cli":
         from granflow.cli import main
 
         sys.exit(main(args))
+    if what == "write":
+        write_endless(args[0])
+        sys.exit(0)
     else:  # run OVERRIDES... OUT
         from granflow import load_scene
         from granflow.runs.run import run
