@@ -64,6 +64,18 @@ def _parser() -> argparse.ArgumentParser:
         "--resume", metavar="OUT.zarr", help="continue a killed run from its last checkpoint"
     )
     r.add_argument("--quick", action="store_true", help="a reduced size (engines that have one)")
+    r.add_argument(
+        "--from",
+        dest="start_from",
+        action="append",
+        default=[],
+        metavar="RUN.zarr[:STRAIN]",
+        help=(
+            "branch a particle run from a state kept by another run (at the step, or STRAIN "
+            "relative to it, negative in the pre-shear); repeat it once per realisation; "
+            "recorded in the scene as particles.start_from"
+        ),
+    )
 
     pl = sub.add_parser("plot", help="figures from one or several run stores")
     pl.add_argument("runs", nargs="+", metavar="RUN.zarr")
@@ -173,7 +185,20 @@ def cmd_run(args) -> int:
     if args.scene is None:
         return _demo(args)
     out = _output("-o", args.out, "the run store (a folder such as out.zarr)")
-    scene = load_scene(args.scene, args.overrides)
+    overrides = list(args.overrides)
+    if args.start_from:
+        import json
+
+        specs = args.start_from
+        value = json.dumps(specs[0] if len(specs) == 1 else specs)  # a TOML string or array
+        overrides.append(f"particles.start_from={value}")
+        if len(specs) > 1 and not any(o.startswith("particles.realizations") for o in overrides):
+            overrides.append(f"particles.realizations={len(specs)}")
+    scene = load_scene(args.scene, overrides)
+    if args.start_from and scene.particles is None:
+        raise GranflowError(
+            f"--from branches a particle run: scene {args.scene!r} has no [particles] section"
+        )
     if out is None:
         out = Path(f"{_scene_name(args.scene)}.zarr")
     result = run(scene, out, overwrite=args.overwrite, quick=args.quick, progress=progress)

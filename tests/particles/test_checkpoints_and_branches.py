@@ -235,3 +235,26 @@ def test_an_interrupted_store_resumes_to_the_uninterrupted_series(tmp_path, case
     assert resumed.status == "complete"
     for k in whole.series:
         assert np.array_equal(whole.series[k], resumed.series[k]), k
+
+
+def test_the_cli_branches_with_from_and_records_it_in_the_scene(tmp_path, capsys):
+    from granflow.cli import main
+
+    sc, src = _source(tmp_path, "drag-only", **{"particles.keep_states_every": 0.1})
+    toml = tmp_path / "scene.toml"
+    toml.write_text(_toml(sc))
+    out = tmp_path / "b.zarr"
+    code = main(["run", str(toml), "--from", f"{src}:-0.1", "--from", f"{src}:0",
+                 "--set", "particles.preshear_strain=0.0", "-o", str(out), "--quiet"])  # fmt: skip
+    assert code == 0
+    run_ = granflow.open_run(out)
+    assert run_.scene["particles"]["start_from"] == [f"{src}:-0.1", f"{src}:0"]
+    assert run_.scene["particles"]["realizations"] == 2 and len(run_.members) == 2
+    assert main(["run", "dilation", "--from", str(src), "-o", str(tmp_path / "c.zarr")]) == 2
+    assert "particles" in capsys.readouterr().err
+
+
+def _toml(scene) -> str:
+    from granflow.tomlwrite import dumps
+
+    return dumps(scene.to_dict())
