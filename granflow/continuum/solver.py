@@ -136,10 +136,20 @@ class _Inadmissible(_NewtonFailure):
 
 
 def law_label(section: str, law) -> str:
-    """``"closure law 'name' (module.Class)"``: how error messages name a scene's law."""
+    """How error messages name a scene's law: ``closure law 'name' (module.Class)``, and its
+    entry point and distribution when it was registered as a plugin."""
     cls = type(law)
     name = getattr(law, "name", "") or "?"
-    return f"{section} law '{name}' ({cls.__module__}.{cls.__qualname__})"
+    label = f"{section} law '{name}' ({cls.__module__}.{cls.__qualname__}"
+    try:
+        from granflow.registry import describe_class
+
+        where = describe_class(cls)
+    except Exception:  # the label must never fail
+        where = ""
+    if where and not where.endswith(f"{cls.__module__}.{cls.__qualname__}"):
+        label += f"; registered as {where}"
+    return label + ")"
 
 
 def _one_line(text, limit=200) -> str:
