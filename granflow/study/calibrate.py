@@ -826,6 +826,40 @@ MIN_STRAIN = 0.01
 DIFF_STEP = 1e-3
 
 
+#: a run's standard errors are pooled over this many neighbouring records (cells in a
+#: profile): the standard error of a few realisations scatters widely from record to record
+#: (a chi distribution with n - 1 degrees of freedom), and the smallest ones would otherwise
+#: dominate the fit
+SMOOTH_RECORDS, SMOOTH_CELLS = 9, 5
+
+
+def pooled_error(x, width: int) -> np.ndarray:
+    """``sqrt(mean(x^2))`` over a centred window of ``width`` points (shorter at the ends),
+    NaN ignored (NaN where a window has no finite value): the pooled variance of
+    neighbouring standard errors, unbiased where the variance varies slowly."""
+    x = np.asarray(x, float)
+    h = width // 2
+    out = np.full(x.shape, np.nan)
+    for i in range(x.size):
+        w = x[max(0, i - h) : i + h + 1]
+        w = w[np.isfinite(w)]
+        if w.size:
+            out[i] = math.sqrt(float(np.mean(w * w)))
+    return out
+
+
+def _run_errors(e, default, width: int) -> tuple[np.ndarray, bool]:
+    """A run's standard errors ``e`` made usable: unknown ones (NaN, 0) replaced by the
+    default, the rest pooled over neighbours (:func:`pooled_error`) and raised to
+    :data:`ERROR_FLOOR` times the default. ``(errors, any known)``."""
+    e = np.where(_known(e), e, np.nan)
+    if not np.isfinite(e).any():
+        return default, False
+    smooth = pooled_error(e, width)
+    ok = np.isfinite(smooth)
+    return np.where(ok, np.maximum(smooth, ERROR_FLOOR * default), default), True
+
+
 def default_p_error(values) -> np.ndarray:
     return DEFAULT_P_REL * np.abs(np.asarray(values, float)) + DEFAULT_P_ABS
 
@@ -895,7 +929,9 @@ def step_data(
 
     Errors: a realisations store's ``series_stderr/`` for ``P_p(0)/P_ext``, the scatter of
     the members' own ``H - H_i`` for the height, ``profiles_stderr/`` for the profiles
-    (each at least :data:`ERROR_FLOOR` of the default); else the defaults
+    (pooled over :data:`SMOOTH_RECORDS` neighbouring records or
+    :data:`SMOOTH_CELLS` cells, each at least :data:`ERROR_FLOOR` of the default); else the
+    defaults
     ``DEFAULT_P_REL |P| + DEFAULT_P_ABS`` and ``DEFAULT_HEIGHT H_i``, stated in the result's
     notes (the errors are then scaled by the misfit, see the module docstring).
     """
@@ -947,9 +983,8 @@ def step_data(
     se = run.series_stderr
     if "Pp_bottom_over_Pext" in se:
         e = np.asarray(se["Pp_bottom_over_Pext"], float)[keep]
-        ok = _known(e)
-        if ok.any():
-            bottom_err = np.where(ok, np.maximum(e, ERROR_FLOOR * bottom_err), bottom_err)
+        bottom_err, known = _run_errors(e, bottom_err, SMOOTH_RECORDS)
+        if known:
             used.append("bottom")
     members = [m for m in run.members if m.series and "H_over_a" in m.series]
     if len(members) > 1:
@@ -960,9 +995,8 @@ def step_data(
             h0 = m.at_strain("H_over_a", 0.0)
             rows.append(np.interp(strain, ms, mh) - h0)
         e = np.std(np.array(rows), axis=0, ddof=1) / math.sqrt(len(rows))
-        ok = _known(e)
-        if ok.any():
-            height_err = np.where(ok, np.maximum(e, ERROR_FLOOR * height_err), height_err)
+        height_err, known = _run_errors(e, height_err, SMOOTH_RECORDS)
+        if known:
             used.append("height")
     profiles = []
     prof = run.profiles
@@ -984,9 +1018,8 @@ def step_data(
                 hit = np.flatnonzero(np.isclose(np.asarray(perr["strain"], float), ps))
                 if hit.size:
                     e = np.asarray(perr["Pp_over_Pext"][hit[0]], float)[ok]
-                    good = _known(e)
-                    err = np.where(good, np.maximum(e, ERROR_FLOOR * err), err)
-                    if good.any() and "profiles" not in used:
+                    err, known = _run_errors(e, err, SMOOTH_CELLS)
+                    if known and "profiles" not in used:
                         used.append("profiles")
             profiles.append((float(ps), y[ok], P[ok], err))
     n = {"bottom": strain.size, "height": strain.size, "profiles": len(profiles)}
