@@ -62,6 +62,12 @@ PLUGIN = """
 
 
     @attrs.frozen
+    class BadValue(SteadyState):
+        def __attrs_post_init__(self):
+            raise ValueError("the plugin's own bug, not a scene value")
+
+
+    @attrs.frozen
     class MyDrag(Stokes):
         pass
 
@@ -182,3 +188,16 @@ def test_a_plugin_that_raises_when_built_is_a_plugin_error_naming_it(installed):
     )
     with pytest.raises(PluginError, match=r"'exploding'.*granflow-fake 0.1.*ZeroDivisionError"):
         registry.build("closure", {"law": "exploding"}, "closure")
+
+
+def test_a_plugin_raising_valueerror_when_built_is_a_plugin_error_not_a_scene_error(installed):
+    """A ValueError no parameter validator explains is the plugin's failure (exit 3 naming
+    it), not the user's scene value (exit 2)."""
+    installed(
+        "granflow-fake",
+        {"granflow.closures": {"bad-value": "granflow_fake_plugin:BadValue"}},
+        modules={"granflow_fake_plugin": PLUGIN},
+    )
+    with pytest.raises(PluginError, match=r"'bad-value'.*granflow-fake 0.1.*own bug") as info:
+        registry.build("closure", {"law": "bad-value"}, "closure")
+    assert info.value.exit_code == 3

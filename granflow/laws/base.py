@@ -92,6 +92,8 @@ class Law:
             law = cls(**table)
         except (ValueError, TypeError) as exc:
             key, expected, given = _explain(exc, cls, table)
+            if not key and not cls.__module__.startswith("granflow."):
+                raise  # a plugin's own failure, not a bad value: the registry names the plugin
             raise SceneError(f"{section}.{key}" if key else section, expected, given) from None
         try:
             law.validate()
