@@ -79,6 +79,25 @@ def _lubrication(inst, attribute, value):
         raise ValueError(f"true or false|{value!r}")
 
 
+def _contact_damping(inst, attribute, value):
+    from granflow.particles.lubrication import CONTACT_DAMPINGS
+
+    if value not in CONTACT_DAMPINGS:
+        raise ValueError(f'one of "lubrication", "relaxation_time"|{value!r}')
+
+
+def _relaxation_time(inst, attribute, value):
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not math.isfinite(value)
+        or not value > 0
+    ):
+        raise ValueError(
+            f"a finite contact relaxation time > 0 (strain units, 1/gammadot)|{value!r}"
+        )
+
+
 #: the ``--quick`` size of the particle scenes (see :meth:`ParticleSection.quick_overrides`)
 QUICK = {"count": 150, "width_over_a": 20.0, "preshear_strain": 2.0, "strain": 2.0}
 
@@ -120,6 +139,24 @@ class ParticleSection(Law):
         Pairwise regularised lubrication (issue 4, :mod:`granflow.particles.stepper_lubricated`;
         the ``particles-*`` scenes set it; ``engine.skin = "auto"`` then lists every pair
         within the lubrication cut-off). False: the drag-only fast path.
+    contact_damping : {"lubrication", "relaxation_time"}
+        The dashpot of a contact (lubrication on; the drag-only path has none).
+        ``"lubrication"`` (the default): the lubrication frozen at zero gap, squeeze ``~ 1/delta``
+        and shear/rotation ``~ ln(1/delta)``; its normal relaxation time ``X_0/k_n``
+        (``X_0 = 3900-5500 eta_f a``) is 0.01 strain at ``k_n = 5e5``, the auto stiffness near
+        ``J = 1e-3``. ``"relaxation_time"``: LF_DEM's (Mari et al. 2014)
+        normal dashpot, the squeeze function replaced in contact by ``L_c = 4 k_n t_r / (6 pi)``
+        (a pair of radius ``a`` relaxes its overlap in ``a t_r``, ``t_r`` =
+        ``contact_relaxation_time``; it follows the auto stiffness), the shear and rotation
+        terms frozen at contact as before (:mod:`granflow.particles.lubrication`).
+    contact_relaxation_time : float
+        ``t_r`` of ``contact_damping = "relaxation_time"`` in strain units (``1/gammadot``), > 0;
+        default 1e-3, LF_DEM's. Not used with ``"lubrication"``.
+    lubrication_shift : bool
+        True (the default): the gap functions are shifted to vanish at the cut-off ``xi_c = 0.5``
+        (``1/(xi+delta) - 1/(xi_c+delta)``, ``ln((xi_c+delta)/(xi+delta))``: no force jumps at
+        the cut-off). False: the unshifted forms of Mari et al. 2014 and LF_DEM, cut abruptly
+        at ``xi_c``.
     displacement_limit : float
         Largest non-affine displacement of a particle per time step, in ``a``.
     max_overlap : float
@@ -150,6 +187,9 @@ class ParticleSection(Law):
     friction: float = attrs.field(default=0.5, validator=non_negative)
     stiffness: float | str = attrs.field(default="auto", validator=_stiffness)
     lubrication: bool = attrs.field(default=False, validator=_lubrication)
+    contact_damping: str = attrs.field(default="lubrication", validator=_contact_damping)
+    contact_relaxation_time: float = attrs.field(default=1e-3, validator=_relaxation_time)
+    lubrication_shift: bool = attrs.field(default=True, validator=_lubrication)
     displacement_limit: float = attrs.field(default=1e-3, validator=positive)
     max_overlap: float = attrs.field(default=0.02, validator=unit_interval)
     start_from: str | list = attrs.field(default="", validator=_start_from, converter=_spec_list)

@@ -43,7 +43,7 @@ LF_DEM computes them (Mari et al. 2014, appendix; ``Lubrication::pairVelocityStr
 ``4 pi a_i^2`` (G), ``8 pi a_i^3`` (H), ``20 pi a_i^3 / 3`` (M), sphere j by ``lam -> 1/lam``
 (``X^G, Y^G`` change sign, being odd in ``n``). As in LF_DEM the trace-removal terms are dropped
 (the stresslets are *not* traceless: their trace is the particle pressure of the pair), and the
-same regularised gap functions, cut-off and contact freeze as the forces are used. (LF_DEM's
+same regularised gap functions, cut-off and contact damping as the forces are used. (LF_DEM's
 ``pairVelocityStresslet`` multiplies the rotation term by ``Y^M`` instead of ``Y^H``, which gives
 the same pair sum for equal spheres only; this module uses ``Y^H``, which the symmetry of the
 grand resistance matrix, ``R_SU = R_FE^T``, requires: the power identity of the tests.)
@@ -69,8 +69,23 @@ Cut-off and contact. The pair is active for ``xi < xi_c`` (``xi_c = 0.5``). With
 ``L = 1/(xi+delta) - 1/(xi_c+delta)`` and ``ln L -> ln((xi_c+delta)/(xi+delta))``: the singular
 terms are unchanged, the O(1) terms (which the leading-order model does not contain anyway) change
 by a constant, and no force jumps when a pair crosses the cut-off. ``continuous=False`` gives the
-unshifted Mari et al. forms, which jump at ``xi_c``. In contact (``xi <= 0``) the lubrication is
-frozen at zero gap, ``L = 1/delta`` (shifted likewise), and acts as the contact dashpot.
+unshifted Mari et al. forms, which jump at ``xi_c`` (scene key ``particles.lubrication_shift``).
+
+Contact damping (scene key ``particles.contact_damping``). In contact (``xi <= 0``) the gap
+functions are frozen at zero gap by default, ``L = 1/delta`` and ``ln L = ln(1/delta)`` (shifted
+likewise), and the frozen lubrication acts as the contact dashpot (``contact_lub < 0``, the
+argument of :func:`gap_functions`, :data:`FROZEN_CONTACT`). With ``contact_lub = L_c >= 0`` the
+squeeze function alone is replaced in contact by the constant ``L_c``, and the log terms (shear,
+rotation) stay frozen at contact: LF_DEM's contact model (``ContactDashpot``: a normal dashpot
+``4 k_n t_r`` in units of ``6 pi eta a`` times the Jeffrey–Onishi ``g1(lam) = 2 lam^2/(1+lam)^3``,
+the tangential one ``ln(1/delta)``). Since the squeeze coefficient here is ``X^A_11 = 6 pi a_i
+g1(lam) L`` (:func:`pair_coefficients`: ``12 pi a_i^2 a_j^2/(a_i+a_j)^3 = 6 pi a_i g1``),
+:func:`contact_squeeze_function` gives ``L_c = 4 k_n t_r / (6 pi)``, so that the normal dashpot of
+a pair is ``8 a_i^2 a_j^2 / (a_i+a_j)^3 k_n t_r`` and, against the spring ``k_n`` on the overlap
+(:mod:`granflow.particles.forces`), an equal pair of radius ``a`` relaxes on the time ``a t_r``
+(``8 lam^2/(1+lam)^3 a_i t_r`` for unequal radii, 1.13 ``a_s t_r`` at ``lam = 1.4``), plus the
+``d_i d_j / ((d_i + d_j) k_n)`` of the Stokes drags. ``L_c`` is proportional to ``k_n``: the
+engine evaluates it from the present stiffness wherever the gap functions are evaluated.
 """
 
 from __future__ import annotations
@@ -84,14 +99,33 @@ from numba import njit
 DELTA = 1.0e-3
 #: Largest reduced gap at which the lubrication acts.
 GAP_CUTOFF = 0.5
+#: ``contact_lub`` of the default contact damping: the gap functions frozen at zero gap
+FROZEN_CONTACT = -1.0
+#: values of the scene key ``particles.contact_damping``
+CONTACT_DAMPINGS = ("lubrication", "relaxation_time")
+
+
+def contact_squeeze_function(k_n: float, relaxation_time: float | None) -> float:
+    """The squeeze gap function in contact, ``L_c = 4 k_n t_r / (6 pi)`` (module docstring).
+
+    ``k_n``: the normal spring constant (engine units, force per overlap); ``relaxation_time``:
+    LF_DEM's ``contact_relaxation_time`` ``t_r`` (strain units), or None for the default
+    damping (the lubrication frozen at zero gap): then :data:`FROZEN_CONTACT`. The pair's normal
+    dashpot is ``12 pi a_i^2 a_j^2/(a_i+a_j)^3 L_c`` (``a k_n t_r`` for equal radii ``a``).
+    """
+    if relaxation_time is None:
+        return FROZEN_CONTACT
+    return 4.0 * float(k_n) * float(relaxation_time) / (6.0 * math.pi)
 
 
 @njit(cache=True)
-def gap_functions(xi, delta, xi_c, continuous):
+def gap_functions(xi, delta, xi_c, continuous, contact_lub=-1.0):
     """Regularised gap functions ``(L, ln L)`` at reduced gap ``xi`` (dimensionless).
 
     ``L = 1/(max(xi, 0) + delta)``; both are shifted to vanish at ``xi_c`` when ``continuous``;
-    both are 0 for ``xi >= xi_c``.
+    both are 0 for ``xi >= xi_c``. In contact (``xi <= 0``) both are frozen at zero gap when
+    ``contact_lub < 0`` (the default, :data:`FROZEN_CONTACT`); else ``L = contact_lub`` there
+    (:func:`contact_squeeze_function`, not shifted) and ``ln L`` stays frozen.
     """
     if xi >= xi_c:
         return 0.0, 0.0
@@ -101,11 +135,13 @@ def gap_functions(xi, delta, xi_c, continuous):
     if continuous:
         inv -= 1.0 / (xi_c + delta)
         log_l += math.log(xi_c + delta)
+    if contact_lub >= 0.0 and xi <= 0.0:
+        inv = contact_lub
     return inv, log_l
 
 
 @njit(cache=True, inline="always")
-def pair_gap(pos, radii, i, j, width, delta, gap_cutoff, continuous):
+def pair_gap(pos, radii, i, j, width, delta, gap_cutoff, continuous, contact_lub=-1.0):
     """``(n_x, n_y, L, ln L)`` of the pair ``(i, j)``: the unit vector from ``i`` to ``j``
     (minimum image over the box width) and :func:`gap_functions` at its reduced gap; all zero
     beyond the cut-off (the pair does not act)."""
@@ -114,7 +150,7 @@ def pair_gap(pos, radii, i, j, width, delta, gap_cutoff, continuous):
     ry = pos[j, 1] - pos[i, 1]
     r = math.sqrt(rx * rx + ry * ry)
     xi = 2.0 * r / (radii[i] + radii[j]) - 2.0
-    lub, log_lub = gap_functions(xi, delta, gap_cutoff, continuous)
+    lub, log_lub = gap_functions(xi, delta, gap_cutoff, continuous, contact_lub)
     if lub == 0.0 and log_lub == 0.0:
         return 0.0, 0.0, 0.0, 0.0
     return rx / r, ry / r, lub, log_lub
@@ -250,6 +286,7 @@ def pair_resistance(
     delta: float = DELTA,
     gap_cutoff: float = GAP_CUTOFF,
     continuous: bool = True,
+    contact_lub: float = FROZEN_CONTACT,
 ) -> np.ndarray:
     """The 6x6 lubrication resistance of a pair with centre offset ``(dx, dy) = x_j - x_i``.
 
@@ -257,7 +294,7 @@ def pair_resistance(
     """
     r = math.hypot(dx, dy)
     xi = 2.0 * r / (ai + aj) - 2.0
-    lub, log_lub = gap_functions(xi, delta, gap_cutoff, continuous)
+    lub, log_lub = gap_functions(xi, delta, gap_cutoff, continuous, contact_lub)
     out = np.zeros((6, 6))
     fill_pair_block(dx / r, dy / r, *pair_coefficients(ai, aj, lub, log_lub), out)
     return out
@@ -273,6 +310,7 @@ def pair_strain_force(
     delta: float = DELTA,
     gap_cutoff: float = GAP_CUTOFF,
     continuous: bool = True,
+    contact_lub: float = FROZEN_CONTACT,
 ) -> np.ndarray:
     """``R_FE : E_inf`` of a pair, ``(F_ix, F_iy, T_i, F_jx, F_jy, T_j)`` (engine units).
 
@@ -280,7 +318,7 @@ def pair_strain_force(
     """
     r = math.hypot(dx, dy)
     xi = 2.0 * r / (ai + aj) - 2.0
-    lub, log_lub = gap_functions(xi, delta, gap_cutoff, continuous)
+    lub, log_lub = gap_functions(xi, delta, gap_cutoff, continuous, contact_lub)
     xa, ya, yb_i, yb_j, _, _, _ = pair_coefficients(ai, aj, lub, log_lub)
     out = np.zeros(6)
     pair_strain_forces(ai, aj, dx / r, dy / r, *strain_rate, xa, ya, yb_i, yb_j, out)
@@ -294,18 +332,24 @@ def contact_dashpot(
     delta: float = DELTA,
     gap_cutoff: float = GAP_CUTOFF,
     continuous: bool = True,
+    contact_lub: float = FROZEN_CONTACT,
 ):
-    """Normal dashpot coefficient of a contact: the squeeze resistance frozen at zero gap.
+    """Normal dashpot coefficient of a contact: the squeeze resistance in contact.
 
-    ``12 pi a_i^2 a_j^2 / (a_i + a_j)^3 * L(0)`` in ``eta_f a`` (numpy-vectorised). Two disks
-    with drags ``d_i, d_j`` and a normal spring ``k_n`` then relax their overlap on the time
+    ``12 pi a_i^2 a_j^2 / (a_i + a_j)^3 * L`` in ``eta_f a`` (numpy-vectorised), with ``L`` the
+    squeeze function frozen at zero gap (``contact_lub < 0``, the default) or ``contact_lub``
+    (:func:`contact_squeeze_function`: ``a k_n t_r`` for equal radii ``a``). Two disks with
+    drags ``d_i, d_j`` and a normal spring ``k_n`` then relax their overlap on the time
     ``(d_i d_j / (d_i + d_j) + contact_dashpot) / k_n`` instead of ``d_i d_j / ((d_i + d_j) k_n)``
-    with drag only (about 500 times longer for equal disks at ``delta = 1e-3``): the contact
-    limit of the time step is that much looser with lubrication.
+    with drag only (with the frozen lubrication about 500 times longer for equal disks at
+    ``delta = 1e-3``): the contact limit of the time step is that much looser with lubrication.
     """
     ai = np.asarray(ai, dtype=float)
     aj = np.asarray(aj, dtype=float)
-    lub0 = 1.0 / delta - (1.0 / (gap_cutoff + delta) if continuous else 0.0)
+    if contact_lub >= 0.0:
+        lub0 = float(contact_lub)
+    else:
+        lub0 = 1.0 / delta - (1.0 / (gap_cutoff + delta) if continuous else 0.0)
     return 12.0 * np.pi * ai**2 * aj**2 / (ai + aj) ** 3 * lub0
 
 
@@ -415,8 +459,9 @@ def pair_stresslets(ai, aj, nx, ny, vi, vj, exx, exy, eyy, lub, log_lub, out):
 
 @njit(cache=True)
 def lubrication_stresslets(
-    pos, radii, pairs, width, vel, n_mobile, exx, exy, eyy, delta, gap_cutoff, continuous, out
-):
+    pos, radii, pairs, width, vel, n_mobile, exx, exy, eyy, delta, gap_cutoff, continuous, out,
+    contact_lub=-1.0,
+):  # fmt: skip
     """Hydrodynamic stresslets of every pair on its two spheres, ``out (m, 6)``.
 
     Parameters (engine units)
@@ -429,7 +474,7 @@ def lubrication_stresslets(
     forces, :func:`granflow.particles.resistance.lubrication_pair_forces`).
     exx, exy, eyy: the imposed rate of strain (simple shear ``u = (gammadot y, 0)``:
     ``exy = gammadot / 2``).
-    delta, gap_cutoff, continuous: as the forces.
+    delta, gap_cutoff, continuous, contact_lub: as the forces (:func:`gap_functions`).
 
     ``out[p] = (S^i_xx, S^i_xy, S^i_yy, S^j_xx, S^j_xy, S^j_yy)`` (:func:`pair_stresslets`);
     pairs beyond the cut-off get zeros. The particle stress of the lubrication is
@@ -445,7 +490,9 @@ def lubrication_stresslets(
             continue
         ai = radii[i]
         aj = radii[j]
-        nx, ny, lub, log_lub = pair_gap(pos, radii, i, j, width, delta, gap_cutoff, continuous)
+        nx, ny, lub, log_lub = pair_gap(
+            pos, radii, i, j, width, delta, gap_cutoff, continuous, contact_lub
+        )
         if lub == 0.0 and log_lub == 0.0:
             continue
         pair_stresslets(ai, aj, nx, ny, vel[i], vel[j], exx, exy, eyy, lub, log_lub, buf)
@@ -465,6 +512,7 @@ def pair_stresslet(
     delta: float = DELTA,
     gap_cutoff: float = GAP_CUTOFF,
     continuous: bool = True,
+    contact_lub: float = FROZEN_CONTACT,
 ) -> np.ndarray:
     """Stresslets ``(S^i_xx, S^i_xy, S^i_yy, S^j_xx, S^j_xy, S^j_yy)`` of a pair (engine units).
 
@@ -473,7 +521,7 @@ def pair_stresslet(
     """
     r = math.hypot(dx, dy)
     xi = 2.0 * r / (ai + aj) - 2.0
-    lub, log_lub = gap_functions(xi, delta, gap_cutoff, continuous)
+    lub, log_lub = gap_functions(xi, delta, gap_cutoff, continuous, contact_lub)
     out = np.zeros(6)
     if lub == 0.0 and log_lub == 0.0:
         return out

@@ -116,14 +116,15 @@ def nonaffine_velocities(pos, u_na, v_y, n_mobile, top_start, shear=1.0, u_top=0
 
 def pair_lubrication_stresslets(
     pos, radii, pairs, width, n_mobile, top_start, u_na, v_y, shear=1.0, u_top=0.0, *,
-    delta=None, gap_cutoff=None, continuous=True,
+    delta=None, gap_cutoff=None, continuous=True, contact_lub=-1.0,
 ):  # fmt: skip
     """Stresslets of every lubricated pair on its two spheres ``(m, 6)`` (engine units).
 
     ``(S^i_xx, S^i_xy, S^i_yy, S^j_xx, S^j_xy, S^j_yy)`` per pair, for the solved velocities
     ``u_na, v_y`` (:meth:`granflow.particles.resistance.LubricatedSystem.solve`) and the simple
-    shear ``E_xy = shear/2``; ``delta, gap_cutoff, continuous`` those of the solve (default: the
-    lubrication module's, :func:`granflow.particles.lubrication.lubrication_stresslets`).
+    shear ``E_xy = shear/2``; ``delta, gap_cutoff, continuous, contact_lub`` those of the solve
+    (default: the lubrication module's, :func:`granflow.particles.lubrication.
+    lubrication_stresslets`; ``contact_lub < 0``: the lubrication frozen at zero gap).
     """
     from granflow.particles.lubrication import DELTA, GAP_CUTOFF, lubrication_stresslets
 
@@ -135,7 +136,7 @@ def pair_lubrication_stresslets(
     lubrication_stresslets(
         np.ascontiguousarray(pos, dtype=float), np.ascontiguousarray(radii, dtype=float),
         pairs, float(width), vel, n_mobile, 0.0, 0.5 * shear, 0.0, delta, gap_cutoff,
-        bool(continuous), out,
+        bool(continuous), out, float(contact_lub),
     )  # fmt: skip
     return out
 

@@ -54,6 +54,7 @@ from numba import njit
 from granflow.errors import SolverError
 from granflow.particles.lubrication import (
     DELTA,
+    FROZEN_CONTACT,
     GAP_CUTOFF,
     fill_pair_block,
     pair_coefficients,
@@ -253,6 +254,7 @@ def assemble_system(
     wall_slot,
     data,
     rhs,
+    contact_lub=-1.0,
 ):
     """Fill the CSR ``data`` and the right-hand side ``rhs`` of ``A x = b`` (module docstring).
 
@@ -266,6 +268,9 @@ def assemble_system(
     force (>=N, 2), torque (>=N,): given (non-hydrodynamic) forces and torques on mobile disks.
     wall_force_y: given vertical force on the top wall (its contact forces and ``-P_ext l_x``).
     kappa_lx: the top wall's drag coefficient ``kappa l_x``.
+    delta, gap_cutoff, continuous, contact_lub: the gap functions
+    (:func:`granflow.particles.lubrication.gap_functions`; ``contact_lub``: the squeeze
+    function in contact, negative for the lubrication frozen at zero gap).
 
     Returns the number of lubricated pairs (reduced gap below the cut-off).
     """
@@ -298,7 +303,9 @@ def assemble_system(
             continue
         ai = radii[i]
         aj = radii[j]
-        nx, ny, lub, log_lub = pair_gap(pos, radii, i, j, width, delta, gap_cutoff, continuous)
+        nx, ny, lub, log_lub = pair_gap(
+            pos, radii, i, j, width, delta, gap_cutoff, continuous, contact_lub
+        )
         if lub == 0.0 and log_lub == 0.0:
             continue
         n_active += 1
@@ -346,6 +353,7 @@ def lubrication_pair_forces(
     continuous,
     fpair,
     tpair,
+    contact_lub=-1.0,
 ):
     """Hydrodynamic pair forces ``-R_lub V' + R_FE : E_inf`` once the velocities are known.
 
@@ -373,7 +381,9 @@ def lubrication_pair_forces(
             continue
         ai = radii[i]
         aj = radii[j]
-        nx, ny, lub, log_lub = pair_gap(pos, radii, i, j, width, delta, gap_cutoff, continuous)
+        nx, ny, lub, log_lub = pair_gap(
+            pos, radii, i, j, width, delta, gap_cutoff, continuous, contact_lub
+        )
         if lub == 0.0 and log_lub == 0.0:
             continue
         xa, ya, yb_i, yb_j, yc_ii, yc_ij, yc_jj = pair_coefficients(ai, aj, lub, log_lub)
@@ -858,14 +868,16 @@ def write_velocities(x, pos, n_mobile, top_start, shear, vel, omega):
 
 @njit(cache=True)
 def assemble_state(state, pos, radii, pairs, width, c_t, c_r, n_mobile, top_start, shear, u_top,
-                   force, torque, wall_force_y, kappa_lx):  # fmt: skip
+                   force, torque, wall_force_y, kappa_lx, contact_lub=-1.0):  # fmt: skip
     """:func:`assemble_system` into the ``data`` and ``rhs`` of a numba solve ``state``, with
-    its lubrication parameters and scatter map."""
+    its lubrication parameters and scatter map; ``contact_lub`` the squeeze function in contact
+    (it depends on ``k_n``, so the caller passes it: negative, the default, for the lubrication
+    frozen at zero gap)."""
     prm = state[14]
     assemble_system(
         pos, radii, pairs, width, n_mobile, top_start, shear, u_top, c_t, c_r, force, torque,
         wall_force_y, kappa_lx, prm[L_DELTA], prm[L_CUTOFF], prm[L_CONTINUOUS] != 0.0,
-        state[2], state[3], np.int64(prm[L_WALL_SLOT]), state[11], state[12],
+        state[2], state[3], np.int64(prm[L_WALL_SLOT]), state[11], state[12], contact_lub,
     )  # fmt: skip
 
 
@@ -888,6 +900,7 @@ def solve_lubricated(
     state,
     vel,
     omega,
+    contact_lub=-1.0,
 ):
     """Lubricated velocity solve callable from a numba time loop (the drop-in for
     :func:`solve_drag_only`, plus the top wall).
@@ -898,10 +911,11 @@ def solve_lubricated(
     of the mobile disks. Returns ``(vmax, v_y, status)``: the largest non-affine speed, the top
     wall's vertical velocity, and 0 (solved), 1 (matrix not positive definite) or 2 (residual
     above ``check_tol``): on a non-zero status nothing is written and the caller must stop.
+    ``contact_lub``: the squeeze function in contact (:func:`assemble_state`).
     """
     assemble_state(
         state, pos, radii, pairs, width, c_t, c_r, n_mobile, top_start, shear, u_top, force,
-        torque, wall_force_y, kappa_lx,
+        torque, wall_force_y, kappa_lx, contact_lub,
     )  # fmt: skip
     status = solve_state(state)
     if status != 0:
@@ -1185,6 +1199,12 @@ class LubricatedSystem:
     delta, gap_cutoff, continuous :
         Lubrication regularisation, cut-off reduced gap and cut-off continuity
         (:mod:`granflow.particles.lubrication`).
+    contact_lub : float
+        The squeeze gap function in contact used by :meth:`assemble` and :meth:`pair_forces`
+        (:func:`granflow.particles.lubrication.contact_squeeze_function`, proportional to
+        ``k_n``: set it again when the stiffness changes); negative (the default) for the
+        lubrication frozen at zero gap. The numba solve of :meth:`numba_state` takes it as an
+        argument instead (:func:`solve_lubricated`).
     cg_tol, cg_maxiter, cg_stall :
         CG relative-residual tolerance, iteration cap and stall window.
     check_tol : float
@@ -1201,6 +1221,7 @@ class LubricatedSystem:
         delta: float = DELTA,
         gap_cutoff: float = GAP_CUTOFF,
         continuous: bool = True,
+        contact_lub: float = FROZEN_CONTACT,
         cg_tol: float = 1e-10,
         cg_maxiter: int = 2000,
         cg_stall: int = 200,
@@ -1215,6 +1236,7 @@ class LubricatedSystem:
         self.has_wall = top_start < n_total
         self.n = 3 * n_mobile + (1 if self.has_wall else 0)
         self.delta, self.gap_cutoff, self.continuous = float(delta), float(gap_cutoff), continuous
+        self.contact_lub = float(contact_lub)
         self.method = method
         self.cg = method == "cg"
         self.direct = make_direct_solver("auto" if self.cg else method)
@@ -1312,6 +1334,7 @@ class LubricatedSystem:
             self.wall_slot,
             self.data,
             self.rhs,
+            self.contact_lub,
         )
 
     def pair_forces(self, pos, radii, width, u_na, v_y, *, shear=1.0, u_top=0.0):
@@ -1338,6 +1361,7 @@ class LubricatedSystem:
             self.continuous,
             fpair,
             tpair,
+            self.contact_lub,
         )
         return fpair, tpair
 

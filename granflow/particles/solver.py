@@ -170,6 +170,11 @@ class Simulation:
         return np.ascontiguousarray(c_t, float), np.ascontiguousarray(c_r, float)
 
     def _set_stiffness(self, k_n: float):
+        """Set ``k_n`` (``k_t = k_n/2``) and the time-step bound at it. With
+        ``particles.contact_damping = "relaxation_time"`` the contact dashpot ``L_c`` (:meth:`
+        _contact_lub`) is proportional to ``k_n``: it is evaluated from ``prm[P_KN]`` wherever
+        the gap functions are (the kernels at every call, :meth:`lubrication_forces`, the bounds
+        of :meth:`_contact_time` and :meth:`_relaxation_time`), so it follows this change."""
         old = self.prm[stepper.P_KN]
         if old > 0 and self.xi.size:
             self.xi *= old / k_n  # keep the tangential forces continuous
@@ -181,6 +186,26 @@ class Simulation:
         """Whether the lubricated kernel runs now (lubrication on, past the preparation)."""
         return bool(self.part.lubrication) and self.phase != PHASE_COMPRESS
 
+    def _contact_relaxation_time(self) -> float | None:
+        """``t_r`` of the relaxation-time contact dashpot, None for the frozen lubrication
+        (``particles.contact_damping``)."""
+        part = self.part
+        if part.contact_damping == "relaxation_time":
+            return float(part.contact_relaxation_time)
+        return None
+
+    def _lubrication_shift(self) -> bool:
+        """``particles.lubrication_shift``: the gap functions shifted to vanish at the cut-off."""
+        return bool(self.part.lubrication_shift)
+
+    def _contact_lub(self) -> float:
+        """The squeeze gap function in contact at the present ``k_n``
+        (:func:`granflow.particles.lubrication.contact_squeeze_function`; negative for the
+        lubrication frozen at zero gap)."""
+        from granflow.particles.lubrication import contact_squeeze_function
+
+        return contact_squeeze_function(self.k_n, self._contact_relaxation_time())
+
     def _contact_time(self):
         """Time-step bound ``P_DTC = contact_time_fraction * t_c``.
 
@@ -189,7 +214,11 @@ class Simulation:
         ``2 / (k_n r)`` with ``r`` of
         :func:`granflow.particles.stepper_lubricated.contact_relaxation_rate` (springs against
         the contact's frozen-gap lubrication; a bound for the whole packing), about 4 times
-        ``c_min / k_n`` with friction and 500 times without. The fraction is
+        ``c_min / k_n`` with friction and 500 times without. With the relaxation-time dashpot
+        (``particles.contact_damping``) the rate is that of the springs against it at the
+        present ``k_n`` (the normal modes relax on ``a t_r``, so the normal bound is
+        ``2 min(a) t_r``, whatever ``k_n``), and with ``particles.lubrication_shift = false``
+        against the unshifted gap functions. The fraction is
         ``engine.contact_time_fraction`` ("auto": 0.25 drag-only, 0.8 lubricated). With
         implicit springs (``engine.springs``) the tangential springs do not bound the step:
         ``t_c`` is then ``2 / (k_n r_n)`` with ``r_n`` the rate of the normal spring against
@@ -231,29 +260,40 @@ class Simulation:
         self.prm[stepper.P_DTC] = dt
 
     def _lubricated_rate(self, tangential: bool) -> float:
-        """``max mu_c / k_n`` of the scene's contacts, with or without the tangential springs
-        (cached, depends on the radii only)."""
+        """``max mu_c / k_n`` of the scene's contacts, with or without the tangential springs,
+        against the scene's contact dashpot and gap functions (cached: it depends on the radii,
+        and with the relaxation-time dashpot on ``k_n``)."""
         cache = self.__dict__.setdefault("_lub_rates", {})
-        if tangential not in cache:
+        shift, contact_lub = self._lubrication_shift(), self._contact_lub()
+        key = (tangential, shift, contact_lub)
+        if key not in cache:
             from granflow.particles.stepper_lubricated import contact_relaxation_rate
 
-            cache[tangential] = contact_relaxation_rate(self.radii, 0.5, tangential)  # k_t = k_n/2
-        return cache[tangential]
+            if len(cache) > 64:  # (one entry per stiffness with the relaxation-time dashpot)
+                cache.clear()
+            cache[key] = contact_relaxation_rate(
+                self.radii, 0.5, tangential, continuous=shift, contact_lub=contact_lub
+            )  # k_t = k_n/2
+        return cache[key]
 
     def _relaxation_time(self) -> float:
         """A typical contact relaxation time (strain units): ``median(c) / k_n``, with
         lubrication ``(median(c) + 2 X_0) / k_n`` (``X_0``: the normal dashpot of two disks of
-        the median radius, :func:`granflow.particles.lubrication.contact_dashpot`): twice the
-        time on which a loaded contact's overlap relaxes after a change of ``k_n``."""
+        the median radius, :func:`granflow.particles.lubrication.contact_dashpot`, with the
+        scene's contact damping: ``a k_n t_r`` with the relaxation-time dashpot, so the second
+        term is then ``2 a t_r``): twice the time on which a loaded contact's overlap relaxes
+        after a change of ``k_n``."""
         c = float(np.median(self.c_t))
         if self._lubricated_steps():
             from granflow.particles.lubrication import contact_dashpot
 
-            x0 = getattr(self, "_x0_median", None)
-            if x0 is None:
+            key = (self._lubrication_shift(), self._contact_lub())
+            cached = getattr(self, "_x0_median", None)
+            if cached is None or cached[0] != key:
                 a = float(np.median(self.radii[: self.layout.n_mobile]))
-                x0 = self._x0_median = float(contact_dashpot(a, a))
-            c += 2.0 * x0
+                x0 = float(contact_dashpot(a, a, continuous=key[0], contact_lub=key[1]))
+                cached = self._x0_median = (key, x0)
+            c += 2.0 * cached[1]
         return c / self.k_n
 
     @property
@@ -472,8 +512,14 @@ class Simulation:
         if self.part.lubrication and self.phase != PHASE_COMPRESS:
             from granflow.particles.stepper_lubricated import LubricatedStepper
 
+            t_r, shift = self._contact_relaxation_time(), self._lubrication_shift()
             if getattr(self, "_lubricated", None) is None:
-                self._lubricated = LubricatedStepper(lay.n_mobile, lay.top_start, lay.n_total)
+                self._lubricated = LubricatedStepper(
+                    lay.n_mobile, lay.top_start, lay.n_total, continuous=shift,
+                    contact_relaxation_time=t_r,
+                )  # fmt: skip
+            # (a stepper restored from a checkpoint, or a branch's, runs this scene's model)
+            self._lubricated.set_contact_model(shift, t_r)
             kernel = self._lubricated.advance
             reach = LubricatedStepper.required_reach(self.radii)
             self.prm[stepper.P_REACH] = reach
@@ -684,7 +730,10 @@ class Simulation:
         kappa_lx = self.kappa * lay.width
         if kappa_lx <= 0.0:  # as the lubricated stepper: a negligible drag keeps it definite
             kappa_lx = FREE_WALL_DRAG * float(np.sum(self.c_t[: lay.n_mobile]))
-        lub = LubricatedSystem(lay.n_mobile, lay.top_start, n)
+        lub = LubricatedSystem(
+            lay.n_mobile, lay.top_start, n, continuous=self._lubrication_shift(),
+            contact_lub=self._contact_lub(),
+        )  # fmt: skip
         lub.assemble(
             self.pos, self.radii, self.pairs, lay.width, shear=1.0, u_top=self.H,
             drag_t=self.c_t[: lay.n_mobile], drag_r=self.c_r[: lay.n_mobile],
@@ -698,7 +747,7 @@ class Simulation:
         st = measure.pair_lubrication_stresslets(
             self.pos, self.radii, self.pairs, lay.width, lay.n_mobile, lay.top_start, u_na, v_y,
             shear=1.0, u_top=self.H, delta=lub.delta, gap_cutoff=lub.gap_cutoff,
-            continuous=lub.continuous,
+            continuous=lub.continuous, contact_lub=lub.contact_lub,
         )  # fmt: skip
         self.last_lubricated_stresslets = st
         self._lub_cache = (key, self.pos.copy(), fl, (u_na, v_y), st)

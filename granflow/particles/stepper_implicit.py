@@ -110,10 +110,13 @@ def _advance_implicit_impl(
     state_a,
     state_m,
     gamma,
+    contact_lub,
 ):
     """ROS2 steps; arguments and returns as the lubricated Heun kernel, with two solve states
     for the same pair list (``state_a``: the stage-1 matrix ``R + g h K``, ``state_m``: the
-    plain ``R`` of stage 2; each keeps its own factorisation)."""
+    plain ``R`` of stage 2; each keeps its own factorisation) and the squeeze function in
+    contact ``contact_lub`` of both stages (at this call's ``k_n``; negative: the lubrication
+    frozen at zero gap)."""
     n = pos.shape[0]
     m = pairs.shape[0]
     width, k_n, k_t, mu, P_lx, kappa_lx, dmax, dt_c, shear, skin, reach, abort = st.parameters(prm)
@@ -168,7 +171,8 @@ def _advance_implicit_impl(
         for attempt in range(MAX_TRIES):
             dt = min(dt, remaining)
             assemble_state(state_a, pos, radii, pairs, width, c_t, c_r, n_mobile, top_start,
-                           shear, shear * H0, force, torque, Fw - P_lx, kappa_eff)  # fmt: skip
+                           shear, shear * H0, force, torque, Fw - P_lx, kappa_eff,
+                           contact_lub)  # fmt: skip
             add_contact_stiffness(
                 pos, radii, pairs, xi, width, n_mobile, top_start, k_n, k_t, mu, with_friction,
                 gamma * dt, shear, shear * H0, state_a[2], state_a[11], rhs_a, kind,
@@ -213,7 +217,7 @@ def _advance_implicit_impl(
         worst = max(worst, ov)
         Fw1 = _top_wall_force(fpair, top_pairs)
         assemble_state(state_m, pos1, radii, pairs, width, c_t, c_r, n_mobile, top_start, shear,
-                       shear * H1, force, torque, Fw1 - P_lx, kappa_eff)  # fmt: skip
+                       shear * H1, force, torque, Fw1 - P_lx, kappa_eff, contact_lub)  # fmt: skip
         if solve_state(state_m) != 0:
             failed = True
             break
@@ -282,24 +286,24 @@ def _advance_implicit_impl(
 @njit(cache=True, nogil=True)
 def advance_implicit_frictional(
     pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na, prm,
-    strain_goal, max_steps, out, state_a, state_m, gamma,
+    strain_goal, max_steps, out, state_a, state_m, gamma, contact_lub=-1.0,
 ):  # fmt: skip
     """:func:`_advance_implicit_impl` with Cundall–Strack friction."""
     _advance_implicit_impl(
         forces.pair_forces_frictional, forces.spring_rates_frictional, True,
         pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na,
-        prm, strain_goal, max_steps, out, state_a, state_m, gamma,
+        prm, strain_goal, max_steps, out, state_a, state_m, gamma, contact_lub,
     )  # fmt: skip
 
 
 @njit(cache=True, nogil=True)
 def advance_implicit_frictionless(
     pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na, prm,
-    strain_goal, max_steps, out, state_a, state_m, gamma,
+    strain_goal, max_steps, out, state_a, state_m, gamma, contact_lub=-1.0,
 ):  # fmt: skip
     """:func:`_advance_implicit_impl` with normal springs only."""
     _advance_implicit_impl(
         forces.pair_forces_frictionless, forces.spring_rates_none, False,
         pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na,
-        prm, strain_goal, max_steps, out, state_a, state_m, gamma,
+        prm, strain_goal, max_steps, out, state_a, state_m, gamma, contact_lub,
     )  # fmt: skip

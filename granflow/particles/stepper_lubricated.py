@@ -17,6 +17,11 @@ Time step: as on the drag-only path (displacement limit, the caller's contact-ti
 ``P_DTC``), but the engine sets ``P_DTC`` from the contact relaxation *with* lubrication
 (:func:`contact_relaxation_rate`): every contact carries its frozen-gap lubrication (the
 dashpot), so the explicit springs relax much more slowly than against the Stokes drag alone.
+With LF_DEM's contact damping (``particles.contact_damping = "relaxation_time"``) the normal
+dashpot is the much weaker ``a k_n t_r`` (:func:`granflow.particles.lubrication.
+contact_squeeze_function`): the normal modes then relax on ``a t_r`` whatever ``k_n``, and the
+bound follows (the kernels take the squeeze function in contact, ``contact_lub``, as an
+argument; :class:`LubricatedStepper` evaluates it from ``k_n`` at every call).
 """
 
 from __future__ import annotations
@@ -29,7 +34,13 @@ from numba import njit
 from granflow.errors import SceneError, SolverError
 from granflow.particles import forces
 from granflow.particles import stepper as st
-from granflow.particles.lubrication import DELTA, GAP_CUTOFF, pair_resistance
+from granflow.particles.lubrication import (
+    DELTA,
+    FROZEN_CONTACT,
+    GAP_CUTOFF,
+    contact_squeeze_function,
+    pair_resistance,
+)
 from granflow.particles.resistance import LubricatedSystem, solve_lubricated
 
 #: ``out[O_STATUS]`` when the lubricated solve failed (matrix not SPD, residual too large)
@@ -46,6 +57,7 @@ def contact_relaxation_rate(
     delta: float = DELTA,
     gap_cutoff: float = GAP_CUTOFF,
     continuous: bool = True,
+    contact_lub: float = FROZEN_CONTACT,
 ) -> float:
     """Largest relaxation rate of a lubricated contact, per unit ``k_n`` (units ``1/(eta_f a)``).
 
@@ -67,6 +79,12 @@ def contact_relaxation_rate(
     rotation resistances sets it (about 0.031 for two small disks at size ratio 1.4, versus
     2.6e-4 for the normal spring against its dashpot); ``friction=False`` keeps the normal
     spring only.
+
+    ``delta, gap_cutoff, continuous, contact_lub``: the gap functions of the engine
+    (:func:`granflow.particles.lubrication.gap_functions`). With the relaxation-time dashpot
+    (``contact_lub = L_c = 4 k_n t_r / (6 pi)``, proportional to ``k_n``) the normal rate is
+    ``(a_i + a_j)^3 / (8 a_i^2 a_j^2 t_r)`` whatever ``k_n`` (``1 / (a t_r)`` for equal disks), so
+    the value returned (per unit ``k_n``) holds for the ``k_n`` of that ``L_c`` only.
     """
     sizes = np.unique(np.round(np.asarray(radii, dtype=float), 12))
     best = 0.0
@@ -74,7 +92,14 @@ def contact_relaxation_rate(
         for aj in sizes[p:]:
             s = ai + aj
             R = pair_resistance(
-                ai, aj, s, 0.0, delta=delta, gap_cutoff=gap_cutoff, continuous=continuous
+                ai,
+                aj,
+                s,
+                0.0,
+                delta=delta,
+                gap_cutoff=gap_cutoff,
+                continuous=continuous,
+                contact_lub=contact_lub,
             )
             bn = np.array([-1.0, 0.0, 0.0, 1.0, 0.0, 0.0])  # n = x: overlap rate
             bt = np.array([0.0, -1.0, -ai, 0.0, 1.0, -aj])  # slip rate along t = y
@@ -125,6 +150,7 @@ def _stage(
     fpair,
     vel,
     om,
+    contact_lub,
 ):
     """Contact forces and the lubricated solve at one state: ``(overlap, vmax, vy, Fw, ok)``."""
     ov = pair_forces(pos, radii, pairs, xi, width, k_n, k_t, mu, force, torque, fpair)
@@ -147,6 +173,7 @@ def _stage(
         lub_state,
         vel,
         om,
+        contact_lub,
     )
     return ov, vmax, vy, fw, status == 0
 
@@ -172,9 +199,12 @@ def _advance_lubricated_impl(
     max_steps,
     out,
     lub_state,
+    contact_lub,
 ):
     """Lubricated Heun steps; arguments and returns as the drag-only kernel, plus
-    ``lub_state`` (:meth:`LubricatedSystem.numba_state` of ``pairs``). A failed solve stops
+    ``lub_state`` (:meth:`LubricatedSystem.numba_state` of ``pairs``) and ``contact_lub``, the
+    squeeze function in contact at this call's ``k_n`` (negative: the lubrication frozen at
+    zero gap; :func:`granflow.particles.lubrication.gap_functions`). A failed solve stops
     the loop with ``out[O_STATUS] = STATUS_SOLVE_FAILED`` (the state is left at the last
     completed step). Not cached itself: called by one cached kernel per contact law (numba's
     cache cannot key kernels that take other kernels as arguments across processes)."""
@@ -209,7 +239,7 @@ def _advance_lubricated_impl(
         ov, vmax, vy0, Fw, ok = _stage(
             pair_forces, pos, radii, c_t, c_r, n_mobile, top_start, pairs, top_pairs, xi,
             width, k_n, k_t, mu, shear, H0, P_lx, kappa_eff, lub_state, force, torque, fpair,
-            vel0, om0,
+            vel0, om0, contact_lub,
         )  # fmt: skip
         if not ok:
             out[st.O_STATUS] = STATUS_SOLVE_FAILED
@@ -243,7 +273,7 @@ def _advance_lubricated_impl(
         ov, _, vy1, _, ok = _stage(
             pair_forces, pos1, radii, c_t, c_r, n_mobile, top_start, pairs, top_pairs, xi1,
             width, k_n, k_t, mu, shear, H1, P_lx, kappa_eff, lub_state, force, torque, fpair,
-            vel1, om1,
+            vel1, om1, contact_lub,
         )  # fmt: skip
         if not ok:
             out[st.O_STATUS] = STATUS_SOLVE_FAILED
@@ -273,26 +303,26 @@ def _advance_lubricated_impl(
 @njit(cache=True, nogil=True)
 def advance_lubricated_frictional(
     pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na, prm,
-    strain_goal, max_steps, out, lub_state,
+    strain_goal, max_steps, out, lub_state, contact_lub=-1.0,
 ):  # fmt: skip
     """:func:`_advance_lubricated_impl` with Cundall–Strack friction."""
     _advance_lubricated_impl(
         forces.pair_forces_frictional, forces.spring_rates_frictional,
         pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na,
-        prm, strain_goal, max_steps, out, lub_state,
+        prm, strain_goal, max_steps, out, lub_state, contact_lub,
     )  # fmt: skip
 
 
 @njit(cache=True, nogil=True)
 def advance_lubricated_frictionless(
     pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na, prm,
-    strain_goal, max_steps, out, lub_state,
+    strain_goal, max_steps, out, lub_state, contact_lub=-1.0,
 ):  # fmt: skip
     """:func:`_advance_lubricated_impl` with normal springs only."""
     _advance_lubricated_impl(
         forces.pair_forces_frictionless, forces.spring_rates_none,
         pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na,
-        prm, strain_goal, max_steps, out, lub_state,
+        prm, strain_goal, max_steps, out, lub_state, contact_lub,
     )  # fmt: skip
 
 
@@ -304,10 +334,25 @@ class LubricatedStepper:
     list changed (a new array from the engine's rebuild). Raises :class:`SolverError` when a
     solve fails. ``implicit=True``: the contact springs are implicit
     (:mod:`granflow.particles.stepper_implicit`, two solve states); else the Heun kernel here.
+
+    Contact model: ``continuous`` (in ``options``, for :class:`LubricatedSystem`: the shifted gap
+    functions, ``particles.lubrication_shift``) and ``contact_relaxation_time`` (None, the
+    default: the lubrication frozen at zero gap is the contact dashpot; a time ``t_r``: LF_DEM's
+    normal dashpot, ``particles.contact_damping = "relaxation_time"``), both changeable with
+    :meth:`set_contact_model`. The squeeze function in contact is evaluated from the ``k_n`` of
+    ``prm`` at every :meth:`advance` (:attr:`contact_lub`), so it follows every change of the
+    stiffness.
     """
 
     def __init__(
-        self, n_mobile: int, top_start: int, n_total: int, *, implicit: bool = False, **options
+        self,
+        n_mobile: int,
+        top_start: int,
+        n_total: int,
+        *,
+        implicit: bool = False,
+        contact_relaxation_time: float | None = None,
+        **options,
     ):
         from granflow.particles import stepper_implicit  # (it imports this module)
 
@@ -322,6 +367,30 @@ class LubricatedStepper:
         self._pairs = None
         self.state = None
         self.state_m = None
+        self.contact_relaxation_time = None
+        self.set_contact_model(self.system.continuous, contact_relaxation_time)
+
+    def set_contact_model(self, continuous: bool, contact_relaxation_time: float | None) -> None:
+        """Use these gap functions from the next :meth:`advance` on (class docstring): the
+        solve states held are updated in place (their ``L_CONTINUOUS`` slot), so that a stepper
+        built without them (a restored checkpoint's) runs the scene's model."""
+        from granflow.particles.resistance import L_CONTINUOUS
+
+        if contact_relaxation_time is not None and not float(contact_relaxation_time) > 0.0:
+            raise ValueError(f"contact_relaxation_time must be > 0, got {contact_relaxation_time}")
+        self.system.continuous = bool(continuous)
+        self.contact_relaxation_time = (
+            None if contact_relaxation_time is None else float(contact_relaxation_time)
+        )
+        flag = 1.0 if self.system.continuous else 0.0
+        for state in (self.state, self.state_m):
+            if state is not None:
+                state[14][L_CONTINUOUS] = flag
+
+    def contact_lub(self, k_n: float) -> float:
+        """The squeeze function in contact at the stiffness ``k_n``
+        (:func:`granflow.particles.lubrication.contact_squeeze_function`)."""
+        return contact_squeeze_function(k_n, self.contact_relaxation_time)
 
     @staticmethod
     def required_reach(radii) -> float:
@@ -347,14 +416,16 @@ class LubricatedStepper:
         if self.implicit and self.state_m is None:
             self.state_m = self.system.numba_state(pairs)
         frictional = pair_forces is forces.pair_forces_frictional
+        contact_lub = self.contact_lub(prm[st.P_KN])
+        self.system.contact_lub = contact_lub  # (the object layer's solve, if used, agrees)
         if self.implicit:
             kernel = self._implicit_kernels[0 if frictional else 1]
             gamma = self._default_gamma if self.gamma is None else float(self.gamma)
-            kernel(*args, self.state, self.state_m, gamma)
+            kernel(*args, self.state, self.state_m, gamma, contact_lub)
         elif frictional:
-            advance_lubricated_frictional(*args, self.state)
+            advance_lubricated_frictional(*args, self.state, contact_lub)
         else:
-            advance_lubricated_frictionless(*args, self.state)
+            advance_lubricated_frictionless(*args, self.state, contact_lub)
         out = args[15]
         if out[st.O_STATUS] == STATUS_SOLVE_FAILED:
             raise SolverError(

@@ -13,14 +13,35 @@ from .conftest import small_scene
 
 J = 1e-2  # P_ext = 100 in engine units
 
+#: the contact models the identities must hold for: the default (frozen lubrication as the
+#: contact dashpot, shifted gap functions), LF_DEM's relaxation-time dashpot, the unshifted gap
+#: functions, and both
+CONTACT_MODELS = {
+    "default": {},
+    "relaxation_time": {"particles.contact_damping": "relaxation_time"},
+    "unshifted": {"particles.lubrication_shift": False},
+    "lf_dem": {
+        "particles.contact_damping": "relaxation_time",
+        "particles.contact_relaxation_time": 5e-4,
+        "particles.lubrication_shift": False,
+    },
+}
 
-@pytest.fixture(scope="module")
-def lub_sim():
-    """N = 80 at J = 1e-2 with lubrication, sheared 0.3 after the preparation."""
-    sim = Simulation(small_scene(**{"particles.lubrication": True, "engine.skin": 0.7}))
+
+@pytest.fixture(scope="module", params=list(CONTACT_MODELS))
+def lub_sim(request):
+    """N = 80 at J = 1e-2 with lubrication, sheared 0.3 after the preparation (each contact
+    model)."""
+    over = {"particles.lubrication": True, "engine.skin": 0.7, **CONTACT_MODELS[request.param]}
+    sim = Simulation(small_scene(**over))
     sim.compress()
     sim.advance_to(0.3, J)
     return sim
+
+
+def _gap_options(sim):
+    """The gap-function options of ``sim``'s solve (its contact model at its ``k_n``)."""
+    return {"continuous": sim._lubrication_shift(), "contact_lub": sim._contact_lub()}
 
 
 def _branches(sim):
@@ -80,9 +101,11 @@ def test_recorded_stresses_add_the_hydrodynamic_stresslets_of_both_spheres_of_ev
         sim.pos, sim.pairs, f_con + f_lub, lay.width, np.array([0.5 * ymin])
     )[0]
     assert rec["Pp_bottom_over_Pext"] == pytest.approx(p_bot * J, rel=1e-12)
-    # the lubrication part is a large share of P_p here (not a no-op)
+    # the lubrication part is a large share of P_p here (not a no-op); with the relaxation-time
+    # dashpot (about 100 times weaker in contact) a small one: 0.5 % at t_r = 1e-3
     c_only = (r[:, 1] * f_con[:, 1]).sum() / area * J
-    assert abs(Pp - c_only) > 0.1 * abs(Pp)
+    share = 0.1 if sim._contact_lub() < 0 else 1e-3
+    assert abs(Pp - c_only) > share * abs(Pp)
 
 
 def test_each_pair_stresslet_sum_is_the_dipole_of_the_engine_lubrication_force(lub_sim):
@@ -134,8 +157,8 @@ def test_stresslet_power_minus_force_power_is_the_lubrication_dissipation_of_the
             continue
         dvec = sim.pos[j] - sim.pos[i]
         dvec[0] -= lay.width * np.rint(dvec[0] / lay.width)
-        blk = pair_resistance(sim.radii[i], sim.radii[j], *dvec)
-        fe = pair_strain_force(sim.radii[i], sim.radii[j], *dvec)
+        blk = pair_resistance(sim.radii[i], sim.radii[j], *dvec, **_gap_options(sim))
+        fe = pair_strain_force(sim.radii[i], sim.radii[j], *dvec, **_gap_options(sim))
         vp = np.concatenate([v[i], v[j]])
         f_power += (-blk @ vp + fe) @ vp
         w = np.zeros(6)
@@ -143,6 +166,23 @@ def test_stresslet_power_minus_force_power_is_the_lubrication_dissipation_of_the
         dissipation += (vp + w) @ blk @ (vp + w)
     assert s_power > 0 and dissipation > 0
     assert s_power - f_power == pytest.approx(dissipation, rel=1e-10)
+    # (and with another contact model's gap functions it does not close: not a no-op)
+    other = dict(_gap_options(sim))
+    other["contact_lub"] = -1.0 if other["contact_lub"] >= 0 else 10.0
+    diss2 = f2 = 0.0
+    for i, j in sim.pairs:
+        if i >= lay.n_mobile and j >= lay.n_mobile:
+            continue
+        dvec = sim.pos[j] - sim.pos[i]
+        dvec[0] -= lay.width * np.rint(dvec[0] / lay.width)
+        blk = pair_resistance(sim.radii[i], sim.radii[j], *dvec, **other)
+        fe = pair_strain_force(sim.radii[i], sim.radii[j], *dvec, **other)
+        vp = np.concatenate([v[i], v[j]])
+        f2 += (-blk @ vp + fe) @ vp
+        w = np.zeros(6)
+        w[3:5] = (sim.radii[i] + sim.radii[j]) * e2 @ (dvec / np.hypot(*dvec))
+        diss2 += (vp + w) @ blk @ (vp + w)
+    assert abs(s_power - f2 - diss2) > 1e-6 * dissipation
 
 
 def test_stresslet_and_planes_profiles_differ_only_by_the_lubrication_gap_term(lub_sim):
