@@ -203,7 +203,7 @@ def weighted_fit(
         kwargs["max_nfev"] = max_nfev
     with np.errstate(all="ignore"):
         res = least_squares(fun, x0, bounds=(lo, hi), **kwargs)
-    if res.status <= 0 and res.status != 0:  # pragma: no cover - scipy's own failures
+    if res.status < 0:  # pragma: no cover - scipy's own input failures
         raise CalibrationError(f"{what}: the minimisation failed: {res.message}")
     jac = np.asarray(res.jac, dtype=float)
     chi2 = float(np.sum(res.fun**2))
@@ -221,6 +221,8 @@ def weighted_fit(
     errors = {k: 0.0 for k in fixed}
     errors.update({k: float(e * scale) for k, e in zip(names, err)})
     notes = list(notes)
+    if res.status == 0:
+        notes.append(f"stopped at the limit of {calls[0]} evaluations: may not be converged")
     at_bound = [p.name for p, a in zip(free, res.active_mask) if a != 0]
     if at_bound:
         notes.append(
