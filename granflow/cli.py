@@ -1,4 +1,5 @@
-"""The ``granflow`` command line: ``run``, ``plot``, ``scenes``, ``show``, ``plugins``.
+"""The ``granflow`` command line: ``run``, ``plot``, ``scenes``, ``show``, ``plugins``,
+``calibrate``.
 
 Every :class:`~granflow.errors.GranflowError` (bad scene, unknown key, wrong units, missing
 file, solver failure) prints one line ``granflow: error: <message>`` on stderr and exits with
@@ -88,6 +89,10 @@ def _parser() -> argparse.ArgumentParser:
     add_set(sh)
 
     sub.add_parser("plugins", help="list the registered laws and solvers")
+
+    from granflow.study.cli import add_parser as add_calibrate
+
+    add_calibrate(sub)
     return p
 
 
@@ -318,12 +323,19 @@ def cmd_plugins(args) -> int:
     return 0
 
 
+def _cmd_calibrate(args) -> int:
+    from granflow.study.cli import cmd_calibrate
+
+    return cmd_calibrate(args)
+
+
 COMMANDS = {
     "run": cmd_run,
     "plot": cmd_plot,
     "scenes": cmd_scenes,
     "show": cmd_show,
     "plugins": cmd_plugins,
+    "calibrate": _cmd_calibrate,
 }
 
 

@@ -323,7 +323,8 @@ def shared_contact_fraction(state_a, state_b) -> float:
 def state_summary(state, scene=None) -> dict[str, float]:
     """What a continuum model needs of a particle state (a
     :meth:`~granflow.particles.solver.Simulation.state_dict`, e.g. a kept state at the step):
-    ``H_over_a``, ``phi`` (area fraction of the mobile disks), ``n_mobile``, ``width_over_a``,
+    ``H_over_a``, ``phi`` (:func:`area_fraction`: the mobile disks plus the halves of the wall
+    disks, as the series ``phi_mean``), ``n_mobile``, ``width_over_a``,
     ``stiffness`` (``k_n``) and, with ``scene``, ``kappa`` (the top wall's hydraulic
     resistance as the particle engine applies it: ``6 pi sum_wall a_k / l_x`` for ``"auto"``).
     """
