@@ -158,8 +158,8 @@ def _one_line(text, limit=200) -> str:
 
 
 def _ordinary(*arrays) -> np.ndarray:
-    """Cells where every input is an ordinary finite number (no overflow of ``1/x``): a law
-    must return finite values there."""
+    """Cells where every one of ``arrays`` is an ordinary finite number (below 1e300 in
+    magnitude): a law must return finite values there."""
     ok = True
     for a in arrays:
         a = np.abs(np.asarray(a, dtype=float))
@@ -301,9 +301,10 @@ class ContinuumEngine:
         if not bad.any():
             return
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            for x in inputs.values():
+            for key, x in inputs.items():
                 x = np.broadcast_to(np.asarray(x, dtype=float), a.shape)
-                bad = bad & _ordinary(x, 1.0 / x)
+                # phi, P and J must also be positive with a finite inverse
+                bad = bad & (_ordinary(x, 1.0 / x) & (x > 0) if key in "phi P J" else _ordinary(x))
         if not bad.any():
             return
         i = int(np.flatnonzero(bad)[0])
@@ -324,6 +325,30 @@ class ContinuumEngine:
             f"{where} (cell {i} of {a.size}); a law must give finite values there"
         )
 
+    def _friction(self, P):
+        """``mu(1/P)`` of the rheology, of the shape of ``P``: a law that raises, returns
+        another shape or a non-finite friction is a :class:`SolverError` naming it."""
+        with np.errstate(divide="ignore"):
+            J = 1.0 / P
+            out = self._call("rheology", "mu", J)
+        try:
+            mu = np.broadcast_to(np.asarray(out, dtype=float), np.shape(P))
+        except (TypeError, ValueError):
+            raise SolverError(
+                f"continuum solver: the {law_label('rheology', self.rheology)} returned "
+                f"{_one_line(repr(out), 60)} from mu for J of shape {np.shape(P)}; expected "
+                "an array of that shape"
+            ) from None
+        bad = ~np.isfinite(mu)
+        if bad.any():
+            k = np.unravel_index(int(np.flatnonzero(bad)[0]), bad.shape)
+            raise SolverError(
+                f"continuum solver: the {law_label('rheology', self.rheology)} returned "
+                f"mu = {float(mu[k])!r} at J = {float(np.asarray(J)[k]):.6g}; a law must give "
+                "finite values there"
+            )
+        return mu
+
     # ------------------------------------------------------------------ local laws
     def mobility(self, v):
         """``m = 1/R(phi)`` and ``dm/dv`` per cell."""
@@ -338,8 +363,9 @@ class ContinuumEngine:
         if wrong.any():
             i = int(np.flatnonzero(wrong)[0])
             raise SolverError(
-                f"continuum solver: the {law_label('drag', self.drag)} gives R = {R[i]!r}, "
-                f"dR/dphi = {dR[i]!r} at phi = {phi[i]:.6g} (cell {i} of {self.n}); expected "
+                f"continuum solver: the {law_label('drag', self.drag)} gives "
+                f"R = {float(R[i]):.6g}, dR/dphi = {float(dR[i]):.6g} at phi = {phi[i]:.6g} "
+                f"(cell {i} of {self.n}); expected "
                 "a finite resistance R > 0 and a finite derivative"
             )
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
@@ -634,8 +660,7 @@ class ContinuumEngine:
         """The :data:`~granflow.runs.hooks.SERIES` record of a state."""
         P = np.exp(q)
         H = self.grid.height(v)
-        with np.errstate(divide="ignore"):
-            mu = np.asarray(self.rheology.mu(1.0 / P), dtype=float)
+        mu = self._friction(P)
         return {
             "strain": float(strain),
             "J_ext": float(J_ext),
@@ -666,7 +691,8 @@ class ContinuumEngine:
             return  # no change of J_ext: the steady state is exact to round-off
         J_min = min(Js)
         if math.isfinite(self.phi_c):
-            phi = self._values("rheology", "phi_ss", (np.array([J_min]),), 1)[0]
+            J = np.array([J_min])
+            phi = self._values("rheology", "phi_ss", (J,), 1, J=J)[0]
             gap, ulp = self.phi_c - float(phi), float(np.spacing(self.phi_c))
             if not gap > JAMMING_ROUNDOFFS * ulp:
                 raise SolverError(
@@ -691,12 +717,8 @@ class ContinuumEngine:
         if not (math.isfinite(g0) and g0 > 0):
             return ""
         o = self.options
-        phis = np.array(
-            [
-                self.phi_i,
-                *self._values("rheology", "phi_ss", (np.asarray(Js, dtype=float),), len(Js)),
-            ]
-        )
+        J = np.asarray(Js, dtype=float)
+        phis = np.array([self.phi_i, *self._values("rheology", "phi_ss", (J,), J.size, J=J)])
         if self._const_drag:
             m = float(self._m[0])
         else:
@@ -909,8 +931,7 @@ class ContinuumEngine:
         P = np.exp(np.asarray(qs)[keep])
         dz = self.dz
         vsum = vs.sum(axis=1)
-        with np.errstate(divide="ignore"):
-            mu = np.asarray(self.rheology.mu(1.0 / P), dtype=float)
+        mu = self._friction(P)
         P_mean = np.einsum("ij,ij->i", P, vs) / vsum
         tau_mean = np.einsum("ij,ij->i", mu * P, vs) / vsum
         P0 = (9.0 * P[:, 0] - P[:, 1]) / 8.0
