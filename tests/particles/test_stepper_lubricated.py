@@ -171,10 +171,12 @@ def test_the_lubricated_kernel_refuses_a_pair_list_shorter_than_the_cutoff(prepa
 # ---------------------------------------------------------------------- the time step (issue 4)
 
 
-def _contact_matrices(sim, with_tangential=True):
+def _contact_matrices(sim, with_tangential=True, **gap):
     """``(K, R)``: the linearised spring matrix of the present contacts (normal ``k_n``,
     tangential ``k_t`` on sticking contacts) and the lubricated resistance matrix, on the
-    unknowns of the lubricated solve (``3 N`` non-affine velocities + the wall's ``v_y``)."""
+    unknowns of the lubricated solve (``3 N`` non-affine velocities + the wall's ``v_y``);
+    ``gap``: the gap-function options of :class:`LubricatedSystem` (``continuous``,
+    ``contact_lub``)."""
     from granflow.particles.resistance import LubricatedSystem
 
     lay, radii, pos = sim.layout, sim.radii, sim.pos
@@ -204,7 +206,7 @@ def _contact_matrices(sim, with_tangential=True):
         sticking = np.hypot(*sim.xi[p]) * sim.prm[stepper.P_KT] < 0.999 * sim.part.friction * fn
         if with_tangential and sticking:
             K += sim.prm[stepper.P_KT] * np.outer(bt, bt)
-    system = LubricatedSystem(nm, lay.top_start, lay.n_total)
+    system = LubricatedSystem(nm, lay.top_start, lay.n_total, **gap)
     system.assemble(
         pos, radii, sim.pairs, lay.width, drag_t=sim.c_t[:nm], drag_r=sim.c_r[:nm],
         kappa_lx=sim.kappa * lay.width,
