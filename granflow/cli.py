@@ -1,5 +1,5 @@
 """The ``granflow`` command line: ``run``, ``plot``, ``scenes``, ``show``, ``plugins``,
-``calibrate``.
+``calibrate``, ``compare``.
 
 Every :class:`~granflow.errors.GranflowError` (bad scene, unknown key, wrong units, missing
 file, solver failure) prints one line ``granflow: error: <message>`` on stderr and exits with
@@ -93,6 +93,25 @@ def _parser() -> argparse.ArgumentParser:
     from granflow.study.cli import add_parser as add_calibrate
 
     add_calibrate(sub)
+
+    c = sub.add_parser(
+        "compare",
+        help="a particle scene against both continuum models, started from its own state",
+        description=(
+            "Run the particle scene SCENE (its realisations), then the Darcy-Reynolds and "
+            "steady-state continuum models on its continuum twin (the particles' layer height "
+            "and top-wall resistance at the step, the same J schedule): one run store per "
+            "engine and closure in DIR, the figure compare.png and the table compare.json."
+        ),
+    )
+    c.add_argument("scene", help="a particle scene (file or built-in name)")
+    c.add_argument("-o", "--out", required=True, metavar="DIR", help="output folder")
+    add_set(c)
+    c.add_argument("--quick", action="store_true", help="the particle engine's reduced size")
+    c.add_argument("--rheology", metavar="rheology.toml", help="a calibrated [rheology] table")
+    c.add_argument("--closure", metavar="closure.toml", help="a calibrated [closure] table")
+    c.add_argument("--overwrite", action="store_true", help="replace the stores in DIR")
+    c.add_argument("--quiet", action="store_true", help="no progress bar, no table")
     return p
 
 
@@ -323,6 +342,29 @@ def cmd_plugins(args) -> int:
     return 0
 
 
+def cmd_compare(args) -> int:
+    from granflow.scene import load_scene
+    from granflow.study.compare import compare, format_table, read_law_table
+
+    out = _output("-o", args.out, "the comparison's folder")
+    scene = load_scene(args.scene, args.overrides)
+    result = compare(
+        scene,
+        out,
+        quick=args.quick,
+        rheology=read_law_table(args.rheology, "rheology") if args.rheology else None,
+        closure=read_law_table(args.closure, "closure") if args.closure else None,
+        overwrite=args.overwrite,
+        progress=not args.quiet,
+    )
+    if not args.quiet:
+        print(format_table(result.table))
+        print(f"granflow: continuum twins from {result.twin_source}")
+        print(f"granflow: wrote {', '.join(str(p) for p in result.stores.values())}")
+        print(f"granflow: figure {result.figure}")
+    return 0
+
+
 def _cmd_calibrate(args) -> int:
     from granflow.study.cli import cmd_calibrate
 
@@ -336,6 +378,7 @@ COMMANDS = {
     "show": cmd_show,
     "plugins": cmd_plugins,
     "calibrate": _cmd_calibrate,
+    "compare": cmd_compare,
 }
 
 

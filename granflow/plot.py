@@ -3,7 +3,8 @@
 :func:`plot_runs` draws, for one or several runs (continuum or particle, it does not matter:
 both write the same store schema),
 
-- versus strain since the step (log axis, strain > 0): ``J_ext``, ``H/a``,
+- versus strain since the step (log axis, strain > 0): ``P_p(0)/P_ext`` (the headline of
+  the paper and of the tables), ``H/a``,
   ``Pp_mean/P_ext`` and ``tau_mean/P_ext`` (the paper's Fig. 3 kind), with the standard error
   as a band for a realisations store;
 - profiles ``P_p(y)/P_ext`` and ``phi(y)`` at the recorded strains (the paper's Fig. 4 kind),
@@ -20,7 +21,7 @@ import numpy as np
 LINESTYLES = ("-", "--", ":", "-.", (0, (5, 1, 1, 1)), (0, (1, 1)))
 
 SERIES_PANELS = (
-    ("J_ext", r"$J_\mathrm{ext}$", "log"),
+    ("Pp_bottom_over_Pext", r"$P_\mathrm{p}(0)/P_\mathrm{ext}$", "auto"),
     ("H_over_a", r"$H/a$", "linear"),
     ("Pp_mean_over_Pext", r"$\bar P_\mathrm{p}/P_\mathrm{ext}$", "auto"),
     ("tau_mean_over_Pext", r"$\bar\tau/P_\mathrm{ext}$", "auto"),

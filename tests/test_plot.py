@@ -37,7 +37,7 @@ def test_figure_has_the_four_series_panels_on_a_log_strain_axis_and_two_profiles
     fig = plot_runs(stores)
     series = _series_axes(fig)
     assert [ax.get_ylabel() for ax in series] == [
-        r"$J_\mathrm{ext}$",
+        r"$P_\mathrm{p}(0)/P_\mathrm{ext}$",
         r"$H/a$",
         r"$\bar P_\mathrm{p}/P_\mathrm{ext}$",
         r"$\bar\tau/P_\mathrm{ext}$",
