@@ -263,9 +263,16 @@ class _Committer:
             node.docs[name] = doc
             data = json.dumps(doc).encode()
             dst = node.dir / name / "zarr.json"
-            if size and len(data) <= size:
+            if not size:  # the first time: padded to cover the file zarr wrote
+                try:
+                    now = os.stat(dst).st_size
+                except OSError:
+                    now = 0
+                size = -(-max(len(data) + 64, now) // META_BLOCK) * META_BLOCK
+                node.sizes[name] = size
+            if len(data) <= size <= 4096:
                 self.inplace.append((dst, data.ljust(size)))
-            else:  # (the first time: padded, through a rename)
+            else:  # (a file longer than a page: through a rename)
                 size = -(-(len(data) + 64) // META_BLOCK) * META_BLOCK
                 node.sizes[name] = size
                 self.files.append((self._tmp(data.ljust(size)), dst))
@@ -326,20 +333,22 @@ def _overwrite_all(items: list[tuple[Path, bytes]]) -> None:
 
 
 def _inplace_rows(arr) -> int | None:
-    """The chunk length of a series array whose chunks are the raw little-endian float64
-    values (no compression) in a local store: its new rows are written into the chunk files
-    in place (rows beyond the array's shape are invisible), else None."""
+    """The rows per chunk of an array whose chunks hold whole rows of raw little-endian
+    float64 values (no compression) in a local store: its new rows are written into the
+    chunk files in place (rows beyond the array's shape are invisible), else None."""
     try:
         meta = arr.metadata
+        chunks = tuple(int(c) for c in meta.chunk_grid.chunk_shape)
         if (
-            arr.ndim != 1
+            arr.ndim not in (1, 2)
+            or chunks[1:] != tuple(arr.shape[1:])
             or _local_dir(arr) is None
             or meta.data_type.to_native_dtype() != np.dtype("<f8")
             or [c.to_dict() for c in meta.codecs]
             != [{"name": "bytes", "configuration": {"endian": "little"}}]
         ):
             return None
-        return int(meta.chunk_grid.chunk_shape[0])
+        return chunks[0]
     except (AttributeError, TypeError, ValueError, IndexError):
         return None
 
@@ -348,16 +357,18 @@ def _write_rows(arr, chunk: int, n0: int, values: np.ndarray) -> None:
     """Rows ``[n0, n0 + len(values))`` of an :func:`_inplace_rows` array, written into its
     chunk files (a new chunk file, filled with the fill value, appears by a rename)."""
     d = _local_dir(arr)
-    values = np.asarray(values, dtype="<f8")
-    n1 = n0 + values.size
+    row_shape = tuple(arr.shape[1:])
+    values = np.asarray(values, dtype="<f8").reshape((-1, *row_shape))
+    row_bytes = 8 * int(np.prod(row_shape, dtype=int))
+    n1 = n0 + values.shape[0]
     for ci in range(n0 // chunk, (n1 - 1) // chunk + 1):
         lo, hi = max(n0, ci * chunk), min(n1, (ci + 1) * chunk)
-        path = d / arr.metadata.encode_chunk_key((ci,))
+        path = d / arr.metadata.encode_chunk_key((ci,) + (0,) * len(row_shape))
         part = values[lo - n0 : hi - n0]
         try:
             fd = os.open(path, os.O_WRONLY)
         except FileNotFoundError:
-            full = np.full(chunk, arr.fill_value, dtype="<f8")
+            full = np.full((chunk, *row_shape), arr.fill_value, dtype="<f8")
             full[lo - ci * chunk : hi - ci * chunk] = part
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp = path.with_name(f".granflow-{secrets.token_hex(6)}.partial")
@@ -365,7 +376,7 @@ def _write_rows(arr, chunk: int, n0: int, values: np.ndarray) -> None:
             os.replace(tmp, path)
             continue
         try:
-            os.pwrite(fd, part.tobytes(), (lo - ci * chunk) * 8)
+            os.pwrite(fd, part.tobytes(), (lo - ci * chunk) * row_bytes)
         finally:
             os.close(fd)
 
@@ -614,6 +625,7 @@ class StoreWriter(Hook):
             chunks=(64,),
             dtype="f8",
             fill_value=np.nan,
+            compressors=None,  # (raw chunks: rows written in place)
             dimension_names=("profile",),
             attributes={"units": "dimensionless"},
         )
@@ -624,6 +636,7 @@ class StoreWriter(Hook):
                 chunks=(1, max(n, 1)),
                 dtype="f8",
                 fill_value=np.nan,
+                compressors=None,
                 dimension_names=("profile", "cell"),
                 attributes={"units": "dimensionless"},
             )
@@ -666,7 +679,7 @@ class StoreWriter(Hook):
             self._scratch = None  # not a local store: plain zarr writes
         self._inplace = {}
         if self._scratch is not None:
-            for arr in self._series.values():
+            for arr in (*self._series.values(), *self._profile_arrays.values()):
                 chunk = _inplace_rows(arr)
                 if chunk:
                     self._inplace[id(arr)] = chunk
@@ -981,7 +994,8 @@ class StoreWriter(Hook):
                     arr, sel, values = w[:3]
                     chunk = self._inplace.get(id(arr))
                     if chunk:
-                        _write_rows(arr, chunk, sel.start, values)
+                        start = (sel[0] if isinstance(sel, tuple) else sel).start
+                        _write_rows(arr, chunk, start, values)
                     else:
                         zarr_writes.append(w)
                 if zarr_writes:
