@@ -52,6 +52,8 @@ STALE_SECONDS = 3600.0
 HEARTBEAT_SECONDS = 30.0
 #: shortest interval between two heartbeats from flushes (seconds)
 BEAT_AT_FLUSH_SECONDS = 2.0
+#: a lock file that names no owner is taken over once it is this old (seconds)
+UNKNOWN_OWNER_SECONDS = 60.0
 #: a ``.takeover`` directory older than this was left by a killed writer (seconds)
 TAKEOVER_SECONDS = 10.0
 #: the longest a writer waits for another one taking over a dead lock (seconds)
@@ -159,11 +161,18 @@ class LockInfo:
                 if now is not None and now != ticks:
                     return DEAD  # the pid was reused by another process
             return LIVE
+        if not self.host or not isinstance(pid, int):
+            # no owner in it (not a granflow lock, or one caught being written without hard
+            # links): live only while it is new
+            return STALE if self.age() > UNKNOWN_OWNER_SECONDS else LIVE
         return STALE if self.age() > STALE_SECONDS else LIVE
 
     def owner(self) -> str:
         """``"process 123 on host"`` (and the heartbeat's age)."""
-        return f"process {self.pid} on {self.host or '?'} (heartbeat {self.age():.0f} s ago)"
+        if not self.host or not isinstance(self.pid, int):
+            age = self.age()
+            return f"an unknown writer (its lock file names no process; written {age:.0f} s ago)"
+        return f"process {self.pid} on {self.host} (heartbeat {self.age():.0f} s ago)"
 
 
 def read_lock(store) -> LockInfo | None:
@@ -172,14 +181,19 @@ def read_lock(store) -> LockInfo | None:
 
 
 def _read(path: Path) -> LockInfo | None:
+    """The lock file at ``path`` (None when there is none; :class:`StoreError` when the name
+    is taken by something that is not a readable file)."""
     try:
         with open(path, "rb") as f:
             raw = f.read(65536)
             st = os.fstat(f.fileno())
     except (FileNotFoundError, NotADirectoryError):
         return None
-    except OSError:
-        return None
+    except OSError as exc:
+        raise _store_error(
+            f"the lock {str(path)!r} of a run store cannot be read ({exc}); expected a lock "
+            "file: remove it if no run writes the store"
+        ) from None
     try:
         data = json.loads(raw)
         if not isinstance(data, dict):
@@ -192,7 +206,10 @@ def _read(path: Path) -> LockInfo | None:
 def writer_state(store) -> tuple[str, LockInfo | None]:
     """``(state, lock)`` of the writer of ``store``: ``"none"`` when it has no lock file,
     else :meth:`LockInfo.state`."""
-    info = read_lock(store)
+    try:
+        info = read_lock(store)
+    except GranflowError:  # (its name taken by something else: no writer can vouch for it)
+        return STALE, None
     if info is None:
         return "none", None
     return info.state(), info
@@ -264,6 +281,11 @@ class StoreLock:
         try:
             deadline = time.monotonic() + ACQUIRE_SECONDS
             while True:
+                if time.monotonic() > deadline:
+                    raise _store_error(
+                        f"cannot take the lock {str(path)!r} of run store {str(store)!r}: "
+                        f"other writers kept taking it for {ACQUIRE_SECONDS:.0f} s"
+                    )
                 try:
                     ident = _create(tmp, path)
                     return cls(store, token, owner=True, ident=ident, content=content)
@@ -285,11 +307,6 @@ class StoreLock:
                     )
                 if not _remove_dead(path, holder):
                     time.sleep(0.02)  # another writer is taking it over
-                if time.monotonic() > deadline:
-                    raise _store_error(
-                        f"cannot take the lock {str(path)!r} of run store {str(store)!r}: "
-                        f"another writer kept taking it over for {ACQUIRE_SECONDS:.0f} s"
-                    )
         finally:
             try:
                 os.unlink(tmp)

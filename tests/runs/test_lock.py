@@ -193,3 +193,23 @@ def test_a_member_writer_after_its_root_lost_the_lock_fails(fake_scene, fakes, t
     _write_lock(root.path, pid=1, host="elsewhere")  # taken over meanwhile
     with pytest.raises(GranflowError, match="cannot be written"):
         member.start(fakes.FakeSolver().info(fake_scene()))
+
+
+def test_a_lock_name_taken_by_a_folder_is_one_line_not_a_hang(tmp_path):
+    out = tmp_path / "r.zarr"
+    lock.lock_path(out).mkdir()
+    t0 = time.monotonic()
+    with pytest.raises(GranflowError, match="cannot be read") as err:
+        StoreWriter(out)
+    assert time.monotonic() - t0 < 2 and "\n" not in str(err.value)
+
+
+def test_a_lock_file_naming_no_owner_is_taken_over_once_it_is_old(tmp_path):
+    out = tmp_path / "r.zarr"
+    lock.lock_path(out).write_text("not json")
+    with pytest.raises(GranflowError, match="unknown writer"):
+        StoreWriter(out)
+    old = time.time() - lock.UNKNOWN_OWNER_SECONDS - 10
+    os.utime(lock.lock_path(out), (old, old))
+    StoreWriter(out).close()
+    assert not lock.lock_path(out).exists()
