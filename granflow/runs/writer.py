@@ -611,6 +611,27 @@ class StoreWriter(Hook):
             self._start_resumed(g, info)
             return
         scene = _json(info.scene)
+        attrs = {
+            "schema": SCHEMA,
+            "granflow_version": _version(),
+            "solver": info.solver,
+            "scene": scene,
+            "scene_digest": scene_digest(scene),
+            "status": "running",
+            "message": "",
+            "started": _now(),
+            "finished": "",
+            "profile_strains": _json(list(info.profile_strains)),
+            "extra_series": list(info.extra_series),
+            "pid": os.getpid(),
+            "host": _lock.host_name(),
+            "writer_token": self.lock_token or "",
+            "n_records": 0,
+            "n_profiles": 0,
+        }
+        # the attributes first: a store whose creation fails (a full disk) is still a
+        # granflow run, which readers see ``running`` with a dead writer
+        g.update_attributes(attrs)
         sg = g.create_group("series")
         units = {**SERIES_UNITS, **dict(info.extra_units)}
         for name in (*SERIES, *info.extra_series):
@@ -641,24 +662,6 @@ class StoreWriter(Hook):
                 attributes={"units": "dimensionless"},
             )
         self._track(g, sg, pg)
-        attrs = {
-            "schema": SCHEMA,
-            "granflow_version": _version(),
-            "solver": info.solver,
-            "scene": scene,
-            "scene_digest": scene_digest(scene),
-            "status": "running",
-            "message": "",
-            "started": _now(),
-            "finished": "",
-            "profile_strains": _json(list(info.profile_strains)),
-            "extra_series": list(info.extra_series),
-            "pid": os.getpid(),
-            "host": _lock.host_name(),
-            "writer_token": self.lock_token or "",
-            "n_records": 0,
-            "n_profiles": 0,
-        }
         self._commit_meta(
             {name: a.shape for name, a in self._series.items()},
             {name: a.shape for name, a in self._profile_arrays.items()},
@@ -701,7 +704,8 @@ class StoreWriter(Hook):
                         arr.resize(tuple(shape))
             if root_updates:
                 self._group.update_attributes(dict(root_updates))
-                nodes["root"].attrs.update(root_updates)
+                if "root" in nodes:
+                    nodes["root"].attrs.update(root_updates)
             return
         c = _Committer(self._scratch)
         if series_shapes or consolidate:
