@@ -19,21 +19,37 @@ Commit protocol (what a reader can see)
     A flush writes rows ``[n0, n1)`` of every series array (and, with a profile, one row of
     every profile array) so that no reader ever sees a torn row:
 
-    1. the data: each array's new rows are written into its chunks while its stored shape
-       still says ``n0`` rows (rows beyond an array's shape are invisible to every reader);
-    2. the shapes: every array's new ``zarr.json`` is written to a temporary file, the
-       group's *consolidated metadata* (all its arrays' shapes in the group's one
-       ``zarr.json``) too, and the root's new ``n_records``/``n_profiles``; then they are
-       renamed into place one after the other (each rename is atomic), the root last.
+    1. the data: each array's new rows are written into its chunk files while its stored
+       shape still says ``n0`` rows (rows beyond an array's shape are invisible to every
+       reader). Series and profile chunks are stored raw (no compression), so the rows are
+       written in place (``pwrite``; a new chunk file appears by a rename); the compressed
+       arrays of a store written by an older granflow go through zarr (chunks replaced by
+       renames);
+    2. the shapes: every array's ``zarr.json`` is padded to a fixed size (1 KiB) and
+       overwritten in place by one ``pwrite`` each, all files opened first so that the
+       writes follow each other within microseconds (a single write of less than a page
+       is never torn by a kill);
+    3. each group's *consolidated metadata* (all its arrays' shapes in the group's one
+       ``zarr.json``) is written to a temporary file and renamed into place, then the
+       root's ``n_records`` / ``n_profiles`` likewise (the root last).
 
-    A reader that uses consolidated metadata (``xarray.open_zarr`` by default, plain
-    ``zarr.open_group``, :func:`~granflow.runs.store.open_run`) reads every series shape
-    from one file, so all series arrays share one length at every instant. A reader that
-    opens each array's own ``zarr.json`` (``consolidated=False``) may, for a kill landing
-    in the few microseconds between the renames of one flush, see some arrays one flush
-    longer than others (each row it sees is whole); the committed counts ``n_records`` /
-    ``n_profiles`` (root attributes, renamed last) are the rows every array has, and a
-    ``--resume`` makes the shapes equal again.
+    What readers see:
+
+    - :func:`~granflow.runs.store.open_run` reads ``min(shape, n_records)`` rows: the
+      committed records, all arrays alike, at every instant;
+    - a reader that uses consolidated metadata (``xarray.open_zarr`` by default, plain
+      ``zarr.open_group``) reads every series shape from one file, so all series arrays
+      share one length at every instant; after a kill between the group's rename and the
+      root's it sees one flush more than ``n_records`` (whole rows);
+    - what remains: a reader that opens each array's own ``zarr.json``
+      (``consolidated=False``) can, for a kill landing within the microseconds of step 2,
+      find arrays one flush apart in length (every row it sees is whole; ``--resume``
+      makes the shapes equal again), and a *live* such reader could in principle read a
+      ``zarr.json`` in the middle of its overwrite (an error; reading again works). A
+      store that is not on a local file system is written with plain zarr calls, without
+      these guarantees.
+    - a flush costs one ``pwrite`` per array and two or three renames (the flush before
+      this protocol: a rename per chunk and per ``zarr.json``).
 
 Resume
     A resumed writer never discards a committed record: it rewrites the rows from the
