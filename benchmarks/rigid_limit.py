@@ -209,8 +209,14 @@ def analyse(args) -> dict:
         if not run.members:
             continue
         k = float(run.scene["particles"]["stiffness"])
+        tag = store.stem.partition("_")[2]
+        part = run.scene["particles"]
         row = {
             "store": store.name,
+            "ingredient": tag,
+            "contact_damping": part.get("contact_damping", "lubrication"),
+            "lubrication_shift": part.get("lubrication_shift", True),
+            "kappa": run.scene.get("walls", {}).get("top", {}).get("kappa"),
             "stiffness": k,
             "factor": k / k0,
             "members": len(run.members),
@@ -244,7 +250,9 @@ def analyse(args) -> dict:
                 np.nansum(dv[1:] * dv[:-1]) / np.nansum(dv * dv)
             )
         rows.append(row)
-    rows.sort(key=lambda r: r["stiffness"])
+    rows.sort(key=lambda r: (r["ingredient"], r["stiffness"]))
+    ingredients = [r for r in rows if r["ingredient"]]
+    rows = [r for r in rows if not r["ingredient"]]  # the stiffness scan at the defaults
     rigid = {}
     for name in ("Pp_bottom_over_Pext", "Pp_mean_over_Pext"):
         for s in (0.0, *STRAINS):
@@ -268,6 +276,7 @@ def analyse(args) -> dict:
         "source_states": strains,
         "reequilibration_strain": args.reeq,
         "rows": rows,
+        "ingredients": ingredients,
         "rigid_limit": rigid,
         "continuum": models,
     }
@@ -419,6 +428,16 @@ def figure(out: dict, d: Path, path: Path) -> None:
     y = [r["Pp_bottom_over_Pext@0.01"][0] for r in rows if "Pp_bottom_over_Pext@0.01" in r]
     e = [r["Pp_bottom_over_Pext@0.01"][1] for r in rows if "Pp_bottom_over_Pext@0.01" in r]
     ax[3].errorbar(x, y, e, fmt="o", label="particles at strain 0.01")
+    for j, r in enumerate(out.get("ingredients", [])):
+        v = r.get("Pp_bottom_over_Pext@0.01")
+        if v:
+            ax[3].errorbar([1.0 / r["factor"]], [v[0]], [v[1]], fmt="^v<>dp"[j % 6],
+                           label=f"{r['ingredient']} (k = {r['factor']:g} k_ref)")  # fmt: skip
+        run = open_run(d / r["store"])
+        s = run.series["strain"]
+        ok = s > 0
+        ax[0].plot(s[ok], run.series["Pp_bottom_over_Pext"][ok], ls="--", lw=1,
+                   label=f"{r['ingredient']}, k = {r['factor']:g} k_ref")  # fmt: skip
     fit = out["rigid_limit"].get("Pp_bottom_over_Pext@0.01")
     if fit:
         xx = np.linspace(0, max(x), 20)
@@ -445,6 +464,13 @@ def _print(out: dict) -> None:
     print(" | ".join(f"{h:>16s}" for h in head))
     for r in out["rows"]:
         cells = [f"{r['factor']:.3g}", str(r["members"]), f"{r['max_overlap_after_step']:.3g}"]
+        for s in STRAINS:
+            v = r.get(f"Pp_bottom_over_Pext@{s:g}")
+            cells.append(f"{v[0]:.3g} +- {v[1]:.2g}" if v else "-")
+        print(" | ".join(f"{x:>16s}" for x in cells))
+    for r in out.get("ingredients", []):
+        cells = [f"{r['ingredient']} {r['factor']:.3g}", str(r["members"]),
+                 f"{r['max_overlap_after_step']:.3g}"]  # fmt: skip
         for s in STRAINS:
             v = r.get(f"Pp_bottom_over_Pext@{s:g}")
             cells.append(f"{v[0]:.3g} +- {v[1]:.2g}" if v else "-")
