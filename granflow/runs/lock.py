@@ -278,6 +278,10 @@ class StoreLock:
                 f.write(content)
         except OSError as exc:
             raise _store_error(f"cannot write run store {str(store)!r}: {exc}") from None
+        # held before it is taken: another thread of this process that reads the new lock
+        # before this one has returned must find it held, not left by a gone writer
+        _HELD.add(token)
+        taken = False
         try:
             deadline = time.monotonic() + ACQUIRE_SECONDS
             while True:
@@ -288,6 +292,7 @@ class StoreLock:
                     )
                 try:
                     ident = _create(tmp, path)
+                    taken = True
                     return cls(store, token, owner=True, ident=ident, content=content)
                 except FileExistsError:
                     pass
@@ -308,6 +313,8 @@ class StoreLock:
                 if not _remove_dead(path, holder):
                     time.sleep(0.02)  # another writer is taking it over
         finally:
+            if not taken:
+                _HELD.discard(token)
             try:
                 os.unlink(tmp)
             except OSError:

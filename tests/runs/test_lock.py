@@ -98,9 +98,10 @@ def test_flushes_refresh_the_heartbeat(fake_scene, fakes, tmp_path, monkeypatch)
 
 
 def test_two_writers_taking_over_one_dead_lock_give_one_owner(tmp_path):
-    for k in range(10):
+    dead = _dead_pid()
+    for k in range(30):
         out = tmp_path / f"r{k}.zarr"
-        _write_lock(out, pid=_dead_pid())
+        _write_lock(out, pid=dead)
         barrier = threading.Barrier(2)
         got, refused = [], []
 
