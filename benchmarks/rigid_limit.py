@@ -145,6 +145,15 @@ def k_ref(src: Path, strains) -> float:
     return float(np.median(ks))
 
 
+def _stiffness(args, f: float, k0: float) -> list[str]:
+    """The stiffness of branch ``f``: a fixed ``f k_ref`` for a dilation (the pressure only
+    falls after the step); for a compaction, whose pressure rises ``J_i/J_f`` times, the auto
+    stiffness with the overlap bound ``2 % / f`` (it stiffens at once on the pressure rise)."""
+    if CASES[args.case]["J_f"] > CASES[args.case]["J_i"]:
+        return [f"particles.stiffness={f * k0}"]
+    return ["particles.stiffness='auto'", f"particles.max_overlap={0.02 / f}"]
+
+
 def branch(args) -> None:
     c = CASES[args.case]
     d = _dirs(args)
@@ -158,7 +167,7 @@ def branch(args) -> None:
             f"particles.start_from={json.dumps([f'{src}:{s:g}' for s in strains])}",
             f"particles.realizations={len(strains)}",
             f"particles.preshear_strain={args.reeq}",
-            f"particles.stiffness={f * k0}",
+            *_stiffness(args, f, k0),
             f"protocol.J_initial={c['J_i']}",
             f"protocol.J_final={c['J_f']}",
             f"protocol.strain={args.strain}",
@@ -208,7 +217,11 @@ def analyse(args) -> dict:
         run = open_run(store)
         if not run.members:
             continue
-        k = float(run.scene["particles"]["stiffness"])
+        stiff = run.scene["particles"]["stiffness"]
+        if stiff == "auto":  # a compaction: the overlap bound sets the stiffness
+            k = k0 * 0.02 / float(run.scene["particles"]["max_overlap"])
+        else:
+            k = float(stiff)
         tag = store.stem.partition("_")[2]
         part = run.scene["particles"]
         row = {
@@ -365,7 +378,10 @@ def member_profiles(run, strain: float) -> dict:
         return {}
     P, F = np.vstack(rows_p), np.vstack(rows_phi)
     n = P.shape[0]
-    se = (lambda x: x.std(axis=0, ddof=1) / math.sqrt(n)) if n > 1 else (lambda x: x * np.nan)
+
+    def se(x):
+        return x.std(axis=0, ddof=1) / math.sqrt(n) if n > 1 else np.full(x.shape[1], np.nan)
+
     return {
         "y_over_a": y0.tolist(),
         "Pp_over_Pext": P.mean(axis=0).tolist(),
