@@ -49,15 +49,40 @@ Newton: exact Jacobian from the kernels' analytic flux derivatives and the closu
 norm, or after one iteration when the quadratic convergence measured at a recent step predicts
 that (:func:`granflow.continuum.stepper.newton_accepts`); a step whose Newton iteration does
 not converge in ``max_newton`` iterations, diverges or leaves the admissible states is cut
-by 4. After convergence ``v`` is set
+by 4. Admissible: every cell below jamming, ``phi < phi_c`` (of the scene's rheology), with a
+finite positive ``1/phi`` and ``P`` (:func:`granflow.continuum.stepper.admissible`); this holds
+for every Newton iterate and every accepted state, so no run reports a state at or above
+``phi_c`` (the state is never clipped: a step that cannot stay admissible down to the smallest
+step fails with a :class:`SolverError` naming the protocol keys). After convergence ``v`` is set
 to ``psi + c f(v, q)`` exactly, so that ``H = sum v dz`` follows the same BDF formula as
-the integrated top-wall velocity to round-off.
+the integrated top-wall velocity to round-off. The smallest step is ``1e-14 max(t, 1e-16)``:
+relative to the strain, so the fast transients of the steady-state closure near jamming (a
+strain of 1e-17 at ``J_ext = 1e-12``) are resolved right after the step.
+
+Representability (:meth:`ContinuumEngine.check_representable`): before the run, a scene whose
+flow double precision cannot represent on its grid is refused with a one-line
+:class:`SolverError` naming the keys: ``phi_c - phi_SS(J_ext)`` below a million round-offs, or,
+for a rate closure, pressure differences between cells that drive the flow below the round-off
+of ``P`` (near jamming ``P = 1/J_ext`` is large and the pressure differences are tiny: at
+``J_ext = 1e-12`` on 200 cells they are a relative 1e-17, and the profiles used to come out as
+round-off noise, past ``phi_c``).
+
+Calls of the step loop (numba or Python) are bounded by a budget of step attempts sized from
+the measured time per attempt (:data:`CALL_SECONDS`): the records reached go to the hooks after
+every call, then ``hooks.tick()`` if the hooks have one (the run store can flush on it), and
+Ctrl-C acts between calls. A call that spends its budget returns the whole state, and the next
+call continues exactly where it stopped: the trajectory is bit-for-bit the same whatever the
+budget (tests/continuum/test_step_calls.py).
 
 Consistent initialisation (strain 0+ and after every jump): ``v`` is continuous, ``q`` solves
 ``G(v, q) = 0`` by Newton with a backtracking line search on ``|G|`` from the linearised (cosh)
 profile, or for a jammed start from a parabolic profile; if that fails, by continuation in the
 particle content (``Z s``, ``s`` from 1e-4 up to 1, where a uniform ``P = P_ext`` is exact at
-``s -> 0``).
+``s -> 0``), then by continuation in ``ln P_ext`` from the state before the jump.
+
+The laws are called through checks: a law (a plugin closure, rheology or drag) that raises,
+returns the wrong shape, or NaN at ordinary inputs gives a one-line :class:`SolverError` naming
+it (its registered name and class) and what was wrong.
 """
 
 from __future__ import annotations
@@ -737,7 +762,7 @@ class ContinuumEngine:
         if err <= limit:
             return ""
         hints = []
-        lo, hi = math.log(J_min), math.log(max(Js))
+        lo, hi = math.log(J_min), math.log(max(1.0, *Js))
         if error(math.exp(hi), self.n) <= limit:
             for _ in range(60):
                 mid = 0.5 * (lo + hi)
@@ -747,7 +772,11 @@ class ContinuumEngine:
         if cells >= 4:
             hints.append(f"at most {cells} engine.cells")
         R = getattr(self.drag, "resistance_", None)
-        drag = f"drag.resistance = {R:g}" if isinstance(R, (int, float)) else f"R = {1 / m:.3g}"
+        if isinstance(R, (int, float)):
+            drag = f"drag.resistance = {R:g}"
+            hints.append(f"drag.resistance >= {R * err / limit:.2g}")
+        else:
+            drag = f"R = {1 / m:.3g}"
         return (
             "the pressure differences between cells that drive it are below the resolution "
             f"of P = {1 / J_min:.3g} in double precision (the rate round-off over the "

@@ -6,7 +6,14 @@ kernels themselves. For the built-in laws (steady-state and Darcy–Reynolds clo
 rheology, a constant drag resistance) the closure residual and its partials are written out
 here, and :func:`advance` runs the same algorithm as the Python path (same predictor, Newton
 damping, error estimate, step control and landing rule: the two paths agree to round-off, see
-tests/continuum/test_stepper.py) from one landing strain to the next without leaving numba.
+tests/continuum/test_solver.py) from one landing strain to the next without leaving numba.
+
+Numba code cannot read the clock: a call of :func:`advance_targets` is bounded by a budget of
+step attempts, after which it returns :data:`PAUSED` with the whole state in its arguments and
+results, so that the Python loop can call its hooks (and Ctrl-C can act) and resume exactly
+where it stopped. A Newton iterate or converged state with a cell at or above ``phi_c`` (or a
+non-finite ``1/phi`` or ``P``) is not admissible (:func:`admissible`): the step is cut like a
+Newton failure.
 
 Closure codes: ``STEADY_STATE`` (``F = phi - phi_SS(1/P)``) and ``DARCY_REYNOLDS``
 (``F = gamma0 phidot + phi - phi_SS(1/P)``), with ``phi_SS(1/P) = phi_c - K P^-beta``.
@@ -60,16 +67,20 @@ def smallest_step(t):
     return H_MIN * max(H_FLOOR, t)
 
 
+#: ``q = ln P`` of an admissible state: ``P = e^q`` a normal positive finite number
+Q_MIN = -708.0
+Q_MAX = 709.0
+
+
 @njit(cache=True, error_model="numpy")
 def admissible(v, q, phi_c):
-    """Whether every cell has a finite ``v = 1/phi > 0`` with ``phi < phi_c`` and a finite
-    ``q = ln P`` (``P`` finite and > 0)."""
+    """Whether every cell has a finite ``v = 1/phi > 0`` with ``phi < phi_c`` (``v phi_c > 1``)
+    and ``P = e^q`` positive and finite (``Q_MIN < q < Q_MAX``)."""
     for i in range(v.size):
         vi = v[i]
-        if not (vi > 0.0 and math.isfinite(vi) and 1.0 / vi < phi_c):
+        if not (vi * phi_c > 1.0 and vi < np.inf):
             return False
-        qi = q[i]
-        if not (math.isfinite(qi) and math.exp(qi) > 0.0 and math.isfinite(math.exp(qi))):
+        if not (Q_MIN < q[i] < Q_MAX):
             return False
     return True
 

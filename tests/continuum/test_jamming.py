@@ -117,3 +117,27 @@ def test_random_steps_near_jamming_stay_below_phi_c_or_fail_naming_the_keys(
     with np.errstate(over="raise", invalid="raise", divide="raise"):
         hook, _, error = _run(closure, 10.0**log_J_i, 10.0**log_J_f, cells=cells, strain=0.3)
     _check_outcome(hook, error)
+
+
+@pytest.mark.parametrize("J_f", J_VALUES)
+def test_a_jammed_start_leaves_phi_c_at_once_or_fails_naming_the_keys(J_f):
+    """J_initial = 0 starts at phi_c exactly; every later state is below it."""
+    scene = granflow.load_scene(
+        "jammed",
+        [
+            f"protocol.J_final={J_f!r}",
+            "engine.cells=20",
+            "protocol.strain=0.5",
+            f"protocol.record_profiles_at={PROFILES!r}",
+        ],
+    )
+    hook = MemoryHook()
+    try:
+        ContinuumEngine(scene).run(hook)
+    except SolverError as exc:
+        _check_outcome(hook, exc)
+        return
+    assert np.all(hook.profiles[0].phi == pytest.approx(PHI_C, abs=1e-15))
+    hook.profiles = hook.profiles[1:]
+    hook._rows = hook._rows[1:]
+    _check_outcome(hook, None)
