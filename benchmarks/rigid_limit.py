@@ -278,6 +278,8 @@ def analyse(args) -> dict:
                               "chi2_per_dof": chi2}  # fmt: skip
     # the continuum models on the source's own pre-step state, for the comparison
     models = continuum_reference(args, src, strains)
+    complete = [d / r["store"] for r in rows if all(x == "complete" for x in r["statuses"])]
+    windows = gamma0_windows(d, complete)
     out = {
         "case": args.case,
         "quick": bool(args.quick),
@@ -290,6 +292,7 @@ def analyse(args) -> dict:
         "reequilibration_strain": args.reeq,
         "rows": rows,
         "ingredients": ingredients,
+        "gamma0_windows": windows,
         "rigid_limit": rigid,
         "continuum": models,
     }
@@ -353,6 +356,40 @@ def continuum_reference(args, src: Path, strains) -> dict:
                 }
                 for k, s in enumerate(pr["strain"])
             }
+    return out
+
+
+#: strain windows over which gamma0 is fitted to the particle runs
+WINDOWS = ((0.01, 0.03), (0.03, 0.1), (0.1, 1.0))
+
+
+def gamma0_windows(d: Path, stores) -> list[dict]:
+    """gamma0 of the Darcy-Reynolds closure fitted (``granflow calibrate gamma0``, P_p(0),
+    H - H_i and the profiles) to the stiffness scan's stores jointly, strain window by strain
+    window, with the paper's rheology and with granflow's own (``granflow_rheology.toml``
+    beside the stores): one gamma0 describes the particles only if the windows agree."""
+    from granflow.study.calibrate import calibrate_closure
+    from granflow.study.compare import read_law_table
+
+    own = RESULTS / "rigid_limit" / "granflow_rheology.toml"
+    rheologies = {"paper": None}
+    if own.exists():
+        rheologies["granflow"] = read_law_table(own, "rheology")
+    out = []
+    for name, rheo in rheologies.items():
+        for lo, hi in WINDOWS:
+            try:
+                fit = calibrate_closure(
+                    list(stores), rheology=rheo, min_strain=lo, max_strain=hi
+                ).joint
+            except granflow.GranflowError as exc:
+                out.append({"rheology": name, "window": [lo, hi], "error": str(exc)})
+                continue
+            out.append({
+                "rheology": name, "window": [lo, hi],
+                "gamma0": fit.parameters["gamma0"], "stderr": fit.errors["gamma0"],
+                "chi2_per_dof": fit.chi2 / max(fit.dof, 1), "n_points": fit.n_points,
+            })  # fmt: skip
     return out
 
 
@@ -491,6 +528,11 @@ def _print(out: dict) -> None:
             v = r.get(f"Pp_bottom_over_Pext@{s:g}")
             cells.append(f"{v[0]:.3g} +- {v[1]:.2g}" if v else "-")
         print(" | ".join(f"{x:>16s}" for x in cells))
+    for w in out.get("gamma0_windows", []):
+        if "gamma0" in w:
+            print(f"gamma0 fitted over strain {w['window'][0]:g}-{w['window'][1]:g} "
+                  f"({w['rheology']} rheology): {w['gamma0']:.3g} +- {w['stderr']:.2g} "
+                  f"(chi2/dof {w['chi2_per_dof']:.2g})")  # fmt: skip
     cells = ["rigid (1/k->0)", "", ""]
     for s in STRAINS:
         v = out["rigid_limit"].get(f"Pp_bottom_over_Pext@{s:g}")

@@ -988,7 +988,8 @@ def step_data(
         bottom_err, known = _run_errors(e, bottom_err, SMOOTH_RECORDS)
         if known:
             used.append("bottom")
-    members = [m for m in run.members if m.series and "H_over_a" in m.series]
+    # (a member still running may hold no record yet)
+    members = [m for m in run.members if np.size(m.series.get("H_over_a", ())) > 0]
     if len(members) > 1:
         rows = []
         for m in members:
