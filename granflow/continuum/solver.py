@@ -141,9 +141,12 @@ BUDGET_GROWTH = 4
 MAX_FIXED_STEPS = 1e10
 
 #: a rate closure's run is refused when the round-off of the volume rate, integrated over
-#: the closure's relaxation strain, exceeds this many times the tolerance on ``1/phi`` (the
-#: measured round-off errors of such runs are 0.07 to 0.6 times that estimate)
+#: the closure's relaxation strain, exceeds both this many times the tolerance on ``1/phi``
+#: and the fraction ROUNDOFF_SIGNAL of the change of ``1/phi`` the flow makes (or of the
+#: distance to jamming, if smaller): the measured round-off errors of such runs are 0.07 to
+#: 0.6 times that estimate
 ROUNDOFF_LIMIT = 2.0
+ROUNDOFF_SIGNAL = 0.01
 #: ``phi_c - phi_SS(J)`` must exceed this many round-offs of ``phi_c``
 JAMMING_ROUNDOFFS = 1e6
 
@@ -706,9 +709,11 @@ class ContinuumEngine:
           ``max(ulp(ln P), eps)``) in a cell changes its volume rate by
           ``df = 2 m P max(ulp(ln P), eps) / dz^2`` (mobility ``m = 1/R``); over the closure's
           relaxation strain ``gamma0`` that is an error ``gamma0 df`` in ``1/phi``, which must
-          stay within :data:`ROUNDOFF_LIMIT` times the tolerance ``atol + rtol/phi``. Beyond
-          it the solution is round-off noise (at ``J_ext = 1e-12`` on 200 cells the profiles
-          scattered 30 times the step's own change, and phi went past phi_c).
+          stay within :data:`ROUNDOFF_LIMIT` times the tolerance ``atol + rtol/phi`` or within
+          :data:`ROUNDOFF_SIGNAL` of the change of ``1/phi`` the flow makes (and of the
+          distance to jamming). Beyond both the solution is round-off noise (at
+          ``J_ext = 1e-12`` on 200 cells the profiles scattered 30 times the step's own
+          change, and phi went past phi_c).
         """
         J_i = self.schedule.J_initial
         Js = [J for J in (J_i, *(g.J for g in self.schedule.segments)) if J > 0]
@@ -751,6 +756,11 @@ class ContinuumEngine:
                 R = self._values("drag", "resistance", (phis,), phis.size, phi=phis)
             m = float(np.max(1.0 / R))
         tol = o.atol + o.rtol / float(np.min(phis))
+        # the change of 1/phi the flow makes, and the densest state's distance to jamming
+        v = 1.0 / phis
+        scale = float(np.max(v) - np.min(v))
+        if math.isfinite(self.phi_c):
+            scale = min(scale, float(np.min(v)) - 1.0 / self.phi_c)
 
         def error(J, cells):
             P = 1.0 / J
@@ -758,7 +768,7 @@ class ContinuumEngine:
             return g0 * 2.0 * m * P * rel / (self.grid.Z / cells) ** 2
 
         err = error(J_min, self.n)
-        limit = ROUNDOFF_LIMIT * tol
+        limit = max(ROUNDOFF_LIMIT * tol, ROUNDOFF_SIGNAL * scale)
         if err <= limit:
             return ""
         hints = []
@@ -781,7 +791,8 @@ class ContinuumEngine:
             "the pressure differences between cells that drive it are below the resolution "
             f"of P = {1 / J_min:.3g} in double precision (the rate round-off over the "
             f"relaxation strain, {err:.2g} in 1/phi, exceeds {ROUNDOFF_LIMIT:g} times the "
-            f"tolerance {tol:.2g}; it grows as 1/J_ext, 1/R and cells^2: "
+            f"tolerance {tol:.2g} and {ROUNDOFF_SIGNAL:.0%} of the change of 1/phi "
+            f"({max(scale, 0.0):.2g}); it grows as 1/J_ext, 1/R and cells^2: "
             f"{self._protocol_keys()}, {drag}, engine.cells = {self.n})"
             + (f"; use {' or '.join(hints)}" if hints else "")
         )
