@@ -908,6 +908,9 @@ class _Checkpoints:
         self.next_strain = sim.strain + self.every
 
     def __call__(self, sim) -> None:  # Simulation.on_return
+        tick = getattr(self.hooks, "tick", None)
+        if tick is not None:
+            tick()  # the store flushes buffered records by wall time
         if sim.phase == PHASE_COMPRESS:
             return  # the preparation restarts from scratch on resume
         if self.next_strain is None:

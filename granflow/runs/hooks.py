@@ -90,6 +90,10 @@ class Hook:
         """A restart state to keep for good (strain relative to the step; the run store's
         ``states/``, :mod:`granflow.states`): what ``particles.start_from`` branches from."""
 
+    def tick(self) -> None:
+        """Called by the engines between two calls of their compiled step loops (every ~0.1 s
+        of a running solve, records or not): a chance to flush by wall time."""
+
     def finish(self, status: str, message: str = "") -> None:
         pass
 
@@ -121,6 +125,12 @@ class Hooks(Hook):
             keep = getattr(h, "keep_state", None)  # (a hook written before keep_state)
             if keep is not None:
                 keep(strain, state)
+
+    def tick(self):
+        for h in self.hooks:
+            tick = getattr(h, "tick", None)  # (a hook written before tick)
+            if tick is not None:
+                tick()
 
     def finish(self, status, message=""):
         for h in self.hooks:

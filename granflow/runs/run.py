@@ -60,6 +60,16 @@ class _TimedHooks(Hooks):
     def checkpoint(self, state):
         self._call("checkpoint", state)
 
+    def tick(self):
+        t0 = time.perf_counter()
+        try:
+            for h in self.hooks:
+                tick = getattr(h, "tick", None)
+                if tick is not None:
+                    tick()
+        finally:
+            self.seconds += time.perf_counter() - t0
+
     def keep_state(self, strain, state):
         t0 = time.perf_counter()
         try:

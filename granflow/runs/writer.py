@@ -802,6 +802,13 @@ class StoreWriter(Hook):
         self._last_flush = time.perf_counter()
 
     @_timed
+    def tick(self) -> None:
+        """Between two calls of a solver's step loop: flush buffered records that are older
+        than ``flush_seconds`` (a long stretch of steps after a burst of records)."""
+        if self._buffer and time.perf_counter() - self._last_flush >= self.flush_seconds:
+            self._flush()
+
+    @_timed
     def record(self, rec: Mapping[str, float]) -> None:
         self._buffer.append(rec)
         if time.perf_counter() - self._last_flush >= self.flush_seconds:

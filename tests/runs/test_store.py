@@ -167,6 +167,26 @@ def test_records_are_buffered_between_flushes(fake_scene, tmp_path, fakes):
     assert open_run(tmp_path / "r.zarr").series["strain"].size == 2
 
 
+def test_a_tick_between_step_loop_calls_flushes_records_older_than_the_interval(
+    fake_scene, tmp_path, fakes
+):
+    """A burst of records followed by a long stretch of steps: the engines' ticks between
+    their step-loop calls flush what waited longer than ``flush_seconds``."""
+    import time
+
+    scene = fake_scene()
+    solver = fakes.FakeSolver()
+    writer = StoreWriter(tmp_path / "r.zarr", flush_seconds=0.5)
+    writer.start(solver.info(scene))
+    writer.record(solver.state(scene, 0.0))
+    writer.tick()  # too early: nothing written yet
+    early = open_run(tmp_path / "r.zarr").series["strain"].size
+    time.sleep(0.6)
+    writer.tick()
+    assert early == 0
+    assert open_run(tmp_path / "r.zarr").series["strain"].size == 1
+
+
 def test_ctrl_c_during_a_store_write_takes_effect_when_the_write_is_done(
     fake_scene, tmp_path, fakes, monkeypatch
 ):
