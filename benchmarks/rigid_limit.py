@@ -206,6 +206,28 @@ def _fit_rigid(x, y, e):
     return float(p[0]), float(math.sqrt(cov[0, 0]) * scale), float(p[1]), chi2
 
 
+def _fit_relaxation(strain, p0, f, y, e) -> dict:
+    """``y = P_inf + (p0 - P_inf) exp(-strain f / tau_1)``: the pressure left by an elastic
+    unloading whose relaxation time ``tau_1 / f`` falls as ``1/k`` (``f = k / k_ref``; ``p0``
+    the value before any relaxation, ``J_f / J_i``). ``P_inf`` is the rigid limit."""
+    from scipy.optimize import curve_fit
+
+    f, y, e = (np.asarray(v, float) for v in (f, y, e))
+
+    def model(f, P_inf, tau_1):
+        return P_inf + (p0 - P_inf) * np.exp(-strain * f / tau_1)
+
+    try:
+        p, cov = curve_fit(model, f, y, sigma=e, absolute_sigma=True,
+                           p0=[float(y[-1]), 0.03], maxfev=20000)  # fmt: skip
+    except (RuntimeError, ValueError) as exc:
+        return {"error": str(exc)}
+    chi2 = float(np.sum(((y - model(f, *p)) / e) ** 2) / max(f.size - 2, 1))
+    err = np.sqrt(np.abs(np.diag(cov))) * math.sqrt(max(chi2, 1.0))
+    return {"rigid": float(p[0]), "stderr": float(err[0]), "tau_at_kref": float(p[1]),
+            "tau_stderr": float(err[1]), "chi2_per_dof": chi2}  # fmt: skip
+
+
 def analyse(args) -> dict:
     c = CASES[args.case]
     d = _dirs(args)
@@ -276,6 +298,13 @@ def analyse(args) -> dict:
                 y0, se, slope, chi2 = _fit_rigid(x, y, e)
                 rigid[key] = {"rigid": y0, "stderr": se, "slope_per_kref_over_k": slope,
                               "chi2_per_dof": chi2}  # fmt: skip
+    relax = {}
+    for name in ("Pp_bottom_over_Pext", "Pp_mean_over_Pext"):
+        for s in STRAINS:
+            key = f"{name}@{s:g}"
+            pts = [(r["factor"], *r[key][:2]) for r in rows if key in r]
+            if len(pts) >= 3:
+                relax[key] = _fit_relaxation(s, c["J_f"] / c["J_i"], *zip(*pts))
     # the continuum models on the source's own pre-step state, for the comparison
     models = continuum_reference(args, src, strains)
     complete = [d / r["store"] for r in rows if all(x == "complete" for x in r["statuses"])]
@@ -294,6 +323,7 @@ def analyse(args) -> dict:
         "ingredients": ingredients,
         "gamma0_windows": windows,
         "rigid_limit": rigid,
+        "rigid_limit_relaxation": relax,
         "continuum": models,
     }
     _print(out)
@@ -378,18 +408,20 @@ def gamma0_windows(d: Path, stores) -> list[dict]:
     out = []
     for name, rheo in rheologies.items():
         for lo, hi in WINDOWS:
-            try:
-                fit = calibrate_closure(
-                    list(stores), rheology=rheo, min_strain=lo, max_strain=hi
-                ).joint
-            except granflow.GranflowError as exc:
-                out.append({"rheology": name, "window": [lo, hi], "error": str(exc)})
-                continue
-            out.append({
-                "rheology": name, "window": [lo, hi],
-                "gamma0": fit.parameters["gamma0"], "stderr": fit.errors["gamma0"],
-                "chi2_per_dof": fit.chi2 / max(fit.dof, 1), "n_points": fit.n_points,
-            })  # fmt: skip
+            for store in stores:  # one stiffness at a time: the stiffest is the rigid limit's
+                try:
+                    fit = calibrate_closure(
+                        [store], rheology=rheo, min_strain=lo, max_strain=hi
+                    ).joint
+                except granflow.GranflowError as exc:
+                    out.append({"rheology": name, "window": [lo, hi], "store": store.name,
+                                "error": str(exc)})  # fmt: skip
+                    continue
+                out.append({
+                    "rheology": name, "window": [lo, hi], "store": store.name,
+                    "gamma0": fit.parameters["gamma0"], "stderr": fit.errors["gamma0"],
+                    "chi2_per_dof": fit.chi2 / max(fit.dof, 1), "n_points": fit.n_points,
+                })  # fmt: skip
     return out
 
 
@@ -498,6 +530,13 @@ def figure(out: dict, d: Path, path: Path) -> None:
             xx, fit["rigid"] + fit["slope_per_kref_over_k"] * xx, "C0:", label="linear in 1/k"
         )
         ax[3].errorbar([0], [fit["rigid"]], [fit["stderr"]], fmt="s", color="C0")
+    rel = out.get("rigid_limit_relaxation", {}).get("Pp_bottom_over_Pext@0.01", {})
+    if "rigid" in rel:
+        p0 = out["J_f"] / out["J_i"]
+        xx = np.linspace(1.0 / 32.0, max(x), 60)
+        yy = rel["rigid"] + (p0 - rel["rigid"]) * np.exp(-0.01 / xx / rel["tau_at_kref"])
+        ax[3].plot(xx, yy, "C2-", lw=1, label="elastic relaxation ~ 1/k")
+        ax[3].errorbar([0], [rel["rigid"]], [rel["stderr"]], fmt="D", color="C2")
     for key, style in (("darcy-reynolds/paper", "k-"), ("darcy-reynolds/granflow", "r-")):
         v = out["continuum"].get(key, {}).get("0.01")
         if v is not None:
@@ -530,9 +569,14 @@ def _print(out: dict) -> None:
         print(" | ".join(f"{x:>16s}" for x in cells))
     for w in out.get("gamma0_windows", []):
         if "gamma0" in w:
-            print(f"gamma0 fitted over strain {w['window'][0]:g}-{w['window'][1]:g} "
-                  f"({w['rheology']} rheology): {w['gamma0']:.3g} +- {w['stderr']:.2g} "
-                  f"(chi2/dof {w['chi2_per_dof']:.2g})")  # fmt: skip
+            print(f"gamma0 fitted to {w['store']} over strain {w['window'][0]:g}-"
+                  f"{w['window'][1]:g} ({w['rheology']} rheology): {w['gamma0']:.3g} +- "
+                  f"{w['stderr']:.2g} (chi2/dof {w['chi2_per_dof']:.2g})")  # fmt: skip
+    cells = ["rigid (relaxation)", "", ""]
+    for s in STRAINS:
+        v = out.get("rigid_limit_relaxation", {}).get(f"Pp_bottom_over_Pext@{s:g}", {})
+        cells.append(f"{v['rigid']:.3g} +- {v['stderr']:.2g}" if "rigid" in v else "-")
+    print(" | ".join(f"{x:>16s}" for x in cells))
     cells = ["rigid (1/k->0)", "", ""]
     for s in STRAINS:
         v = out["rigid_limit"].get(f"Pp_bottom_over_Pext@{s:g}")
