@@ -142,17 +142,23 @@ def plot_runs(runs, out=None, *, title: str | None = None):
         ax.set_xlabel(r"strain since the step $\gamma$")
         ax.set_ylabel(ylabel)
         ax.grid(True, which="major", alpha=0.3)
-    J_i = {float(r.scene.get("protocol", {}).get("J_initial", 0) or 0) for r in runs}
-    for k, J in enumerate(sorted(j for j in J_i if j > 0)):
+    # the steady-state model's P_p/P_ext at 0+ (the paper's yellow circles): J_f / J_i
+    ratios = set()
+    for r in runs:
+        derived = r.scene.get("derived") or r.scene.get("protocol", {})
+        J_i, J_f = derived.get("J_initial"), derived.get("J_final")
+        if isinstance(J_i, (int, float)) and isinstance(J_f, (int, float)) and J_i > 0 < J_f:
+            ratios.add(float(J_f) / float(J_i))
+    for k, ratio in enumerate(sorted(ratios)):
         series_axes[0].axhline(
-            J,
+            ratio,
             color="0.5",
             ls=":",
             lw=1.2,
-            label=r"$J_\mathrm{i}$ (before the step)" if k == 0 else None,
+            label=r"$J_\mathrm{f}/J_\mathrm{i}$ (steady-state model at $0^+$)" if k == 0 else None,
         )
     series_axes[0].legend(loc="best", fontsize=9)
-    series_axes[0].set_title("imposed viscous number")
+    series_axes[0].set_title("bottom particle pressure")
     series_axes[1].set_title("layer height")
     series_axes[2].set_title("mean particle pressure")
     series_axes[3].set_title("mean shear stress")

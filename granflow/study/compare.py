@@ -167,9 +167,13 @@ def compare(
         runs.append(run(twin, stores[label], overwrite=True, progress=False))
     rows = table_rows(runs, ["particles", *CLOSURES])
     fig_path = out_dir / "compare.png"
+    derived = part.scene.get("derived") or {}
+    J_i, J_f = (f"{v:g}" if isinstance(v, (int, float)) else "?"
+                for v in (derived.get("J_initial"), derived.get("J_final")))  # fmt: skip
     title = (
-        f"{scene.title or 'particle scene'}: particles (N = {part.scene['particles']['count']}"
-        f", {len(part.members) or 1} realisation(s)) against both continuum models"
+        f"J {J_i} -> {J_f}: particles "
+        f"(N = {part.scene['particles']['count']}, {len(part.members) or 1} realisation(s)) "
+        "against both continuum models on the particles' H_i and kappa"
     )
     plot_runs(runs, fig_path, title=title)
     result = Comparison(stores=stores, figure=fig_path, table=rows, twin_source=inputs.source)
