@@ -57,11 +57,21 @@ def write_state(group, strain: float, state: dict[str, Any], meta: dict[str, Any
     if name in sg:
         del sg[name]
     g = sg.create_group(name)
+    scalars = write_arrays(g, state)
+    attrs = {"strain": float(strain), "scalars": scalars, **dict(meta or {}), "complete": True}
+    g.update_attributes(json.loads(json.dumps(attrs, default=_plain)))
+    return name
+
+
+def write_arrays(group, state, error=StateError, what: str = "state") -> dict[str, Any]:
+    """Write the numpy values of ``state`` as arrays of ``group`` (one chunk each, dimension
+    names and ``units``) and return the other values, which must be plain JSON (else
+    ``error`` naming the key): the layout of a kept state and of a checkpoint slot."""
     scalars: dict[str, Any] = {}
     for key, value in state.items():
         if isinstance(value, (np.ndarray, np.generic)):
             a = np.array(value, order="C")  # (ascontiguousarray makes 0-d arrays 1-d)
-            arr = g.create_array(
+            arr = group.create_array(
                 key,
                 shape=a.shape,
                 dtype=a.dtype,
@@ -70,12 +80,16 @@ def write_state(group, strain: float, state: dict[str, Any], meta: dict[str, Any
                 attributes={"units": "engine units"},
             )
             arr[...] = a
-        else:
-            json.dumps(value, allow_nan=False)  # plain JSON only
-            scalars[key] = value
-    attrs = {"strain": float(strain), "scalars": scalars, **dict(meta or {}), "complete": True}
-    g.update_attributes(json.loads(json.dumps(attrs, default=_plain)))
-    return name
+            continue
+        try:
+            json.dumps(value, allow_nan=False)
+        except (TypeError, ValueError):
+            raise error(
+                f"{what} value {key!r} is neither a numpy array nor a plain JSON value: "
+                f"{type(value).__name__}"
+            ) from None
+        scalars[key] = value
+    return scalars
 
 
 def _plain(x):

@@ -857,28 +857,9 @@ class StoreWriter(Hook):
         if slot in ck:
             del ck[slot]
         sg = ck.create_group(slot)
-        scalars: dict[str, Any] = {}
-        for key, value in state.items():
-            if isinstance(value, (np.ndarray, np.generic)):
-                a = np.asarray(value)
-                arr = sg.create_array(
-                    key,
-                    shape=a.shape,
-                    dtype=a.dtype,
-                    chunks=tuple(max(1, n) for n in a.shape),
-                    dimension_names=tuple(f"{key}_{i}" for i in range(a.ndim)),
-                    attributes={"units": "engine units"},
-                )
-                arr[...] = a
-            else:
-                try:
-                    json.dumps(value, allow_nan=False)
-                except (TypeError, ValueError):
-                    raise StoreError(
-                        f"checkpoint value {key!r} is neither a numpy array nor a plain JSON "
-                        f"value: {type(value).__name__}"
-                    ) from None
-                scalars[key] = value
+        from granflow import states
+
+        scalars = states.write_arrays(sg, state, StoreError, "checkpoint")
         seq = int(ck.attrs.get("sequence", 0)) + 1
         sg.update_attributes(
             {
