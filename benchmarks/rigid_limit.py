@@ -2,28 +2,36 @@
 
 One long lubricated pre-shear at ``J_i`` (the *source*) keeps a restart state every
 ``--spacing`` strain (``particles.keep_states_every``); each kept state after the first
-``--settle`` strain seeds one realisation. Each stiffness ``k = f k_ref`` (``k_ref``: the auto
-stiffness of the source at its kept states, median) is one run store with those realisations:
-a branch (``particles.start_from``) that pre-shears ``--reeq`` strain at ``J_i`` with the fixed
-stiffness (the layer settles at the new stiffness: the layer's drainage time ``H^2/D`` is
-about 0.2 strain at J = 1.6e-3), then steps ``J_ext`` to ``J_f`` and records up to
-``--strain``. The analysis tabulates ``P_p(0)/P_ext`` (bottom-wall method of planes and the
-slab stress) at strains 0.01, 0.03, 0.1 and 1 against ``1/k``, with the mean and standard error
-over the realisations, and extrapolates linearly in ``1/k`` to the rigid limit (weighted least
-squares; its standard error from the fit). Profiles at the same strains are averaged by the run
-store.
+``--settle`` strain seeds one realisation. Each stiffness is one run store with those
+realisations: a branch (``particles.start_from``) that pre-shears ``--reeq`` strain at ``J_i``
+(the layer settles at the new stiffness: its drainage time ``H^2/D`` is about 0.2 strain at
+J = 1.6e-3), then steps ``J_ext`` to ``J_f`` and records up to ``--strain``. A dilation's
+branches take the fixed stiffness ``f k_ref`` (``k_ref``: the source's auto stiffness at its
+kept states, median); a compaction's, whose pressure rises ``J_i/J_f`` times, the auto
+stiffness with the overlap bound ``2 %/f``. ``--set``/``--tag`` make an ingredient run (another
+contact damping, lubrication shift, kappa ...), reported apart.
+
+The analysis tabulates ``P_p(0)/P_ext`` (the bottom wall's load; the profiles' bottom slab
+beside it) at strains 0.01, 0.03, 0.1 and 1 against the stiffness (mean and standard error over
+the realisations, the lag-1 correlation of neighbouring realisations), extrapolates to the rigid
+limit linearly in ``1/k`` and with an elastic relaxation whose time falls as ``1/k``, fits gamma0
+(``granflow calibrate gamma0``) to each stiffness window by window, and runs both continuum
+closures on the source's own pre-step state (H_i, the top wall's kappa) with the paper's and
+granflow's own rheology. It writes a JSON and a figure.
 
 Every stage is resumable: rerunning the same command continues the stores that are not
 complete (``granflow.run(..., resume=True)``) and skips the complete ones.
 
-    python benchmarks/rigid_limit.py source  --case dilation       # 28 strain: ~15-30 min a core
-    python benchmarks/rigid_limit.py branch  --case dilation --factor 1 2 4 8
-    python benchmarks/rigid_limit.py analyse --case dilation       # table + results JSON
-    python benchmarks/rigid_limit.py all --quick                   # N = 150, a few minutes
+    python benchmarks/rigid_limit.py source  --case dilation --count 150    # 28 strain
+    python benchmarks/rigid_limit.py branch  --case dilation --count 150 --factor 1 2 4 8 16
+    python benchmarks/rigid_limit.py branch  --case dilation --count 150 --factor 1 \
+        --tag dashpot --set 'particles.contact_damping="relaxation_time"'
+    python benchmarks/rigid_limit.py analyse --case dilation --count 150    # table, JSON, figure
+    python benchmarks/rigid_limit.py all --quick                            # a few minutes
 
-Results: ``benchmarks/results/rigid_limit_<case>[_quick].json`` and the stores under
-``benchmarks/results/rigid_limit/<case>[_quick]/`` (the source store keeps the states, so a
-later session can branch more realisations or stiffnesses from it).
+Results: ``benchmarks/results/rigid_limit_<case>[_N<count>|_quick].json`` and ``.png``, the
+stores under ``benchmarks/results/rigid_limit/<case>[_N<count>|_quick]/`` (the source store
+keeps its states, so a later session can branch more realisations or stiffnesses from it).
 """
 
 from __future__ import annotations
