@@ -87,20 +87,6 @@ class _TimedHooks(Hooks):
         return 1
 
 
-def _still_running(attrs) -> bool:
-    """Whether the process that wrote a ``running`` store is alive on this host (from the
-    store's ``pid`` and ``host``; the store's lock, :mod:`granflow.runs.lock`, is what the
-    runner goes by)."""
-    import os
-
-    from granflow.runs import lock
-
-    pid, host = attrs.get("pid"), attrs.get("host")
-    if host not in (None, lock.host_name()) or pid == os.getpid():
-        return False
-    return lock.pid_alive(pid)
-
-
 def _solver_options(solver, options: dict[str, Any]) -> dict[str, Any]:
     """The options (``resume``, ``quick`` ...) to pass to ``solver.run``; a clear error when
     the solver does not take one of them."""
