@@ -407,7 +407,7 @@ def gamma0_windows(d: Path, stores) -> list[dict]:
     window, with the paper's rheology and with granflow's own (``granflow_rheology.toml``
     beside the stores): one gamma0 describes the particles only if the windows agree."""
     from granflow.study.calibrate import calibrate_closure
-    from granflow.study.compare import read_law_table
+    from granflow.study.cli import read_law_table
 
     own = RESULTS / "rigid_limit" / "granflow_rheology.toml"
     rheologies = {"paper": None}

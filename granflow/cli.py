@@ -344,7 +344,8 @@ def cmd_plugins(args) -> int:
 
 def cmd_compare(args) -> int:
     from granflow.scene import load_scene
-    from granflow.study.compare import compare, format_table, read_law_table
+    from granflow.study.cli import read_law_table
+    from granflow.study.compare import compare, format_table
 
     out = _output("-o", args.out, "the comparison's folder")
     scene = load_scene(args.scene, args.overrides)

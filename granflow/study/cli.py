@@ -244,24 +244,25 @@ def _result_table(result) -> list[str]:
 # ----------------------------------------------------------------------------- gamma0
 
 
-def _read_rheology(path) -> dict[str, Any]:
+def read_law_table(path, kind: str) -> dict[str, Any]:
+    """The ``[rheology]`` or ``[closure]`` table of a TOML file (what ``-o`` writes), checked
+    by building the law; a one-line :class:`GranflowError` naming ``--<kind>`` otherwise."""
     p = Path(path)
     try:
         table = tomllib.loads(p.read_text(encoding="utf-8"))
     except OSError as exc:
-        raise GranflowError(f"--rheology {str(p)!r}: cannot be read: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise GranflowError(f"--rheology {str(p)!r}: invalid TOML: {exc}") from None
-    rheo = table.get("rheology", table if "law" in table else None)
-    if not isinstance(rheo, dict):
+        raise GranflowError(f"--{kind} {str(p)!r}: cannot be read: {exc}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise GranflowError(f"--{kind} {str(p)!r}: invalid TOML: {exc}") from None
+    law = table.get(kind, table if "law" in table else None)
+    if not isinstance(law, dict):
         raise GranflowError(
-            f"--rheology {str(p)!r}: expected a [rheology] table, found "
-            f"{', '.join(table) or 'nothing'}"
+            f"--{kind} {str(p)!r}: expected a [{kind}] table, found {', '.join(table) or 'nothing'}"
         )
     from granflow import registry
 
-    registry.build("rheology", dict(rheo), "rheology")
-    return rheo
+    registry.build(kind, dict(law), kind)
+    return dict(law)
 
 
 def _gamma0(args) -> int:
@@ -269,7 +270,7 @@ def _gamma0(args) -> int:
 
     fix = cal.parse_fix(args.fix)
     start = cal.parse_fix(args.start)
-    rheology = _read_rheology(args.rheology) if args.rheology else None
+    rheology = read_law_table(args.rheology, "rheology") if args.rheology else None
     quantities = tuple(q.strip() for q in str(args.compare).split(",") if q.strip())
     result = cal.calibrate_closure(
         args.runs,

@@ -12,14 +12,14 @@ reaches), printed and written as ``compare.json``.
 
 The continuum runs take the particle scene's rheology and closure (its ``[closure]`` table,
 e.g. the paper's gamma0) unless a calibrated one is given (``granflow calibrate``'s ``-o``
-files: ``--rheology rheology.toml``, ``--closure closure.toml``).
+files, read by :func:`granflow.study.cli.read_law_table`: ``--rheology rheology.toml``,
+``--closure closure.toml``).
 """
 
 from __future__ import annotations
 
 import json
 import math
-import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -43,26 +43,6 @@ class Comparison:
     figure: Path | None
     table: list[dict[str, Any]]
     twin_source: str
-
-
-def read_law_table(path, kind: str) -> dict[str, Any]:
-    """The ``[rheology]`` or ``[closure]`` table of a TOML file (``granflow calibrate -o``),
-    checked by building the law; a one-line :class:`GranflowError` otherwise."""
-    p = Path(path)
-    try:
-        table = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise GranflowError(f"--{kind} {str(p)!r}: cannot be read: {exc}") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise GranflowError(f"--{kind} {str(p)!r}: invalid TOML: {exc}") from None
-    law = table.get(kind, table if "law" in table else None)
-    if not isinstance(law, dict):
-        found = ", ".join(table) or "nothing"
-        raise GranflowError(f"--{kind} {str(p)!r}: expected a [{kind}] table, found {found}")
-    from granflow import registry
-
-    registry.build(kind, dict(law), kind)
-    return dict(law)
 
 
 def _same_scene(stored: dict, scene) -> bool:
