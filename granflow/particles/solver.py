@@ -908,9 +908,7 @@ class _Checkpoints:
         self.next_strain = sim.strain + self.every
 
     def __call__(self, sim) -> None:  # Simulation.on_return
-        tick = getattr(self.hooks, "tick", None)
-        if tick is not None:
-            tick()  # the store flushes buffered records by wall time
+        self.hooks.tick()  # the store flushes buffered records by wall time
         if sim.phase == PHASE_COMPRESS:
             return  # the preparation restarts from scratch on resume
         if self.next_strain is None:
@@ -921,9 +919,7 @@ class _Checkpoints:
 
 def _keep_state(hooks, strain: float, sim) -> None:
     """Hand a restart state to the hooks that keep them (the run store's ``states/``)."""
-    keep = getattr(hooks, "keep_state", None)
-    if keep is not None:
-        keep(float(strain), sim.state_dict())
+    hooks.keep_state(float(strain), sim.state_dict())
 
 
 def run_member(
