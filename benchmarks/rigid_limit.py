@@ -130,14 +130,15 @@ def STRAINS_UPTO(end: float):
     return [0.0, *[s for s in STRAINS if s < end], end]
 
 
-def _kept(src: Path, n: int, spacing: float) -> list[float]:
-    """The strains of the ``n`` kept states used as realisations (the last ``n``)."""
+def _kept(src: Path, n: int, spacing: float, offset: int = 0) -> list[float]:
+    """The strains of the ``n`` kept states used as realisations: the last ``n``, or the ``n``
+    before the last ``offset`` (more realisations for a stiffness run before)."""
     import zarr
 
     from granflow import states
 
     strains = states.kept_strains(zarr.open_group(str(src), mode="r"))
-    want = [-k * spacing for k in range(n)]
+    want = [-(k + offset) * spacing for k in range(n)]
     missing = [s for s in want if not any(abs(s - t) < 1e-9 for t in strains)]
     if missing:
         raise SystemExit(f"{src} keeps no states at {missing}: run the source stage first")
@@ -166,8 +167,9 @@ def branch(args) -> None:
     c = CASES[args.case]
     d = _dirs(args)
     src = Path(os.path.relpath(d / "source.zarr"))  # specs relative to the working directory
-    strains = _kept(src, args.realizations, args.spacing)
-    k0 = k_ref(src, strains)
+    strains = _kept(src, args.realizations, args.spacing, args.offset)
+    # k_ref from the states of the default set, whatever this call's offset
+    k0 = k_ref(src, _kept(src, args.realizations + args.offset, args.spacing))
     print(f"branches from {src.name}: {len(strains)} states, k_ref = {k0:.4g}")
     for f in args.factor:
         over = [
@@ -186,7 +188,8 @@ def branch(args) -> None:
         ]
         over += list(args.set or [])
         scene = granflow.load_scene(c["scene"], over)
-        tag = f"k{f:g}" + (f"_{args.tag}" if args.tag else "")
+        tag = f"k{f:g}" + (f".o{args.offset}" if args.offset else "")
+        tag += f"_{args.tag}" if args.tag else ""
         print(f"stiffness {f:g} k_ref = {f * k0:.4g}:")
         _run(scene, d / f"{tag}.zarr")
 
@@ -605,6 +608,8 @@ def main(argv=None) -> int:
     ap.add_argument("--count", type=int, default=600)
     ap.add_argument("--width", type=float, default=None, help="l_x/a (66 at N = 600; H/a ~ 33)")
     ap.add_argument("--realizations", type=int, default=None, help="kept states used (10)")
+    ap.add_argument("--offset", type=int, default=0,
+                    help="skip the last OFFSET states (more realisations: stores k<f>.o<OFFSET>)")
     ap.add_argument("--spacing", type=float, default=None, help="strain between states (2)")
     ap.add_argument("--settle", type=float, default=None, help="pre-shear before the first (10)")
     ap.add_argument("--reeq", type=float, default=None, help="re-equilibration strain (0.5)")
