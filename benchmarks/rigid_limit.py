@@ -239,6 +239,73 @@ def _fit_relaxation(strain, p0, f, y, e) -> dict:
             "tau_stderr": float(err[1]), "chi2_per_dof": chi2}  # fmt: skip
 
 
+def _groups(d: Path) -> list[list[Path]]:
+    """The branch stores of ``d`` grouped by stiffness and ingredient: ``k4.zarr`` with its
+    continuations on earlier states ``k4.o5.zarr`` (``--offset``), ``k1_dashpot.zarr`` alone."""
+    groups: dict[tuple[str, str], list[Path]] = {}
+    for store in sorted(d.glob("k*.zarr"), key=lambda p: (len(p.stem), p.stem)):
+        name, _, tag = store.stem.partition("_")
+        groups.setdefault((name.split(".o")[0], tag), []).append(store)
+    return list(groups.values())
+
+
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[prefix + k] = v
+    return out
+
+
+class _Pooled:
+    """The members of one or several stores of one stiffness and ingredient as one ensemble:
+    ``members``, the scene of the first, and the series' mean and standard error over all
+    members (on the records every member has: the stores share their J schedule)."""
+
+    def __init__(self, stores: list[Path]):
+        self.runs = [open_run(s) for s in stores]
+        self.name = "+".join(s.name for s in stores)
+        self.scene = self.runs[0].scene
+        self.members = [m for r in self.runs for m in r.members]
+        ref = _flat(self.scene)
+        for r in self.runs[1:]:  # keys of an older store's scene missing: their defaults
+            other = _flat(r.scene)
+            diff = [k for k in set(ref) & set(other) if ref[k] != other[k]]
+            diff = [k for k in diff if k not in ("particles.start_from", "particles.realizations")]
+            if diff:
+                raise SystemExit(f"{self.name}: the stores' scenes differ in {sorted(diff)}")
+
+    def _stack(self) -> dict[str, np.ndarray]:
+        ser = [m.series for m in self.members if m.series.get("strain") is not None]
+        ser = [s for s in ser if s["strain"].size]  # a member not started yet
+        n = min(s["strain"].size for s in ser)
+        strain = ser[0]["strain"][:n]
+        for s in ser:
+            if not np.allclose(s["strain"][:n], strain):
+                raise SystemExit(f"{self.name}: members recorded at different strains")
+        names = set.intersection(*(set(s) for s in ser)) - {"strain"}
+        out = {k: np.vstack([s[k][:n] for s in ser]) for k in names}
+        out["strain"] = strain
+        return out
+
+    @property
+    def series(self) -> dict[str, np.ndarray]:
+        st = self._stack()
+        return {k: (v if k == "strain" else np.nanmean(v, axis=0)) for k, v in st.items()}
+
+    @property
+    def series_stderr(self) -> dict[str, np.ndarray]:
+        st = self._stack()
+        n = len(self.members)
+        return {
+            k: np.nanstd(v, axis=0, ddof=1) / math.sqrt(n)
+            for k, v in st.items()
+            if k != "strain" and n > 1
+        }
+
+
 def analyse(args) -> dict:
     c = CASES[args.case]
     d = _dirs(args)
@@ -246,8 +313,8 @@ def analyse(args) -> dict:
     strains = _kept(src, args.realizations, args.spacing)
     k0 = k_ref(src, strains)
     rows = []
-    for store in sorted(d.glob("k*.zarr")):
-        run = open_run(store)
+    for group in _groups(d):
+        run = _Pooled(group)
         if not run.members:
             continue
         stiff = run.scene["particles"]["stiffness"]
@@ -255,10 +322,11 @@ def analyse(args) -> dict:
             k = k0 * 0.02 / float(run.scene["particles"]["max_overlap"])
         else:
             k = float(stiff)
-        tag = store.stem.partition("_")[2]
+        tag = group[0].stem.partition("_")[2]
         part = run.scene["particles"]
         row = {
-            "store": store.name,
+            "store": run.name,
+            "stores": [g.name for g in group],
             "ingredient": tag,
             "contact_damping": part.get("contact_damping", "lubrication"),
             "lubrication_shift": part.get("lubrication_shift", True),
@@ -318,7 +386,9 @@ def analyse(args) -> dict:
                 relax[key] = _fit_relaxation(s, c["J_f"] / c["J_i"], *zip(*pts))
     # the continuum models on the source's own pre-step state, for the comparison
     models = continuum_reference(args, src, strains)
-    complete = [d / r["store"] for r in rows if all(x == "complete" for x in r["statuses"])]
+    complete = [
+        [d / n for n in r["stores"]] for r in rows if all(x == "complete" for x in r["statuses"])
+    ]
     windows = gamma0_windows(d, complete)
     out = {
         "case": args.case,
@@ -404,7 +474,7 @@ def continuum_reference(args, src: Path, strains) -> dict:
 WINDOWS = ((0.01, 0.03), (0.03, 0.1), (0.1, 1.0))
 
 
-def gamma0_windows(d: Path, stores) -> list[dict]:
+def gamma0_windows(d: Path, stores: list[list[Path]]) -> list[dict]:
     """gamma0 of the Darcy-Reynolds closure fitted (``granflow calibrate gamma0``, P_p(0),
     H - H_i and the profiles) to the stiffness scan's stores jointly, strain window by strain
     window, with the paper's rheology and with granflow's own (``granflow_rheology.toml``
@@ -419,17 +489,18 @@ def gamma0_windows(d: Path, stores) -> list[dict]:
     out = []
     for name, rheo in rheologies.items():
         for lo, hi in WINDOWS:
-            for store in stores:  # one stiffness at a time: the stiffest is the rigid limit's
+            for group in stores:  # one stiffness at a time: the stiffest is the rigid limit's
+                label = "+".join(g.name for g in group)
                 try:
                     fit = calibrate_closure(
-                        [store], rheology=rheo, min_strain=lo, max_strain=hi
+                        list(group), rheology=rheo, min_strain=lo, max_strain=hi
                     ).joint
                 except granflow.GranflowError as exc:
-                    out.append({"rheology": name, "window": [lo, hi], "store": store.name,
+                    out.append({"rheology": name, "window": [lo, hi], "store": label,
                                 "error": str(exc)})  # fmt: skip
                     continue
                 out.append({
-                    "rheology": name, "window": [lo, hi], "store": store.name,
+                    "rheology": name, "window": [lo, hi], "store": label,
                     "gamma0": fit.parameters["gamma0"], "stderr": fit.errors["gamma0"],
                     "chi2_per_dof": fit.chi2 / max(fit.dof, 1), "n_points": fit.n_points,
                 })  # fmt: skip
@@ -485,7 +556,7 @@ def figure(out: dict, d: Path, path: Path) -> None:
     cmap = plt.get_cmap("viridis")
     rows = out["rows"]
     for i, r in enumerate(rows):
-        run = open_run(d / r["store"])
+        run = _Pooled([d / n for n in r["stores"]])
         s = run.series["strain"]
         m = run.series["Pp_bottom_over_Pext"]
         e = run.series_stderr.get("Pp_bottom_over_Pext", np.zeros_like(m))
@@ -529,7 +600,7 @@ def figure(out: dict, d: Path, path: Path) -> None:
         if v:
             ax[3].errorbar([1.0 / r["factor"]], [v[0]], [v[1]], fmt="^v<>dp"[j % 6],
                            label=f"{r['ingredient']} (k = {r['factor']:g} k_ref)")  # fmt: skip
-        run = open_run(d / r["store"])
+        run = _Pooled([d / n for n in r["stores"]])
         s = run.series["strain"]
         ok = s > 0
         ax[0].plot(s[ok], run.series["Pp_bottom_over_Pext"][ok], ls="--", lw=1,
@@ -608,8 +679,12 @@ def main(argv=None) -> int:
     ap.add_argument("--count", type=int, default=600)
     ap.add_argument("--width", type=float, default=None, help="l_x/a (66 at N = 600; H/a ~ 33)")
     ap.add_argument("--realizations", type=int, default=None, help="kept states used (10)")
-    ap.add_argument("--offset", type=int, default=0,
-                    help="skip the last OFFSET states (more realisations: stores k<f>.o<OFFSET>)")
+    ap.add_argument(
+        "--offset",
+        type=int,
+        default=0,
+        help="skip the last OFFSET states (more realisations: stores k<f>.o<OFFSET>)",
+    )
     ap.add_argument("--spacing", type=float, default=None, help="strain between states (2)")
     ap.add_argument("--settle", type=float, default=None, help="pre-shear before the first (10)")
     ap.add_argument("--reeq", type=float, default=None, help="re-equilibration strain (0.5)")
