@@ -55,7 +55,7 @@ def _same_scene(stored: dict, scene) -> bool:
     return norm(stored) == norm(_json(scene.to_dict()))
 
 
-def _run_or_resume(scene, out: Path, *, overwrite: bool, progress: bool):
+def run_or_resume(scene, out: Path, *, overwrite: bool, progress: bool):
     """Run ``scene`` into ``out``. A complete store of the same scene there is kept (so the
     same command run again with another --closure or --rheology reuses the particle run), an
     interrupted one of the same scene is resumed; anything else needs ``overwrite``."""
@@ -124,7 +124,7 @@ def compare(
 
         scene = quick_scene(scene)
     stores = {"particles": out_dir / "particles.zarr"}
-    _run_or_resume(scene, stores["particles"], overwrite=overwrite, progress=progress)
+    run_or_resume(scene, stores["particles"], overwrite=overwrite, progress=progress)
     part = open_run(stores["particles"])
     inputs = twin_inputs(part)
     runs = [part]
