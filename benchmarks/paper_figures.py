@@ -8,8 +8,8 @@ both continuum models on each branch's own pre-step state (H_i, kappa). The modu
 ``granflow.study.collapse`` says how and why.
 
     python benchmarks/paper_figures.py                     # the paper's grid: days of CPU
-    python benchmarks/paper_figures.py --size 33=150,16.5 --size 68=300,16.5 \\
-        --J-initial 1.6e-3 1e-2 --ratio 0.1 10 --tag narrow  # narrow boxes: about an hour
+    python benchmarks/paper_figures.py --size 36=150,16.5 --size 72=300,16.5 --tag narrow \\
+        --pair 1.6e-3,0.1 --pair 1.6e-3,1e-4 --pair 1e-2,0.1 --pair 1e-2,1e-3  # about an hour
     python benchmarks/paper_figures.py --quick             # 40 disks: a minute
 
 Sizes ``--size H=N,W``: nominal H/a (a label), the disk count N and the box width l_x/a (the
@@ -43,6 +43,14 @@ def _size(text: str) -> tuple[float, tuple[int, float]]:
         raise SystemExit(f"--size: expected H=N,W such as 33=600,66, got {text!r}") from None
 
 
+def _pair(text: str) -> tuple[float, float]:
+    try:
+        a, b = (float(x) for x in text.split(","))
+    except ValueError:
+        raise SystemExit(f"--pair: expected J_i,J_f such as 1.6e-3,0.1, got {text!r}") from None
+    return a, b
+
+
 def cpu_seconds(out_dir: Path) -> dict[str, float]:
     """Solver seconds of each store (the members' sum for an ensemble)."""
     out = {}
@@ -56,6 +64,7 @@ def cpu_seconds(out_dir: Path) -> dict[str, float]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="40 disks, 2 realisations")
+    ap.add_argument("--pair", type=_pair, action="append", help="J_i,J_f (repeatable)")
     ap.add_argument("--J-initial", type=float, nargs="+", help="with --ratio: a product grid")
     ap.add_argument("--ratio", type=float, nargs="+", help="J_f/J_i (default: PAPER_PAIRS)")
     ap.add_argument("--size", type=_size, action="append", help="H=N,W (repeatable)")
@@ -78,7 +87,9 @@ def main(argv=None) -> int:
         st = C.Settings(realizations=args.realizations, spacing=args.spacing,
                         settle=args.settle, reeq=args.reeq, factor=args.factor,
                         workers=args.workers)  # fmt: skip
-        if args.J_initial or args.ratio:
+        if args.pair:
+            steps = C.steps(args.pair, sizes)
+        elif args.J_initial or args.ratio:
             steps = C.grid(args.J_initial or [1.6e-3], args.ratio or [10.0], sizes)
         else:
             steps = C.steps(C.PAPER_PAIRS, sizes)
