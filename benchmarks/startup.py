@@ -10,7 +10,12 @@ waits for is the start-up). This script times, as fresh processes interleaved in
   --overwrite --quiet`` (the whole command: imports, scene, solve, run store);
 - ``import granflow``: ``python -c "import granflow"``;
 - ``show dilation``: ``granflow show dilation`` (scene loading and pint, no solver);
-- ``--version``: ``granflow --version`` (the console script's floor).
+- ``--version``: ``granflow --version`` (the console script's floor);
+- ``deps floor``: ``python -c "import numpy, scipy.integrate, scipy.linalg, numba, zarr, pint,
+  attrs"``, the libraries ``granflow run dilation`` cannot do without (numba for the
+  continuum kernels, zarr for the store, pint for the scene's units): what granflow itself
+  adds is ``run dilation`` minus this row (numba's CPU-target set-up on the first call of a
+  cached kernel, the registry, the scene, the solve and the store writes).
 
 The numba cache is **warm**: one untimed ``granflow run dilation`` comes first, so the
 kernels are compiled and cached (``__pycache__`` beside the modules) and only loaded in the
@@ -60,6 +65,11 @@ def commands(tmp: Path) -> dict[str, list[str]]:
         "import granflow": [sys.executable, "-c", "import granflow"],
         "show dilation": [*gf, "show", "dilation"],
         "--version": [*gf, "--version"],
+        "deps floor": [
+            sys.executable,
+            "-c",
+            "import numpy, scipy.integrate, scipy.linalg, numba, zarr, pint, attrs",
+        ],
     }
 
 

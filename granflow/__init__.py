@@ -3,9 +3,13 @@
 Public API: :func:`load_scene`, :func:`run`, :func:`open_run`, and the base classes
 :class:`SteadyRheology`, :class:`Closure`, :class:`Drag`, :class:`Wall`, :class:`Solver`.
 
-Run as the ``granflow`` command, Ctrl-C while granflow is still importing (numpy, pint, zarr:
-most of a second) exits at once with status 130 and one line, not a traceback; the CLI's
-:func:`granflow.cli.main` then takes Ctrl-C over (see :func:`_interrupted_while_importing`).
+The public names are imported on first use (module ``__getattr__``): ``import granflow`` costs
+a few milliseconds and imports no numpy, pint, zarr, numba or matplotlib, so the ``granflow``
+command pays only for what it runs (``benchmarks/startup.py``).
+
+Run as the ``granflow`` command, Ctrl-C while granflow is still importing exits at once with
+status 130 and one line, not a traceback; the CLI's :func:`granflow.cli.main` then takes
+Ctrl-C over (see :func:`_interrupted_while_importing`).
 """
 
 import os as _os
@@ -41,18 +45,63 @@ if _started_as_command():
     except (ValueError, OSError):  # pragma: no cover - not the main thread
         pass
 
-from granflow import units as units  # noqa: E402  (sets the pint application registry)
-from granflow.errors import GranflowError, SceneError, SolverError  # noqa: E402
-from granflow.laws import Closure, Drag, Law, SteadyRheology, Wall  # noqa: E402
-from granflow.registry import own_version as _own_version  # noqa: E402
-from granflow.runs.run import run  # noqa: E402
-from granflow.runs.store import Run, open_run  # noqa: E402
-from granflow.scene import Scene, load_scene  # noqa: E402
-from granflow.solvers import Solver  # noqa: E402
+from typing import TYPE_CHECKING  # noqa: E402
 
-#: the version of the distribution that installed this package (another granflow metadata
-#: folder earlier on the path does not change it)
-__version__ = _own_version()
+from granflow.errors import GranflowError, SceneError, SolverError  # noqa: E402
+
+if TYPE_CHECKING:  # the lazy names below, for type checkers and IDEs
+    from granflow import units as units
+    from granflow.laws import Closure, Drag, Law, SteadyRheology, Wall
+    from granflow.runs.run import run
+    from granflow.runs.store import Run, open_run
+    from granflow.scene import Scene, load_scene
+    from granflow.solvers import Solver
+
+    __version__: str
+
+#: the public names imported on first use (``import granflow`` itself imports no numpy,
+#: pint, zarr, numba or matplotlib: the ``granflow`` command pays only for what it runs)
+_LAZY = {
+    "units": ("granflow.units", None),
+    "Closure": ("granflow.laws", "Closure"),
+    "Drag": ("granflow.laws", "Drag"),
+    "Law": ("granflow.laws", "Law"),
+    "SteadyRheology": ("granflow.laws", "SteadyRheology"),
+    "Wall": ("granflow.laws", "Wall"),
+    "run": ("granflow.runs.run", "run"),
+    "Run": ("granflow.runs.store", "Run"),
+    "open_run": ("granflow.runs.store", "open_run"),
+    "Scene": ("granflow.scene", "Scene"),
+    "load_scene": ("granflow.scene", "load_scene"),
+    "Solver": ("granflow.solvers", "Solver"),
+}
+
+
+def __getattr__(name: str):
+    """The lazy public names (:data:`_LAZY`) and ``__version__``, imported on first use and
+    then kept as ordinary module attributes."""
+    if name == "__version__":
+        from granflow.registry import own_version
+
+        #: the version of the distribution that installed this package (another granflow
+        #: metadata folder earlier on the path does not change it)
+        value = own_version()
+    elif name in _LAZY:
+        import importlib
+
+        module, attr = _LAZY[name]
+        value = importlib.import_module(module)
+        if attr is not None:
+            value = getattr(value, attr)
+    else:
+        raise AttributeError(f"module 'granflow' has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY) | {"__version__"})
+
 
 __all__ = [
     "Closure",

@@ -22,14 +22,26 @@ DEMO_CLOSURES = ("darcy-reynolds", "steady-state")
 DEMO_OUT = "granflow-demo"
 
 
+class _Version(argparse.Action):
+    """``--version``: granflow's version, read (from its distribution's metadata) only when
+    asked for, not on every command's start."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, **kw):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, **kw)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from granflow import __version__
+
+        print(f"granflow {__version__}")
+        parser.exit()
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="granflow",
         description="Transient flows of dense granular suspensions (continuum and particles).",
     )
-    from granflow import __version__
-
-    p.add_argument("--version", action="version", version=f"granflow {__version__}")
+    p.add_argument("--version", action=_Version, help="print granflow's version and exit")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 

@@ -191,11 +191,43 @@ def own_version() -> str:
     return "0.0.0+unknown"
 
 
+def _folder_name(dist) -> str:
+    """The distribution name its metadata folder's name gives (``granflow-0.1.0.dist-info``,
+    ``granflow.egg-info``: ``granflow``), without parsing its metadata (about a millisecond
+    per distribution, which over a large environment was most of the start-up of every
+    ``granflow`` command); the metadata's name where the folder gives none."""
+    name = getattr(dist, "_normalized_name", None)
+    return name if isinstance(name, str) and name else _dist_name(dist)
+
+
+@functools.cache
+def _scan() -> tuple[list, dict[str, list[tuple[int, list[EntryPoint]]]]]:
+    """One pass over the installed distributions: :func:`_distributions`, and for each of
+    granflow's groups the distributions (by index) registering entry points in it, with
+    those entry points. Only each distribution's ``entry_points.txt`` is read here; names and
+    versions are read later, for the few distributions that register something."""
+    dists = _distributions()
+    groups = set(GROUPS.values())
+    by_group: dict[str, list[tuple[int, list[EntryPoint]]]] = {}
+    for n, dist in enumerate(dists):
+        try:
+            eps = [ep for ep in dist.entry_points if ep.group in groups]
+        except Exception:  # pragma: no cover - broken metadata: skip it
+            continue
+        for group in sorted({ep.group for ep in eps}):
+            by_group.setdefault(group, []).append((n, [ep for ep in eps if ep.group == group]))
+    return dists, by_group
+
+
 @functools.cache
 def _own_distributions() -> tuple[int, ...]:
     """Indices (in :func:`_distributions`) of granflow's own metadata folders."""
-    dists = _distributions()
-    named = [n for n, d in enumerate(dists) if _normal(_dist_name(d)) == "granflow"]
+    dists = _scan()[0]
+    named = [
+        n
+        for n, d in enumerate(dists)
+        if _normal(_folder_name(d)) == "granflow" and _normal(_dist_name(d)) == "granflow"
+    ]
     own = tuple(n for n in named if owns_package(dists[n]))
     if not own and named:
         where = ", ".join(str(getattr(dists[n], "_path", "?")) for n in named)
@@ -216,17 +248,17 @@ def _entries(kind: str) -> dict[str, list[Entry]]:
     The same name and value registered again (an editable install's two metadata folders, a
     stale copy) is one entry, granflow's own if it is one of them."""
     group = _group(kind)
-    dists = _distributions()
+    dists, by_group = _scan()
     own = set(_own_distributions())
     found: dict[str, list[Entry]] = {}
-    for n, dist in enumerate(dists):
+    for n, eps in by_group.get(group, []):
+        dist = dists[n]
         dname = _dist_name(dist)
         builtin = n in own
         if _normal(dname) == "granflow" and not builtin:
             dname = f"{dname} (another copy at {getattr(dist, '_path', '?')})"
         try:
             dver = str(dist.version)
-            eps = [ep for ep in dist.entry_points if ep.group == group]
         except Exception:  # pragma: no cover - broken metadata: skip it
             continue
         for ep in eps:
@@ -391,6 +423,7 @@ def build(kind: str, table: dict[str, Any], section: str):
 
 def refresh() -> None:
     """Forget the cached discovery (after installing a plugin, or in tests)."""
+    _scan.cache_clear()
     _own_distributions.cache_clear()
     _entries.cache_clear()
     available.cache_clear()

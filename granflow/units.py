@@ -8,6 +8,8 @@ per length). Pint is only used at the boundary: scene files, the CLI and run-sto
 from __future__ import annotations
 
 import math
+import os
+import pickle
 import re
 
 import attrs
@@ -15,7 +17,37 @@ import pint
 
 from granflow.errors import SceneError
 
-ureg = pint.UnitRegistry()
+#: where pint keeps its parsed unit definitions between processes (``$GRANFLOW_UNIT_CACHE``;
+#: ``none`` turns the cache off); by default pint's own user cache folder
+CACHE_ENV = "GRANFLOW_UNIT_CACHE"
+
+
+def make_registry(cache_folder: str | os.PathLike | None = ":auto:") -> pint.UnitRegistry:
+    """pint's default registry, its parsed definitions cached on disk.
+
+    Parsing pint's definition files takes about 0.3 s in every process; pint caches the
+    parsed result (keyed by the files' content and pint's version, so an upgrade or an edited
+    file is parsed again) in ``cache_folder`` (``":auto:"``: pint's folder in the user cache,
+    ``~/.cache/pint`` on Linux), and a process that finds it loads it in a few milliseconds.
+    A folder that cannot be created or written (a read-only home, a full disk) falls back to
+    parsing the files, with the same registry; ``None`` does not use the cache.
+    """
+    if cache_folder is not None:
+        try:
+            return pint.UnitRegistry(cache_folder=cache_folder)
+        except (OSError, EOFError, ValueError, pickle.UnpicklingError, AttributeError):
+            pass  # a cache that cannot be written or read back: parse the files instead
+    return pint.UnitRegistry()
+
+
+def _cache_folder() -> str | None:
+    value = os.environ.get(CACHE_ENV, "").strip()
+    if not value:
+        return ":auto:"
+    return None if value.lower() in ("none", "off", "0", "false") else value
+
+
+ureg = make_registry(_cache_folder())
 pint.set_application_registry(ureg)
 Q_ = ureg.Quantity
 
