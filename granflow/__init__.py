@@ -1,6 +1,7 @@
 """granflow: transient flows of dense granular suspensions.
 
-Public API: :func:`load_scene`, :func:`run`, :func:`open_run`, and the base classes
+Public API: :func:`load_scene`, :func:`run`, :func:`open_run`, :func:`sweep`,
+:func:`open_sweep`, and the base classes
 :class:`SteadyRheology`, :class:`Closure`, :class:`Drag`, :class:`Wall`, :class:`Solver`.
 
 The public names are imported on first use (module ``__getattr__``): ``import granflow`` costs
@@ -54,6 +55,7 @@ if TYPE_CHECKING:  # the lazy names below, for type checkers and IDEs
     from granflow.laws import Closure, Drag, Law, SteadyRheology, Wall
     from granflow.runs.run import run
     from granflow.runs.store import Run, open_run
+    from granflow.runs.sweep import open_sweep, sweep
     from granflow.scene import Scene, load_scene
     from granflow.solvers import Solver
 
@@ -71,6 +73,8 @@ _LAZY = {
     "run": ("granflow.runs.run", "run"),
     "Run": ("granflow.runs.store", "Run"),
     "open_run": ("granflow.runs.store", "open_run"),
+    "sweep": ("granflow.runs.sweep", "sweep"),
+    "open_sweep": ("granflow.runs.sweep", "open_sweep"),
     "Scene": ("granflow.scene", "Scene"),
     "load_scene": ("granflow.scene", "load_scene"),
     "Solver": ("granflow.solvers", "Solver"),
@@ -118,8 +122,10 @@ __all__ = [
     "__version__",
     "load_scene",
     "open_run",
+    "open_sweep",
     "plot_runs",
     "run",
+    "sweep",
 ]
 
 

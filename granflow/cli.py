@@ -106,6 +106,10 @@ def _parser() -> argparse.ArgumentParser:
 
     add_calibrate(sub)
 
+    from granflow.runs.sweep_cli import add_parser as add_sweep
+
+    add_sweep(sub)
+
     c = sub.add_parser(
         "compare",
         help="a particle scene against both continuum models, started from its own state",
@@ -378,6 +382,12 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def _cmd_sweep(args) -> int:
+    from granflow.runs.sweep_cli import cmd_sweep
+
+    return cmd_sweep(args)
+
+
 def _cmd_calibrate(args) -> int:
     from granflow.study.cli import cmd_calibrate
 
@@ -392,6 +402,7 @@ COMMANDS = {
     "plugins": cmd_plugins,
     "calibrate": _cmd_calibrate,
     "compare": cmd_compare,
+    "sweep": _cmd_sweep,
 }
 
 

@@ -1161,44 +1161,31 @@ def _member_job(scene, member_hooks_list, k, state, stop=None):
 
 def run_members(scene, hooks=(), resume: dict | None = None):
     """Realisations ``0 .. n-1`` with seeds ``particles.seed + k``, each on its own member
-    hooks (:func:`granflow.runs.hooks.member_hooks`; the run store averages them), in up to
-    ``engine.workers`` threads (the time-step kernel runs without the GIL). With ``resume``,
-    members marked complete are skipped and the others continue from their checkpoints."""
+    hooks (:func:`granflow.runs.hooks.member_hooks`; the run store averages them), through the
+    ensemble path (:func:`granflow.runs.ensemble.run_members_threads`): in up to
+    ``engine.workers`` threads (the time-step kernel runs without the GIL). A failed member
+    does not stop the others (its error is raised once they have ended); Ctrl-C stops every
+    running member at its next kernel call. With ``resume``, members marked complete are
+    skipped and the others continue from their checkpoints."""
+    from granflow.runs.ensemble import run_members_threads
     from granflow.runs.hooks import member_hooks
 
     hk = hooks if isinstance(hooks, Hooks) else Hooks(hooks)
     hk.start(_run_info(scene))
-    jobs = []
+    jobs = {}
     for k in range(scene.particles.realizations):
         state = None
         if resume is not None:
             if resume.get("member_status", {}).get(k) == "complete":
                 continue
             state = resume.get("members", {}).get(k)
-        jobs.append((k, member_hooks(hk, k), state))
-    workers = min(scene.engine.options.workers, max(1, len(jobs)))
-    if workers == 1:
-        for k, mh, state in jobs:
-            _member_job(scene, mh, k, state)
-        return
-    import threading
-    from concurrent.futures import ThreadPoolExecutor, wait
+        jobs[k] = (member_hooks(hk, k), state)
 
-    # threads: the time-step kernel releases the GIL (numba nogil), members share nothing.
-    # Ctrl-C (or SIGTERM, turned into it) reaches the main thread only: it sets ``stop``, and
-    # every running member stops at its next kernel call, the queued ones do not start.
-    stop = threading.Event()
-    with ThreadPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(_member_job, scene, mh, k, state, stop) for k, mh, state in jobs]
-        try:
-            for f in futures:
-                f.result()
-        except KeyboardInterrupt:  # (a failed member leaves the others to run to their end)
-            stop.set()
-            for f in futures:
-                f.cancel()
-            wait(futures)
-            raise
+    def run_one(k, stop):
+        mh, state = jobs[k]
+        _member_job(scene, mh, k, state, stop)
+
+    run_members_threads(run_one, list(jobs), scene.engine.options.workers)
 
 
 def profile_length(scene) -> int:

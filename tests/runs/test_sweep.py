@@ -31,7 +31,10 @@ def test_a_sweep_runs_every_point_and_reports_a_bad_one_without_stopping(base):
 def test_parallel_sweep_gives_the_same_numbers_as_a_serial_one(base, tmp_path):
     pts = product({"layer.height_over_a": [5, 10]})
     serial = sweep(base, pts, workers=1, progress=False)
-    parallel = sweep(base, pts, workers=2, progress=False, out_dir=tmp_path)
+    parallel = sweep(base, pts, tmp_path / "sweep.zarr", workers=2, progress=False)
     for a, b in zip(serial, parallel):
         assert a.run.series["H_over_a"].tolist() == b.run.series["H_over_a"].tolist()
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["point-0000.zarr", "point-0001.zarr"]
+    # one store for the sweep: a group per point, each with its member
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sweep.zarr"]
+    points = (tmp_path / "sweep.zarr" / "points").iterdir()
+    assert sorted(p.name for p in points if p.is_dir()) == ["0", "1"]
