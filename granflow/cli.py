@@ -93,12 +93,32 @@ def _parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("plot", help="figures from one or several run stores")
     pl.add_argument("runs", nargs="+", metavar="RUN.zarr")
     pl.add_argument("-o", "--out", metavar="FIG.png", help="figure file (default RUN.png)")
+    from granflow.plot_particles import add_arguments as add_particle_options
+
+    add_particle_options(pl)  # --particles S, --color-by, --movie, --member
 
     sub.add_parser("scenes", help="list the built-in scenes")
 
-    sh = sub.add_parser("show", help="print a resolved scene as TOML (loadable again)")
-    sh.add_argument("scene", help="scene file or built-in name")
+    sh = sub.add_parser(
+        "show",
+        help="print a resolved scene as TOML (loadable again), or the scene reference",
+        description=(
+            "Print SCENE resolved (defaults filled, laws built) as TOML that loads again. "
+            "--doc KEY prints the reference of a scene key or section instead (--doc alone: "
+            "all of it), --schema a JSON Schema of scenes; both are generated from the "
+            "validators and include the installed plugins' laws."
+        ),
+    )
+    sh.add_argument("scene", nargs="?", help="scene file or built-in name")
     add_set(sh)
+    sh.add_argument(
+        "--doc",
+        nargs="?",
+        const="",
+        metavar="KEY",
+        help="the reference of a key (protocol.J_final), a section (closure) or all keys",
+    )
+    sh.add_argument("--schema", action="store_true", help="a JSON Schema of scenes")
 
     sub.add_parser("plugins", help="list the registered laws and solvers")
 
@@ -323,6 +343,25 @@ def cmd_scenes(args) -> int:
 
 
 def cmd_show(args) -> int:
+    if args.doc is not None or args.schema:
+        if args.scene is not None or args.overrides or (args.doc is not None and args.schema):
+            raise GranflowError(
+                "show --doc KEY and show --schema describe every scene: give no SCENE, no "
+                "--set, and one of the two"
+            )
+        from granflow import scenedoc
+
+        if args.schema:
+            import json
+
+            sys.stdout.write(json.dumps(scenedoc.json_schema(), indent=1) + "\n")
+        else:
+            sys.stdout.write(scenedoc.describe(args.doc) + "\n")
+        return 0
+    if args.scene is None:
+        raise GranflowError(
+            "show: give a SCENE (a TOML file or a built-in name), --doc or --schema"
+        )
     from granflow.scene import load_scene
     from granflow.tomlwrite import dumps
 

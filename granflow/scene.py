@@ -62,13 +62,265 @@ DEFAULT_LAWS = {
 DEFAULT_PROFILE_STRAINS = (0.0, 0.01, 0.1, 1.0, 10.0, 50.0)
 
 
+class _NoDefault:
+    """The default of a key the scene must give (or that is computed)."""
+
+    def __repr__(self) -> str:
+        return "NO_DEFAULT"
+
+
+NO_DEFAULT = _NoDefault()
+
+
+@attrs.frozen
+class SceneKey:
+    """One key of a section granflow reads itself (not a law's or a solver's table).
+
+    The validators of :func:`build_scene` take the key's default, units and bounds from
+    here, and the scene reference (:mod:`granflow.scenedoc`: the documentation,
+    ``granflow show --doc KEY``, the JSON Schema) is generated from the same object, so the
+    two cannot drift apart.
+
+    Attributes
+    ----------
+    key : str
+        ``section.key`` (``title`` and ``dimension`` are top-level).
+    kind : str
+        ``"string"``, ``"integer"``, ``"number"``, ``"quantity"`` (a string such as
+        ``"1 mPa*s"`` checked by pint), ``"choice"`` (one of ``choices``), ``"strains"`` (a
+        list of strains) or ``"schedule"`` (a list of segment tables).
+    doc : str
+        What the key means.
+    default : object
+        The value a scene that leaves the key out gets (:data:`NO_DEFAULT`: none).
+    units : str
+        The pint dimensionality of a quantity; ``"pressure"`` for a pressure (a force per
+        length in 2D, per area in 3D).
+    lo, hi, lo_open, integer : bounds of a number, as :func:`_number` checks them (``hi``
+        may name another key, such as ``"protocol.strain"``).
+    what : str or None
+        The phrase of the error message; None: built from the bounds.
+    choices : tuple
+        The allowed values of a ``"choice"``.
+    exclusive : str
+        The other keys of which a scene gives only one (documentation).
+    """
+
+    key: str
+    kind: str
+    doc: str
+    default: Any = NO_DEFAULT
+    units: str = ""
+    lo: float | None = None
+    hi: float | str | None = None
+    lo_open: bool = False
+    integer: bool = False
+    what: str | None = None
+    choices: tuple = ()
+    exclusive: str = ""
+
+    @property
+    def expected(self) -> str:
+        """What the validator accepts, in its error messages' words."""
+        if self.what is not None:
+            return self.what
+        if self.kind == "choice":
+            return " or ".join(repr(c) for c in self.choices)
+        if self.kind in ("number", "integer"):
+            return _expected_number(self.lo, self.hi, self.lo_open, self.kind == "integer")
+        return ""
+
+    def number(self, value, **bounds):
+        """``value`` checked as this key's number (``bounds`` replace ``lo``/``hi``/``what``
+        where they depend on other keys)."""
+        kw = {"lo": self.lo, "hi": self.hi, "lo_open": self.lo_open, "what": self.what}
+        kw.update(bounds)
+        if isinstance(kw["hi"], str):
+            raise TypeError(f"{self.key}: give the value of {kw['hi']} as hi")
+        return _number(self.key, value, integer=self.kind == "integer", **kw)
+
+
+def _keys(*keys: SceneKey) -> dict[str, SceneKey]:
+    return {k.key: k for k in keys}
+
+
+#: the keys of the sections :func:`build_scene` reads itself, in the order of the reference
+SCENE_KEYS: dict[str, SceneKey] = _keys(
+    SceneKey(
+        "title",
+        "string",
+        "A free description of the scene (figures state the resolved parameters themselves).",
+        default="",
+        what="a string",
+    ),
+    SceneKey(
+        "dimension",
+        "choice",
+        "2 for the paper's monolayer (pressures are forces per length), 3 for a 3-D "
+        "suspension (pressures in Pa).",
+        default=2,
+        choices=(2, 3),
+        what="2 or 3",
+    ),
+    SceneKey(
+        "suspension.fluid_viscosity",
+        "quantity",
+        "The fluid viscosity eta_f (with the shear rate and a, it sets the stress unit).",
+        default="1 mPa*s",
+        units=units.VISCOSITY,
+        what="a positive quantity",
+    ),
+    SceneKey(
+        "suspension.mean_radius",
+        "quantity",
+        "The mean particle radius a (the mean of the two radii): the length unit.",
+        default="50 um",
+        units=units.LENGTH,
+        what="a positive quantity",
+    ),
+    SceneKey(
+        "suspension.size_ratio",
+        "number",
+        "The bidisperse size ratio a_large/a_small.",
+        default=1.4,
+        lo=1.0,
+        what="a size ratio a_large/a_small >= 1",
+    ),
+    SceneKey(
+        "protocol.shear_rate",
+        "quantity",
+        "The shear rate gammadot before the step (the time unit is 1/gammadot: time is strain).",
+        default="10 1/s",
+        units=units.RATE,
+        what="a positive shear rate",
+    ),
+    SceneKey(
+        "protocol.J_initial",
+        "number",
+        "The viscous number J = eta_f gammadot / P_ext of the steady state before the step "
+        "(0: a jammed start at phi_c).",
+        lo=0.0,
+        what="a viscous number >= 0 (0: jammed start)",
+        exclusive="pressure_initial",
+    ),
+    SceneKey(
+        "protocol.pressure_initial",
+        "quantity",
+        "The imposed pressure before the step, in place of J_initial.",
+        units="pressure",
+        what="a force per length > 0 (2D), a pressure > 0 (3D)",
+        exclusive="J_initial",
+    ),
+    SceneKey(
+        "protocol.J_final",
+        "number",
+        "The viscous number after the step.",
+        lo=0.0,
+        lo_open=True,
+        what="a viscous number > 0",
+        exclusive="pressure_final, shear_rate_final, schedule",
+    ),
+    SceneKey(
+        "protocol.pressure_final",
+        "quantity",
+        "The imposed pressure after the step (the shear rate kept): step_by = 'pressure'.",
+        units="pressure",
+        what="a force per length > 0 (2D), a pressure > 0 (3D)",
+        exclusive="J_final, shear_rate_final, schedule",
+    ),
+    SceneKey(
+        "protocol.shear_rate_final",
+        "quantity",
+        "The shear rate after the step (the pressure kept): step_by = 'shear_rate'.",
+        units=units.RATE,
+        what="a positive shear rate",
+        exclusive="J_final, pressure_final, schedule",
+    ),
+    SceneKey(
+        "protocol.schedule",
+        "schedule",
+        "J_ext(strain) after the step: a list of segments {strain, J, kind = 'step' or "
+        "'ramp'} starting with a step at strain 0; a ramp is log-linear in J from the "
+        "previous segment.",
+        what="a list of tables [{strain = ..., J = ..., kind = 'step'|'ramp'}, ...]",
+        exclusive="J_final, pressure_final, shear_rate_final",
+    ),
+    SceneKey(
+        "protocol.step_by",
+        "choice",
+        "What changes at the steps (only the dimensional P_ext series depends on it); "
+        "implied by pressure_final and shear_rate_final.",
+        default="pressure",
+        choices=("pressure", "shear_rate"),
+    ),
+    SceneKey(
+        "protocol.strain",
+        "number",
+        "The strain run after the step.",
+        default=50.0,
+        lo=0.0,
+        lo_open=True,
+        what="a strain > 0",
+    ),
+    SceneKey(
+        "protocol.record_profiles_at",
+        "strains",
+        "The strains of the recorded profiles (0: just after the step); default "
+        f"{', '.join(f'{x:g}' for x in DEFAULT_PROFILE_STRAINS)} up to protocol.strain, and "
+        "protocol.strain itself.",
+        default=DEFAULT_PROFILE_STRAINS,
+        lo=0.0,
+        hi="protocol.strain",
+        what="a list of strains in [0, protocol.strain]",
+    ),
+    SceneKey(
+        "protocol.records_per_decade",
+        "integer",
+        "Series records per decade of strain, log-spaced from first_record (and again after "
+        "every later jump of J_ext).",
+        default=25,
+        lo=1,
+    ),
+    SceneKey(
+        "protocol.first_record",
+        "number",
+        "The strain of the first log-spaced record after the step.",
+        default=1e-4,
+        lo=0.0,
+        lo_open=True,
+        hi="protocol.strain",
+        what="a strain in (0, protocol.strain]",
+    ),
+    SceneKey(
+        "layer.height_over_a",
+        "number",
+        "The continuum layer's initial height H_i/a (the continuum solver's geometry).",
+        lo=0,
+        lo_open=True,
+        what="the initial layer height H_i/a (> 0)",
+    ),
+    SceneKey(
+        "engine.solver",
+        "string",
+        "The registered solver that runs the scene; the rest of [engine] are its options.",
+        default="continuum",
+        what="the name of a registered solver",
+    ),
+)
+
+
+def _default(key: str):
+    """The default of a :data:`SCENE_KEYS` key (what its validator fills in)."""
+    return SCENE_KEYS[key].default
+
+
 @attrs.frozen
 class Suspension:
     """Fluid and particles. ``mean_radius`` is ``a``, the mean of the two radii."""
 
     fluid_viscosity: pint.Quantity
     mean_radius: pint.Quantity
-    size_ratio: float = 1.4
+    size_ratio: float = _default("suspension.size_ratio")
 
     @property
     def radii(self) -> tuple[float, float]:
@@ -95,9 +347,9 @@ class Protocol:
     schedule: Schedule
     strain: float
     record_profiles_at: tuple[float, ...]
-    records_per_decade: int = 25
-    first_record: float = 1e-4
-    step_by: str = "pressure"
+    records_per_decade: int = _default("protocol.records_per_decade")
+    first_record: float = _default("protocol.first_record")
+    step_by: str = _default("protocol.step_by")
     #: the step's keys as the scene gave them (``J_initial`` or ``pressure_initial``, and one
     #: of ``J_final``, ``pressure_final``, ``shear_rate_final``, ``schedule``): the resolved
     #: scene keeps them, so overrides of the suspension keep given pressures fixed
@@ -487,6 +739,15 @@ def _take(table: dict, section: str, known: Sequence[str]) -> dict:
     return dict(table)
 
 
+def _positive_quantity(spec: SceneKey, table: Mapping[str, Any]) -> pint.Quantity:
+    """The quantity ``spec`` names in ``table`` (its default if absent), > 0."""
+    leaf = spec.key.rsplit(".", 1)[-1]
+    q = units.parse_quantity(spec.key, table.get(leaf, spec.default), spec.units)
+    if not q.magnitude > 0:
+        raise SceneError(spec.key, spec.expected, units.quantity_string(q))
+    return q
+
+
 def _number(key, value, *, lo=None, hi=None, lo_open=False, integer=False, what=None):
     ok = isinstance(value, (int, float)) and not isinstance(value, bool)
     ok = ok and math.isfinite(value) and (not integer or float(value).is_integer())
@@ -495,16 +756,19 @@ def _number(key, value, *, lo=None, hi=None, lo_open=False, integer=False, what=
     if ok and hi is not None:
         ok = value <= hi
     if not ok:
-        if what is None:
-            kind = "an integer" if integer else "a number"
-            rng = []
-            if lo is not None:
-                rng.append(f"{'>' if lo_open else '>='} {lo}")
-            if hi is not None:
-                rng.append(f"<= {hi}")
-            what = kind + (" " + " and ".join(rng) if rng else "")
-        raise SceneError(key, what, value)
+        raise SceneError(key, what or _expected_number(lo, hi, lo_open, integer), value)
     return int(value) if integer else float(value)
+
+
+def _expected_number(lo=None, hi=None, lo_open=False, integer=False) -> str:
+    """``"an integer >= 1"``, ``"a number > 0 and <= 5"``: what :func:`_number` asks for."""
+    kind = "an integer" if integer else "a number"
+    rng = []
+    if lo is not None:
+        rng.append(f"{'>' if lo_open else '>='} {lo}")
+    if hi is not None:
+        rng.append(f"<= {hi}")
+    return kind + (" " + " and ".join(rng) if rng else "")
 
 
 PROTOCOL_KEYS = (
@@ -529,32 +793,24 @@ def build_scene(raw: Mapping[str, Any], source: str = "") -> Scene:
     for key in raw:
         if key not in SECTIONS:
             raise UnknownKeyError(key, list(SECTIONS))
-    title = raw.get("title", "")
+    title = raw.get("title", _default("title"))
     if not isinstance(title, str):
-        raise SceneError("title", "a string", title)
-    dimension = raw.get("dimension", 2)
-    if type(dimension) is not int or dimension not in (2, 3):
-        raise SceneError("dimension", "2 or 3", dimension)
+        raise SceneError("title", SCENE_KEYS["title"].expected, title)
+    dim_key = SCENE_KEYS["dimension"]
+    dimension = raw.get("dimension", dim_key.default)
+    if type(dimension) is not int or dimension not in dim_key.choices:
+        raise SceneError("dimension", dim_key.expected, dimension)
 
     # suspension
     sus = _take(
         raw.get("suspension"), "suspension", ("fluid_viscosity", "mean_radius", "size_ratio")
     )
-    eta = units.parse_quantity(
-        "suspension.fluid_viscosity", sus.get("fluid_viscosity", "1 mPa*s"), units.VISCOSITY
+    eta, radius = (
+        _positive_quantity(SCENE_KEYS[key], sus)
+        for key in ("suspension.fluid_viscosity", "suspension.mean_radius")
     )
-    radius = units.parse_quantity(
-        "suspension.mean_radius", sus.get("mean_radius", "50 um"), units.LENGTH
-    )
-    for key, q in (("suspension.fluid_viscosity", eta), ("suspension.mean_radius", radius)):
-        if not q.magnitude > 0:
-            raise SceneError(key, "a positive quantity", units.quantity_string(q))
-    ratio = _number(
-        "suspension.size_ratio",
-        sus.get("size_ratio", 1.4),
-        lo=1.0,
-        what="a size ratio a_large/a_small >= 1",
-    )
+    ratio_key = SCENE_KEYS["suspension.size_ratio"]
+    ratio = ratio_key.number(sus.get("size_ratio", ratio_key.default))
     suspension = Suspension(eta, radius, ratio)
 
     # laws
@@ -591,9 +847,9 @@ def build_scene(raw: Mapping[str, Any], source: str = "") -> Scene:
     if not isinstance(eng, dict):
         raise SceneError("engine", "a table", eng)
     eng = dict(eng)
-    solver_name = eng.pop("solver", "continuum")
+    solver_name = eng.pop("solver", _default("engine.solver"))
     if not isinstance(solver_name, str):
-        raise SceneError("engine.solver", "the name of a registered solver", solver_name)
+        raise SceneError("engine.solver", SCENE_KEYS["engine.solver"].expected, solver_name)
     try:
         solver_cls = registry.get("solver", solver_name)
     except LawNotFoundError as exc:
@@ -621,9 +877,10 @@ def build_scene(raw: Mapping[str, Any], source: str = "") -> Scene:
     layer = None
     if raw.get("layer") is not None:
         lay = _take(raw["layer"], "layer", ("height_over_a",))
+        height = SCENE_KEYS["layer.height_over_a"]
         if "height_over_a" not in lay:
-            raise SceneError("layer.height_over_a", "the initial layer height H_i/a (> 0)", None)
-        layer = Layer(_number("layer.height_over_a", lay["height_over_a"], lo=0, lo_open=True))
+            raise SceneError(height.key, height.expected, None)
+        layer = Layer(height.number(lay["height_over_a"], what=None))
     particles = None
     section_cls = getattr(solver_cls, "particle_section", None)
     if section_cls is not None:
@@ -733,9 +990,7 @@ def _check_memory(protocol: Protocol, options) -> None:
 
 
 def _protocol(p: dict, suspension: Suspension, dimension: int, rheology) -> Protocol:
-    gd = units.parse_quantity("protocol.shear_rate", p.get("shear_rate", "10 1/s"), units.RATE)
-    if not gd.magnitude > 0:
-        raise SceneError("protocol.shear_rate", "a positive shear rate", units.quantity_string(gd))
+    gd = _positive_quantity(SCENE_KEYS["protocol.shear_rate"], p)
     scales = units.Scales(suspension.mean_radius, suspension.fluid_viscosity, gd, dimension)
     pdim = units.pressure_dimension(dimension)
     pname = "a force per length" if dimension == 2 else "a pressure"
@@ -751,12 +1006,7 @@ def _protocol(p: dict, suspension: Suspension, dimension: int, rheology) -> Prot
             raise SceneError("protocol.pressure_initial", f"{pname} > 0", units.quantity_string(Pi))
         J_i = scales.viscous_number(Pi, gd)
     elif "J_initial" in p:
-        J_i = _number(
-            "protocol.J_initial",
-            p["J_initial"],
-            lo=0.0,
-            what="a viscous number >= 0 (0: jammed start)",
-        )
+        J_i = SCENE_KEYS["protocol.J_initial"].number(p["J_initial"])
     else:
         raise SceneError(
             "protocol.J_initial", "the viscous number before the step (or pressure_initial)", None
@@ -773,9 +1023,10 @@ def _protocol(p: dict, suspension: Suspension, dimension: int, rheology) -> Prot
             "the viscous number after the step (or pressure_final, shear_rate_final, schedule)",
             None,
         )
-    step_by = p.get("step_by", "pressure")
-    if step_by not in ("pressure", "shear_rate"):
-        raise SceneError("protocol.step_by", "'pressure' or 'shear_rate'", step_by)
+    step_key = SCENE_KEYS["protocol.step_by"]
+    step_by = p.get("step_by", step_key.default)
+    if step_by not in step_key.choices:
+        raise SceneError("protocol.step_by", step_key.expected, step_by)
     which = finals[0]
     implied = {"pressure_final": "pressure", "shear_rate_final": "shear_rate"}.get(which)
     if implied and "step_by" in p and step_by != implied:
@@ -793,9 +1044,7 @@ def _protocol(p: dict, suspension: Suspension, dimension: int, rheology) -> Prot
         schedule = Schedule.from_table(J_i, p["schedule"])
     else:
         if which == "J_final":
-            J_f = _number(
-                "protocol.J_final", p["J_final"], lo=0.0, lo_open=True, what="a viscous number > 0"
-            )
+            J_f = SCENE_KEYS["protocol.J_final"].number(p["J_final"])
         elif which == "pressure_final":
             Pf = units.parse_quantity("protocol.pressure_final", p["pressure_final"], pdim)
             if not Pf.magnitude > 0:
@@ -845,9 +1094,7 @@ def _protocol(p: dict, suspension: Suspension, dimension: int, rheology) -> Prot
                 p[name],
             )
 
-    strain = _number(
-        "protocol.strain", p.get("strain", 50.0), lo=0.0, lo_open=True, what="a strain > 0"
-    )
+    strain = SCENE_KEYS["protocol.strain"].number(p.get("strain", _default("protocol.strain")))
     if "record_profiles_at" in p:
         rpa = p["record_profiles_at"]
         if not isinstance(rpa, list):
@@ -858,26 +1105,21 @@ def _protocol(p: dict, suspension: Suspension, dimension: int, rheology) -> Prot
                 _number(
                     f"protocol.record_profiles_at[{n}]",
                     s,
-                    lo=0.0,
+                    lo=SCENE_KEYS["protocol.record_profiles_at"].lo,
                     hi=strain,
                     what=f"a strain in [0, {strain:g}]",
                 )
             )
         rpa = tuple(sorted(set(strains)))
     else:
-        rpa = tuple(s for s in DEFAULT_PROFILE_STRAINS if s <= strain)
+        rpa = tuple(s for s in _default("protocol.record_profiles_at") if s <= strain)
         if strain not in rpa:
             rpa = (*rpa, strain)
-    rpd = _number(
-        "protocol.records_per_decade", p.get("records_per_decade", 25), lo=1, integer=True
-    )
-    first = _number(
-        "protocol.first_record",
-        p.get("first_record", 1e-4),
-        lo=0.0,
-        lo_open=True,
-        hi=strain,
-        what=f"a strain in (0, {strain:g}]",
+    rpd_key = SCENE_KEYS["protocol.records_per_decade"]
+    rpd = rpd_key.number(p.get("records_per_decade", rpd_key.default))
+    first_key = SCENE_KEYS["protocol.first_record"]
+    first = first_key.number(
+        p.get("first_record", first_key.default), hi=strain, what=f"a strain in (0, {strain:g}]"
     )
     late = [n for n, g in enumerate(schedule.segments) if g.strain > strain]
     if late:
