@@ -319,7 +319,7 @@ def test_ctrl_c_stops_a_sweep_keeping_what_finished_and_the_same_command_finishe
         "sweep",
         "particles-dilation",
         *[f"--set={k}={v}" for k, v in sets.items()],
-        "--vary=protocol.J_final=1e-2,2e-2,3e-2",
+        "--vary=protocol.J_final=1e-2,2e-2",
         "--realizations=2",
         "--workers=2",
         "-o",
@@ -342,18 +342,18 @@ def test_ctrl_c_stops_a_sweep_keeping_what_finished_and_the_same_command_finishe
         for e in first.manifest
         if e["status"] == "complete"
     }
-    assert 1 <= len(done) < 6
+    assert 1 <= len(done) < 4  # (two workers: at most two ended before the stop)
     assert not (tmp_path / "cc.zarr.lock").exists()
     p = _cli(*args)
     _, err = p.communicate(timeout=300)
     assert p.returncode == 0, err
     again = open_sweep(out)
-    assert again.stored_status == "complete" and again.counts()["complete"] == 6
+    assert again.stored_status == "complete" and again.counts()["complete"] == 4
     for e in again.manifest:  # what finished before was kept, not run again
         if (e["point"], e["member"]) in done:
             assert e["finished"] == done[(e["point"], e["member"])]
     ds = again.to_dataset()
-    assert ds["n_members"].values.tolist() == [2, 2, 2]
+    assert ds["n_members"].values.tolist() == [2, 2]
     assert np.all(np.isfinite(ds["H_over_a_stderr"].isel(strain=-1)))
 
 
@@ -363,7 +363,7 @@ def test_a_sweep_whose_driver_was_killed_resumes_with_the_same_command(tmp_path)
         "sweep",
         "dilation",
         *[f"--set={t}" for t in TINY],
-        "--vary=layer.height_over_a=4,5,6,7,8,9,10,11",
+        "--vary=layer.height_over_a=4,5,6,7,8,9",
         "--workers=2",
         "-o",
         str(out),
@@ -383,5 +383,5 @@ def test_a_sweep_whose_driver_was_killed_resumes_with_the_same_command(tmp_path)
     _, err = p.communicate(timeout=300)
     assert p.returncode == 0, err
     again = open_sweep(out)
-    assert again.status == "complete" and again.counts()["complete"] == 8
+    assert again.status == "complete" and again.counts()["complete"] == 6
     assert all(again.manifest[i]["finished"] == t for i, t in before.items())

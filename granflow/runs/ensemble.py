@@ -1935,11 +1935,16 @@ class _SweepStore:
             )
 
     def running(self) -> None:
-        _atomic_attrs(
-            self.path,
-            {"status": "running", "message": "", "finished": "", "pid": os.getpid(),
-             "host": _lock.host_name()},
-        )  # fmt: skip
+        """The sweep (and its unfinished points) ``running``, by this driver: readers tell a
+        dead driver from a live one by its pid and host (a point reads ``killed`` once the
+        driver that was writing it is gone)."""
+        me = {"pid": os.getpid(), "host": _lock.host_name()}
+        _atomic_attrs(self.path, {"status": "running", "message": "", "finished": "", **me})
+        todo = {i for (i, _), e in self.manifest.items() if e["status"] != "complete"}
+        for i in sorted(todo):
+            d = self.path / "points" / str(i)
+            if (d / "zarr.json").exists():
+                _atomic_attrs(d, {"status": "running", "finished": "", **me})
 
     def write_manifest(self, force: bool = False) -> None:
         now = time.monotonic()
@@ -1986,7 +1991,7 @@ class _SweepStore:
                 "status": status,
                 "message": message,
                 "finished": _now(),
-                "members": len(runs),
+                **({"members": len(runs)} if n > 1 else {}),  # (one member: a plain run)
                 "member_statuses": [r.stored_status for r in runs],
                 "mean_of": [int(r.path.name) for r in complete],
                 "n_records": int(stats.series["strain"].size) if stats else 0,
