@@ -25,7 +25,7 @@ for closure in ("darcy-reynolds", "steady-state"):
     print(f"{closure:>15}: {runs[closure].attrs['solver_seconds']:.3f} s of solver time")
 
 fig_path = out / "01_step_response.png"
-plot_runs(list(runs.values()), fig_path, title="dilation: J_ext 1.6e-3 -> 0.1, H/a = 33")
+plot_runs(list(runs.values()), fig_path)  # titled from the runs' resolved scene
 print(f"figure: {fig_path}")
 
 # closed forms at strain 0+ (granflow.continuum.analytic, each checked against solve_bvp)

@@ -6,8 +6,9 @@ the step. Rescaled as DeltaP = (P_p(0)/P_ext - 1)/(J_f/J_i - 1) it collapses on 
 of H_i/ell; the linear theory predicts DeltaP = 1 - 1/cosh(H_i/ell) (with kappa = 0 here).
 Small steps sit on it; large steps depart from it — the linear theory is an oracle for small
 steps only. With kappa = 0 and the power law phi_SS = phi_c - K J^beta the problem in
-y/ell and P/P_i does not depend on J_i, so runs with the same J_f/J_i collapse exactly (the
-three marker sizes overlap).
+y/ell and P/P_i does not depend on J_i, so runs with the same J_f/J_i collapse exactly: the
+figure draws them as nested open markers of three sizes (one per J_i), the colour and shape
+giving the step.
 
     python tutorials/02_nonlocal_collapse.py [OUTDIR]
 """
@@ -60,10 +61,15 @@ for p in failed:
 if failed:
     raise SystemExit(f"{len(failed)} of {len(results)} runs failed")
 
-fig, ax = plt.subplots(figsize=(6, 4.5), layout="constrained")
+# colour and marker: the step J_f/J_i (the legend); marker size: J_i. Runs that differ only
+# in J_i sit on one another exactly, so they are drawn as nested open markers (large for
+# 1e-4, middle for 1e-3, small for 1e-2): a point with three rings is three runs.
+STEPS = {1.05: ("o", "C0", "small step"), 10.0: ("^", "C3", "dilation"), 0.1: ("v", "C2",
+         "compaction")}  # fmt: skip
+SIZES = {1e-4: 11, 1e-3: 7.5, 1e-2: 4}
+fig, ax = plt.subplots(figsize=(7, 5), layout="constrained")
 x = np.logspace(-1.6, 1.6, 200)
-ax.plot(x, analytic.linear_rescaled_bottom_pressure(x), "k-", lw=2, label="linear theory")
-markers = {1.05: "o", 10.0: "^", 0.1: "v"}
+ax.plot(x, analytic.linear_rescaled_bottom_pressure(x), "k-", lw=2, zorder=1)
 for p in results:
     if not p.ok:
         continue
@@ -71,13 +77,35 @@ for p in results:
     ell = analytic.nonlocal_length(J_i, gamma0, K, beta, R)
     H_over_ell = p.overrides["layer.height_over_a"] / ell
     dP = analytic.rescaled_bottom_pressure(p.run.at_strain("Pp_bottom_over_Pext", 0.0), J_i, J_f)
-    color, size = {1e-4: ("C0", 10), 1e-3: ("C1", 7), 1e-2: ("C2", 4)}[J_i]
-    ax.plot(H_over_ell, dP, markers[round(J_f / J_i, 2)], color=color, ms=size, mfc="none")
+    marker, color, _ = STEPS[round(J_f / J_i, 2)]
+    ax.plot(H_over_ell, dP, marker, color=color, ms=SIZES[J_i], mfc="none", mew=1.3, zorder=2)
 ax.set_xscale("log")
-ax.set_xlabel(r"$H_\mathrm{i}/\ell$")
-ax.set_ylabel(r"$\Delta P$ at strain $0^+$")
-ax.set_title(r"colour: $J_i$ = 1e-4, 1e-3, 1e-2;  o: $J_f/J_i$ = 1.05, ^: 10, v: 0.1", fontsize=9)
-ax.legend(loc="upper left")
+ax.set_xlabel(r"$H_\mathrm{i}/\ell$ (layer height over the non-local length at $J_\mathrm{i}$)")
+ax.set_ylabel(
+    r"$\Delta P = \dfrac{P_\mathrm{p}(0)/P_\mathrm{ext} - 1}{J_\mathrm{f}/J_\mathrm{i} - 1}$"
+    r" at strain $0^+$"
+)
+ax.set_title(
+    r"Darcy–Reynolds runs ($\kappa = 0$) against the linear theory "
+    r"$\Delta P = 1 - 1/\cosh(H_\mathrm{i}/\ell)$",
+    fontsize=10,
+)
+from matplotlib.lines import Line2D  # noqa: E402
+
+step_handles = [Line2D([], [], color="k", lw=2, label="linear theory")] + [
+    Line2D([], [], ls="", marker=m, color=c, mfc="none", mew=1.3, ms=8,
+           label=rf"$J_\mathrm{{f}}/J_\mathrm{{i}} = {r:g}$ ({what})")
+    for r, (m, c, what) in STEPS.items()
+]  # fmt: skip
+size_handles = [
+    Line2D([], [], ls="", marker="o", color="0.3", mfc="none", mew=1.3, ms=ms,
+           label=rf"$J_\mathrm{{i}} = 10^{{{int(np.log10(J))}}}$")
+    for J, ms in SIZES.items()
+]  # fmt: skip
+legend = ax.legend(handles=step_handles, loc="upper left", fontsize=9)
+ax.add_artist(legend)
+ax.legend(handles=size_handles, loc="lower right", fontsize=9, title="marker size",
+          title_fontsize=9)  # fmt: skip
 fig.savefig(out / "02_nonlocal_collapse.png", dpi=120)
 
 small = [
