@@ -106,6 +106,20 @@ class Law:
     #: keys a scene table may hold beside the parameters (laws: their ``law`` name)
     _extra_keys: ClassVar[tuple[str, ...]] = ("law",)
 
+    #: the law's compiled kernel (:mod:`granflow.laws.kernels`): a ``@numba.njit(cache=True)``
+    #: function, or ``"module:function"`` to import it only when an engine needs it; None
+    #: runs the law on the Python fallback
+    kernel: ClassVar[Any] = None
+    #: the ``typing.NamedTuple`` of floats the kernel takes as its parameters
+    Parameters: ClassVar[Any] = None
+
+    def kernel_parameters(self) -> tuple:
+        """The kernel's parameters: ``Parameters`` filled from the fields of the same names
+        (override when the kernel needs derived values, e.g. a resolved ``"auto"``)."""
+        if self.Parameters is None:
+            return ()
+        return self.Parameters(*(float(getattr(self, f)) for f in self.Parameters._fields))
+
     def validate(self) -> None:
         """Checks across fields; raise :class:`SceneError` with the bare key name."""
 

@@ -9,7 +9,7 @@ particle pressure (``J = 1/P``). The continuum solver needs nothing else, so a p
 from __future__ import annotations
 
 import abc
-from typing import ClassVar
+from typing import ClassVar, NamedTuple
 
 import attrs
 import numpy as np
@@ -89,6 +89,7 @@ class SteadyState(Closure):
     """
 
     name = "steady-state"
+    kernel = "granflow.laws.compiled:steady_state"
     uses_rate = False
     allows_jammed_start = False
 
@@ -99,6 +100,10 @@ class SteadyState(Closure):
         P = np.asarray(P, dtype=float)
         one = np.ones(np.broadcast(phi, P).shape)
         return one, np.zeros_like(one), -rheology.dphi_ss_dlogP(P) / P
+
+
+class DarcyReynoldsParameters(NamedTuple):
+    gamma0: float
 
 
 @attrs.frozen
@@ -113,6 +118,8 @@ class DarcyReynolds(Closure):
     """
 
     name = "darcy-reynolds"
+    kernel = "granflow.laws.compiled:darcy_reynolds"
+    Parameters = DarcyReynoldsParameters
 
     gamma0: float = attrs.field(default=0.48, validator=positive)
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import abc
 import math
-from typing import ClassVar
+from typing import ClassVar, NamedTuple
 
 import attrs
 import numpy as np
@@ -90,6 +90,10 @@ def _resistance_value(inst, attribute, value):
         raise ValueError(f'a finite number > 0 or "auto"|{value!r}')
 
 
+class StokesParameters(NamedTuple):
+    resistance: float
+
+
 @attrs.frozen
 class Stokes(Drag):
     """Stokes drag on each particle: ``R = 6`` in 2D (the paper), or ``"auto"``
@@ -98,12 +102,17 @@ class Stokes(Drag):
     """
 
     name = "stokes"
+    kernel = "granflow.laws.compiled:constant_resistance"
+    Parameters = StokesParameters
 
     resistance_: float | str = attrs.field(
         default=6.0, validator=_resistance_value, alias="resistance"
     )
     #: True for a law resolved from ``resistance = "auto"`` (its table says "auto" again)
     from_auto: bool = attrs.field(default=False, init=False, eq=False, repr=False)
+
+    def kernel_parameters(self):
+        return StokesParameters(float(self.resistance(0.0)))
 
     def resolve(self, size_ratio):
         if self.resistance_ == "auto":

@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import abc
+from typing import NamedTuple
 
 import attrs
 import numpy as np
@@ -52,6 +53,14 @@ class SteadyRheology(Law, abc.ABC):
         return -J * self.dphi_ss_dJ(J)
 
 
+class PowerLawParameters(NamedTuple):
+    """The power law's kernel parameters (``mu`` is not needed by the step loop)."""
+
+    phi_c: float
+    K: float
+    beta: float
+
+
 @attrs.frozen
 class PowerLaw(SteadyRheology):
     """``phi_SS(J) = phi_c - K J^beta`` and
@@ -62,6 +71,8 @@ class PowerLaw(SteadyRheology):
     """
 
     name = "power-law"
+    kernel = "granflow.laws.compiled:power_law"
+    Parameters = PowerLawParameters
 
     phi_c: float = attrs.field(default=0.80, validator=unit_interval)
     K: float = attrs.field(default=0.67, validator=positive)

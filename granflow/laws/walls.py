@@ -3,7 +3,9 @@
 Continuum engine (units of :mod:`granflow.units`): the bottom wall is impermeable,
 ``d_y P(0) = 0``; the top wall carries the imposed pressure and moves with the particles, with
 the force balance ``P(H) + kappa/(phi R) d_y P(H) = 1/J_ext`` (``kappa`` the hydraulic
-resistance of the permeable top wall, 0 allowed).
+resistance of the permeable top wall, 0 allowed). That ``kappa`` is the one thing the
+continuum engine asks of a top wall: :meth:`Wall.hydraulic_resistance`, which a top-wall law
+must implement (the base class raises a :class:`~granflow.errors.SceneError` naming the law).
 """
 
 from __future__ import annotations
@@ -27,6 +29,24 @@ class Wall(Law, abc.ABC):
     def resolve(self, wall_particles_per_length: float) -> Wall:
         """Replace ``"auto"`` parameters; ``wall_particles_per_length`` is ``N_wall a / l_x``."""
         return self
+
+    # ---- continuum side ------------------------------------------------------------------
+
+    def hydraulic_resistance(self, wall_particles_per_length: float) -> float:
+        """``kappa/eta_f`` of the wall in the continuum top-wall balance
+        ``P(H) + kappa/(phi R) d_y P(H) = 1/J_ext`` (dimensionless, >= 0), with any ``"auto"``
+        resolved for ``wall_particles_per_length = N_wall a / l_x``.
+
+        The continuum engine's contract for a top wall: a law used as ``[walls.top]`` must
+        override this. The base raises :class:`SceneError` naming the law.
+        """
+        raise SceneError(
+            "walls.top.law",
+            "a top wall that gives the hydraulic resistance kappa the continuum engine needs "
+            "(Wall.hydraulic_resistance)",
+            self.name or type(self).__name__,
+            f"{type(self).__module__}.{type(self).__qualname__} does not implement it",
+        )
 
     # ---- particle side -------------------------------------------------------------------
 
@@ -107,6 +127,10 @@ class PressureTopWall(Wall):
     def particle_kappa(self, wall_particles_per_length):
         """``kappa`` with ``"auto"`` resolved: ``6 pi N_wall a / l_x``, a Stokes drag on
         each wall disk (``wall_particles_per_length`` is ``sum_wall a_k / l_x``)."""
+        return self.resolve(wall_particles_per_length).kappa_value
+
+    def hydraulic_resistance(self, wall_particles_per_length):
+        """``kappa`` with ``"auto"`` resolved (the same value as :meth:`particle_kappa`)."""
         return self.resolve(wall_particles_per_length).kappa_value
 
     @property
