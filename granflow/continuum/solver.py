@@ -92,14 +92,12 @@ import time
 from collections.abc import Sequence
 
 import numpy as np
-import scipy.linalg
 
 from granflow.continuum import kernels, stepper
 from granflow.continuum.grid import LagrangianGrid
 from granflow.continuum.options import ContinuumOptions
 from granflow.errors import GranflowError, SceneError, SolverError
-from granflow.laws.closures import DarcyReynolds, SteadyState
-from granflow.laws.rheology import PowerLaw
+from granflow.laws import kernels as law_kernels
 from granflow.runs.hooks import SERIES, Hook, Hooks, ProfileRecord, RunInfo
 from granflow.solvers import Solver
 
@@ -154,15 +152,6 @@ JAMMING_ROUNDOFFS = 1e6
 WALL_PARTICLES_PER_LENGTH = 0.5
 
 
-class _NewtonFailure(Exception):
-    pass
-
-
-class _Inadmissible(_NewtonFailure):
-    """A Newton iterate or the converged state has a cell at or above ``phi_c`` or a
-    non-finite or non-positive ``1/phi`` or ``P``."""
-
-
 def law_label(section: str, law) -> str:
     """How error messages name a scene's law: ``closure law 'name' (module.Class)``, and its
     entry point and distribution when it was registered as a plugin."""
@@ -195,6 +184,54 @@ def _ordinary(*arrays) -> np.ndarray:
     return np.asarray(ok)
 
 
+class _PythonLaws:
+    """The Python fallback of the step loop: the laws without a compiled kernel, called back
+    from numba through a ctypes function pointer (:attr:`granflow.continuum.stepper.Model.python`).
+
+    Called with a ``PY_*`` code, it evaluates that law's vectorised Python methods at the
+    loop's iterate (``work.v``, ``work.q``, ``work.f``; ``work.cells.P = e^q``) through the
+    engine's checked calls and writes the results into the work arrays. An exception (a
+    :class:`SolverError` naming a faulty law, a KeyboardInterrupt) cannot cross the C frame:
+    it is kept on the engine, :data:`~granflow.continuum.stepper.LAW_RAISED` returned, and the
+    engine re-raises it when the loop returns.
+    """
+
+    def __init__(self, engine, work):
+        import ctypes
+
+        self._engine = engine
+        self._work = work
+        self._cfunc = ctypes.CFUNCTYPE(ctypes.c_int32, ctypes.c_int64)(self._call)
+        self._address = ctypes.cast(self._cfunc, ctypes.c_void_p).value
+
+    @staticmethod
+    def numba_type():
+        from numba import types
+
+        return types.FunctionType(types.int32(types.int64))
+
+    def __wrapper_address__(self):  # numba's protocol for first-class function objects
+        return self._address
+
+    def _call(self, code):
+        eng, w = self._engine, self._work
+        c = w.cells
+        try:
+            if code == stepper.PY_CLOSURE:
+                F, Fphi, Fdot, FP = eng.closure_terms(w.v, w.q, w.f)
+                c.F[:], c.F_phi[:], c.F_phidot[:], c.F_P[:] = F, Fphi, Fdot, FP
+            elif code == stepper.PY_RHEOLOGY:
+                P = c.P
+                c.phi_ss[:] = eng._values("rheology", "phi_ss_of_P", (P,), eng.n, P=P)
+                c.dphi_ss_dlogP[:] = eng._values("rheology", "dphi_ss_dlogP", (P,), eng.n, P=P)
+            elif code == stepper.PY_DRAG:
+                w.m[:], w.dm[:] = eng.mobility(w.v)
+            return stepper.LAW_OK
+        except BaseException as exc:  # re-raised by the engine
+            eng._law_error = exc
+            return stepper.LAW_RAISED
+
+
 class ContinuumEngine:
     """The state and the numerical machinery of one continuum run (the object layer around
     :mod:`granflow.continuum.kernels`).
@@ -219,7 +256,9 @@ class ContinuumEngine:
         self.closure = scene.closure
         self.rheology = scene.rheology
         self.drag = scene.drag
-        self.kappa = float(scene.walls.top.resolve(WALL_PARTICLES_PER_LENGTH).kappa_value)
+        # the top wall's contract with the continuum engine (a SceneError naming the law if
+        # the wall does not give it)
+        self.kappa = float(scene.walls.top.hydraulic_resistance(WALL_PARTICLES_PER_LENGTH))
         self.schedule = scene.protocol.schedule
         self.phi_i = float(scene.phi_initial)
         n = int(cells if cells is not None else opts.cells)
@@ -255,6 +294,7 @@ class ContinuumEngine:
             self._m = np.full(n, 1.0 / R)
             self._dm = np.zeros(n)
         self.newton_iterations = 0
+        self._law_error: BaseException | None = None
         self.banded_fallbacks = 0
         #: step attempts per call of the step loop; None: sized from the measured step time
         self.step_budget: int | None = None
@@ -437,6 +477,73 @@ class ContinuumEngine:
             v, q, m, dm, self.dz if dz is None else dz, Pext, self.kappa, self.f, *self.bands
         )
 
+    # ------------------------------------------------------------------ the compiled loop
+    def compiled_laws(self) -> dict[str, bool]:
+        """Which of the scene's laws the step loop runs on their compiled kernels
+        (:mod:`granflow.laws.kernels`); the others run on the Python fallback. A constant drag
+        needs no kernel (its mobility is computed once); ``engine.jit = false`` puts every
+        law on the fallback."""
+        jit = self.options.jit
+        rheo = jit and law_kernels.kernel_of(self.rheology, "rheology") is not None
+        closure = jit and rheo and law_kernels.kernel_of(self.closure, "closure") is not None
+        drag = self._const_drag or (jit and law_kernels.kernel_of(self.drag, "drag") is not None)
+        return {"rheology": bool(rheo), "closure": bool(closure), "drag": bool(drag)}
+
+    def step_loop(self, work: stepper.Work):
+        """The :class:`~granflow.continuum.stepper.Model` of this run and the compiled
+        :func:`~granflow.continuum.stepper.advance_targets` for it.
+
+        The loop is compiled (or loaded from numba's cache) once per combination of the
+        laws' parameter types; the kernels are passed as first-class function pointers, so
+        a change in a plugin's kernel needs no recompilation of the loop, and the loop's cache
+        never holds a plugin's code.
+        """
+        from numba import typeof
+
+        from granflow.laws.compiled import no_kernel
+
+        compiled = self.compiled_laws()
+        python_laws = 0
+        if not compiled["closure"]:
+            python_laws |= stepper.PY_CLOSURE
+        elif not compiled["rheology"]:
+            python_laws |= stepper.PY_RHEOLOGY
+        if not self._const_drag and not compiled["drag"]:
+            python_laws |= stepper.PY_DRAG
+        slots = {}
+        for kind, law, bit in (
+            ("rheology", self.rheology, stepper.PY_RHEOLOGY | stepper.PY_CLOSURE),
+            ("closure", self.closure, stepper.PY_CLOSURE),
+            ("drag", self.drag, stepper.PY_DRAG),
+        ):
+            kernel = law_kernels.kernel_of(law, kind)
+            if kernel is None or python_laws & bit or (kind == "drag" and self._const_drag):
+                kernel, params = no_kernel, ()
+            else:
+                params = self._call(kind, "kernel_parameters")
+            slots[kind] = (kernel, params, _kernel_type(kernel, typeof(params)))
+        callback = _PythonLaws(self, work)
+        self._python_laws = callback  # kept alive while the loop may call it
+        if self._const_drag:
+            work.m[:] = self._m
+            work.dm[:] = self._dm
+        model = stepper.Model(
+            float(self.dz),
+            float(self.kappa),
+            float(self.phi_c),
+            bool(self._const_drag),
+            int(python_laws),
+            slots["rheology"][0],
+            slots["rheology"][1],
+            slots["closure"][0],
+            slots["closure"][1],
+            slots["drag"][0],
+            slots["drag"][1],
+            callback,
+        )
+        key = tuple((slots[k][2], typeof(slots[k][1])) for k in ("rheology", "closure", "drag"))
+        return model, _compiled_loop(key)
+
     # ------------------------------------------------------------------ constraint solve
     def _constraint_newton(self, v, q, Pext, dz, max_iter=60):
         """Newton with line search on ``G(v, q) = 0`` for ``q`` at fixed ``v``; None if it fails."""
@@ -618,70 +725,6 @@ class ContinuumEngine:
             else f"protocol.{k} (J_ext from {min(Js):g} to {max(Js):g})"
             for k, v in given.items()
         )
-
-    # ------------------------------------------------------------------ one implicit step
-    def newton(self, v, q, psi, c, Pext, ns=None, iw=None):
-        """Solve ``v - psi - c f(v, q) = 0, G(v, q) = 0`` from the predictor ``(v, q)``.
-
-        Returns ``(v, q, u_top, iterations)``; raises :class:`_NewtonFailure`.
-        """
-        o = self.options
-        if iw is None:  # error weights of the starting state
-            iw = 1.0 / (o.atol + o.rtol * np.abs(v))
-        v = v.copy()
-        q = q.copy()
-        prev = math.inf
-        for it in range(1, o.max_newton + 1):
-            self.newton_iterations += 1
-            m, dm = self.mobility(v)
-            kernels.flux_divergence(v, q, m, dm, self.dz, Pext, self.kappa, self.f, *self.bands)
-            F, Fphi, Fdot, FP = self.closure_terms(v, q, self.f)
-            if not (np.all(np.isfinite(F)) and np.all(np.isfinite(FP))):
-                raise _NewtonFailure("the closure is not finite at a Newton iterate")
-            kernels.assemble_step(
-                v, q, psi, c, self.f, *self.bands, F, Fphi, Fdot, FP, self.A, self.B, self.C, self.r
-            )
-            if not kernels.block_thomas(self.A, self.B, self.C, self.r, self.x):
-                self.banded_fallbacks += 1
-                ab = kernels.blocks_to_banded(self.A, self.B, self.C)
-                try:
-                    sol = scipy.linalg.solve_banded((3, 3), ab, self.r.ravel())
-                except (np.linalg.LinAlgError, ValueError):
-                    raise _NewtonFailure("singular Jacobian") from None
-                if not np.all(np.isfinite(sol)):
-                    raise _NewtonFailure("singular Jacobian")
-                self.x[:] = sol.reshape(self.n, 2)
-            dv = -self.x[:, 0]
-            dq = -self.x[:, 1]
-            s = 1.0
-            big = float(np.max(np.abs(dq)))
-            if big > 2.0:
-                s = 2.0 / big
-            neg = dv < -0.5 * v
-            if np.any(neg):
-                s = min(s, float(np.min(-0.5 * v[neg] / dv[neg])))
-            v += s * dv
-            q += s * dq
-            nrm = s * kernels.rms_weighted(dv, dq, iw, 1.0 / (o.atol + o.rtol))
-            if not math.isfinite(nrm):
-                raise _NewtonFailure("non-finite Newton update")
-            if not stepper.admissible(v, q, self.phi_c):
-                raise _Inadmissible("a Newton iterate left the admissible states")
-            if ns is None:
-                ns = np.array([-1.0, 0.0])
-            if stepper.newton_accepts(ns, it, nrm, prev, s, o.newton_tol):
-                m, dm = self.mobility(v)
-                ut = kernels.flux_divergence(
-                    v, q, m, dm, self.dz, Pext, self.kappa, self.f, *self.bands
-                )
-                v = psi + c * self.f
-                if not stepper.admissible(v, q, self.phi_c):
-                    raise _Inadmissible("the converged state is not admissible")
-                return v, q, ut, it
-            if it >= 3 and nrm > prev:
-                raise _NewtonFailure("Newton iteration diverging")
-            prev = nrm if s == 1.0 else math.inf
-        raise _NewtonFailure(f"no convergence in {o.max_newton} Newton iterations")
 
     # ------------------------------------------------------------------ observables
     def observables(self, strain, v, q, J_ext):
@@ -884,19 +927,21 @@ class ContinuumEngine:
         t = 0.0
         f_n, h = restart(v, q, W, J0)
         nh = 1
-        jit = self.jit_law()
+        work = stepper.Work.empty(n, self.phi_c)
+        model, advance_targets = self.step_loop(work)
+        hist = stepper.History(hv, hq, hW, ht)
         targets = np.asarray(targets, dtype=float)
         lo = np.concatenate([[0.0], targets[:-1]])
         la, lb = _log_J_coefficients(sched, lo, targets)
         is_jump = np.array([s in jumps for s in targets], dtype=bool)
-        opts = (
-            o.rtol,
-            o.atol,
-            o.newton_tol,
-            o.max_newton,
-            o.fixed_step or 0.0,
-            o.max_step or 0.0,
-            o.max_order,
+        opts = stepper.StepOptions(
+            float(o.rtol),
+            float(o.atol),
+            float(o.newton_tol),
+            int(o.max_newton),
+            float(o.fixed_step or 0.0),
+            float(o.max_step or 0.0),
+            int(o.max_order),
         )
         # Calls of the step loop are bounded by a budget of step attempts (about CALL_SECONDS
         # of work): after each call the records reached go to the hooks, then ``hooks.tick()``
@@ -919,22 +964,24 @@ class ContinuumEngine:
                 ns[:] = (-1.0, 0.0)
             k1 = chunk_end
             m_ = k1 - k0
-            out_v, out_q = np.empty((m_, n)), np.empty((m_, n))
-            out_W, out_h = np.empty(m_), np.empty(m_)
-            out_c = np.empty((m_, 4), dtype=np.int64)
-            args = (t, targets[k0:k1], la[k0:k1], lb[k0:k1], h, hv, hq, hW, ht, nh, f_n)
+            out = stepper.Landed(
+                np.empty((m_, n)),
+                np.empty((m_, n)),
+                np.empty(m_),
+                np.empty(m_),
+                np.empty((m_, 4), dtype=np.int64),
+            )
+            out_v, out_q, out_W, out_h, out_c = out
             budget[0] = size
             tried, t_call = int(counters[0] + counters[1]), time.perf_counter()
-            if jit is not None:
-                m, dm = self.mobility(hv[0])
-                status, done, t, h, nh = stepper.advance_targets(
-                    *args, self.dz, self.kappa, m, dm, jit, opts, counters,
-                    out_v, out_q, out_W, out_h, out_c, ostate, ns, budget,
-                )  # fmt: skip
-            else:
-                status, done, t, h, nh = self._advance_targets(
-                    *args, counters, out_v, out_q, out_W, out_h, out_c, ostate, ns, budget
-                )
+            self._law_error = None
+            status, done, t, h, nh = advance_targets(
+                float(t), targets[k0:k1], la[k0:k1], lb[k0:k1], float(h), hist, int(nh), f_n,
+                model, opts, counters, out, work, ostate, ns, budget,
+            )  # fmt: skip
+            if self._law_error is not None:
+                err, self._law_error = self._law_error, None
+                raise err
             if not self.step_budget:
                 size = _next_budget(size, int(counters[0] + counters[1]) - tried, t_call)
             ts = targets[k0 : k0 + done]
@@ -1006,44 +1053,16 @@ class ContinuumEngine:
                 J = row[1]
                 hooks.profile(ProfileRecord(t, self.grid.y_centres(vs[j]), 1.0 / vs[j], P[j] * J))
 
-    def _advance_targets(
-        self, t, targets, la, lb, h, hv, hq, hW, ht, nh, f_n, counters, ov, oq, oW, oh, oc, *st
-    ):
-        """The Python path of :func:`granflow.continuum.stepper.advance_targets` (``st``:
-        ``ostate, ns, budget``)."""
-        done, last_h = 0, 0.0
-        for k in range(targets.size):
-            status, t, h, nh, lh = self._advance(
-                t, float(targets[k]), h, hv, hq, hW, ht, nh, f_n, la[k], lb[k], counters, *st
-            )
-            if status != stepper.REACHED:
-                return status, done, t, h, nh
-            t = float(targets[k])
-            if lh > 0:
-                last_h = lh
-            ov[k], oq[k], oW[k], oh[k], oc[k] = hv[0], hq[0], hW[0], last_h, counters
-            done += 1
-        return stepper.REACHED, done, t, h, nh
-
-    def jit_law(self):
-        """The numba law tuple of :mod:`granflow.continuum.stepper` if the scene's laws have
-        kernels there (built-in closures, power law, constant drag) and ``engine.jit`` is on;
-        else None (the generic Python path)."""
-        if not self.options.jit or not self._const_drag:
-            return None
-        rh = self.rheology
-        if type(rh) is not PowerLaw:
-            return None
-        if type(self.closure) is SteadyState:
-            return (stepper.STEADY_STATE, 0.0, rh.phi_c, rh.K, rh.beta)
-        if type(self.closure) is DarcyReynolds:
-            return (stepper.DARCY_REYNOLDS, float(self.closure.gamma0), rh.phi_c, rh.K, rh.beta)
-        return None
-
     def _failure_message(self, status, t, h):
         o = self.options
         where = f"at strain {t:.6g}"
         jam = f"a cell at or above phi_c = {self.phi_c:g}"
+        if status == stepper.LAWS_FAILED:
+            return (
+                f"continuum solver: the {law_label('drag', self.drag)} kernel gives a "
+                f"non-finite or non-positive resistance below phi_c {where}; expected a finite "
+                "resistance R > 0 and a finite derivative"
+            )
         if status == stepper.NEWTON_FAILED_FIXED:
             return (
                 f"continuum solver: Newton failed with engine.fixed_step = {o.fixed_step:g} "
@@ -1075,101 +1094,75 @@ class ContinuumEngine:
         self.flux(v, q, Pext)
         return self.f.copy()
 
-    def _advance(
-        self, t, target, h, hv, hq, hW, ht, nh, f_n, logJ_a, logJ_b, counters, ostate, ns, budget
-    ):
-        """The Python path of :func:`granflow.continuum.stepper.advance` (same algorithm, the
-        closure called through its Python methods)."""
-        o = self.options
-        adaptive = o.fixed_step is None
-        last_h = 0.0
-        rows = hv.shape[0]
-        cpsi, cpred = np.empty(rows), np.empty(rows)
-        while t < target:
-            if budget[0] <= 0:
-                return stepper.PAUSED, t, h, nh, last_h
-            budget[0] -= 1
-            rem = target - t
-            if o.max_step is not None:
-                h = min(h, o.max_step)
-            if rem <= h * (1.0 + 1e-9):
-                h_try, t_new = rem, target
-            elif adaptive and rem < 2.0 * h:
-                h_try = 0.5 * rem
-                t_new = t + h_try
-            else:
-                h_try, t_new = h, t + h
-            Pext = math.exp(-(logJ_a + logJ_b * t_new))
-            order = int(ostate[0]) if adaptive else o.max_order
-            k, c, mp, e = stepper.bdf_setup(ht, nh, t_new, order, cpsi, cpred)
-            psi = cpsi[:k] @ hv[:k]
-            psiW = float(cpsi[:k] @ hW[:k])
-            if mp == 0:
-                vp, qp = hv[0] + h_try * f_n, hq[0].copy()
-            else:
-                vp, qp = cpred[:mp] @ hv[:mp], cpred[:mp] @ hq[:mp]
-                vp = np.maximum(vp, 0.5 * hv[0])  # an extrapolated volume stays positive
-            its = self.newton_iterations
-            try:
-                iw = np.empty(self.n)
-                iwq = 1.0 / (o.atol + o.rtol)
-                kernels.inverse_weights(hv[0], o.rtol, o.atol, iw)
-                v, q, ut, _ = self.newton(vp, qp, psi, c, Pext, ns, iw)
-                counters[2] += self.newton_iterations - its
-                self.newton_iterations = its
-            except _NewtonFailure as exc:
-                counters[2] += self.newton_iterations - its  # counted per step, as in numba
-                self.newton_iterations = its
-                jammed = isinstance(exc, _Inadmissible)
-                counters[1] += 1
-                if not adaptive:
-                    if jammed:
-                        return stepper.JAMMED_FIXED, t, h_try, nh, last_h
-                    return stepper.NEWTON_FAILED_FIXED, t, h_try, nh, last_h
-                stepper.drop_order(ostate)
-                h = 0.25 * h_try
-                if h < stepper.smallest_step(t):
-                    if jammed:
-                        return stepper.STEP_TOO_SMALL_JAMMED, t, h, nh, last_h
-                    return stepper.STEP_TOO_SMALL_NEWTON, t, h, nh, last_h
-                continue
-            err = 0.0
-            if adaptive:
-                if mp == 0:
-                    err = kernels.rms_weighted(
-                        0.5 * (v - vp), np.zeros(self.n), iw, 1.0 / (o.atol + o.rtol)
-                    ) * math.sqrt(2.0)
-                else:
-                    err = kernels.rms_weighted(
-                        e * (v - vp), e * (q - qp), iw, 1.0 / (o.atol + o.rtol)
-                    )
-                if err > 1.0:
-                    counters[1] += 1
-                    h = stepper.retry_step(
-                        hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, ostate
-                    )
-                    if h < stepper.smallest_step(t):
-                        return stepper.STEP_TOO_SMALL_ERROR, t, h, nh, last_h
-                    continue
-            if adaptive:
-                if mp == k + 1:
-                    h = stepper.next_step(
-                        hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, o.max_order, ostate
-                    )
-                else:
-                    ostate[1] += 1
-                    fac = stepper.step_factor(err, k)
-                    h = h_try * min(stepper.growth(k), max(0.2, fac))
-            else:
-                h = o.fixed_step
-            counters[0] += 1
-            counters[3] = k
-            t = t_new
-            last_h = h_try
-            hv[1:], hq[1:], hW[1:], ht[1:] = hv[:-1].copy(), hq[:-1].copy(), hW[:-1], ht[:-1]
-            hv[0], hq[0], hW[0], ht[0] = v, q, psiW + c * ut, t_new
-            nh = min(nh + 1, rows)
-        return stepper.REACHED, t, h, nh, last_h
+
+def _loop_types():
+    """The numba types of the step loop's arguments other than the model (one set for every
+    run: they do not depend on the number of cells)."""
+    global _LOOP_TYPES
+    if _LOOP_TYPES is None:
+        from numba import typeof, types
+
+        n, rows = 1, 2
+        hist = stepper.History(
+            np.zeros((rows, n)), np.zeros((rows, n)), np.zeros(rows), np.zeros(rows)
+        )
+        landed = stepper.Landed(
+            np.zeros((1, n)), np.zeros((1, n)), np.zeros(1), np.zeros(1), np.zeros((1, 4), np.int64)
+        )
+        opts = stepper.StepOptions(1.0, 1.0, 1.0, 1, 0.0, 0.0, 1)
+        work = stepper.Work.empty(n, 1.0)
+        _LOOP_TYPES = {
+            "hist": typeof(hist),
+            "landed": typeof(landed),
+            "opts": typeof(opts),
+            "work": typeof(work),
+            "cells": typeof(work.cells),
+            "vec": types.float64[::1],
+            "ivec": types.int64[::1],
+        }
+    return _LOOP_TYPES
+
+
+_LOOP_TYPES = None
+#: memo of the compiled kernels' and loop's signatures (numba's own cache is on disk; this
+#: only saves building the types again in the same process)
+_KERNEL_TYPES: dict = {}
+_LOOPS: dict = {}
+
+
+def _kernel_type(kernel, params_type):
+    """The first-class function type of ``kernel`` for these parameters, compiling it (or
+    loading it from its cache) on first use."""
+    key = (kernel, params_type)
+    if key not in _KERNEL_TYPES:
+        from numba import types
+
+        sig = types.void(params_type, _loop_types()["cells"])
+        kernel.compile(sig)
+        _KERNEL_TYPES[key] = types.FunctionType(sig)
+    return _KERNEL_TYPES[key]
+
+
+def _compiled_loop(key):
+    """:func:`granflow.continuum.stepper.advance_targets` compiled for the kernels' types
+    ``key`` (compiled once per combination of parameter types, then loaded from numba's
+    cache)."""
+    if key not in _LOOPS:
+        from numba import types
+
+        T = _loop_types()
+        f8, i8, vec, ivec = types.float64, types.int64, T["vec"], T["ivec"]
+        (rk, rp), (ck, cp), (dk, dp) = key
+        model_type = types.NamedTuple(
+            [f8, f8, f8, types.boolean, i8, rk, rp, ck, cp, dk, dp, _PythonLaws.numba_type()],
+            stepper.Model,
+        )
+        sig = (
+            f8, vec, vec, vec, f8, T["hist"], i8, vec, model_type, T["opts"], ivec,
+            T["landed"], T["work"], ivec, vec, ivec,
+        )  # fmt: skip
+        _LOOPS[key] = stepper.advance_targets.compile(sig)
+    return _LOOPS[key]
 
 
 def _log_J_coefficients(schedule, lo, hi):

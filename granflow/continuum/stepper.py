@@ -1,12 +1,14 @@
-"""The whole variable-step BDF loop in numba, for scenes whose laws have numba kernels.
+"""The variable-step BDF loop of the continuum engine, in numba, for any laws.
 
-The generic path of :mod:`granflow.continuum.solver` calls the closure (a Python object) at
-every Newton iteration; that costs tens of microseconds per iteration, more than the numba
-kernels themselves. For the built-in laws (steady-state and Darcy–Reynolds closures, power-law
-rheology, a constant drag resistance) the closure residual and its partials are written out
-here, and :func:`advance` runs the same algorithm as the Python path (same predictor, Newton
-damping, error estimate, step control and landing rule: the two paths agree to round-off, see
-tests/continuum/test_solver.py) from one landing strain to the next without leaving numba.
+:func:`advance_targets` runs the whole step loop (predictor, Newton, error estimate, step and
+order control, landing rule) from one landing strain to the next without leaving numba. The
+laws enter through their compiled kernels (:mod:`granflow.laws.kernels`): the
+:class:`Model` holds them as first-class function pointers with their parameters, and
+:func:`law_terms` calls each once per Newton iteration over all cells. One compiled loop
+thus serves the built-in laws and any plugin's alike; a kernel is compiled and cached in its
+own module's file. A law without a kernel is called back in Python through
+:attr:`Model.python` (the documented fallback; its exceptions come back as
+:data:`LAW_FAILED`).
 
 Numba code cannot read the clock: a call of :func:`advance_targets` is bounded by a budget of
 step attempts, after which it returns :data:`PAUSED` with the whole state in its arguments and
@@ -14,14 +16,12 @@ results, so that the Python loop can call its hooks (and Ctrl-C can act) and res
 where it stopped. A Newton iterate or converged state with a cell at or above ``phi_c`` (or a
 non-finite ``1/phi`` or ``P``) is not admissible (:func:`admissible`): the step is cut like a
 Newton failure.
-
-Closure codes: ``STEADY_STATE`` (``F = phi - phi_SS(1/P)``) and ``DARCY_REYNOLDS``
-(``F = gamma0 phidot + phi - phi_SS(1/P)``), with ``phi_SS(1/P) = phi_c - K P^-beta``.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any, NamedTuple
 
 import numpy as np
 from numba import njit
@@ -33,9 +33,117 @@ from granflow.continuum.kernels import (
     inverse_weights,
     reduced_thomas,
 )
+from granflow.laws.kernels import Cells
 
-STEADY_STATE = 0
-DARCY_REYNOLDS = 1
+#: bits of :attr:`Model.python_laws` (the laws called back in Python) and the codes the
+#: callback :attr:`Model.python` is called with
+PY_RHEOLOGY = 1
+PY_CLOSURE = 2
+PY_DRAG = 4
+
+#: results of :func:`law_terms` / :func:`mobility_terms` (and of the Python callback)
+LAW_OK = 0
+LAW_NONFINITE = 1
+#: the Python callback raised (the engine holds the exception)
+LAW_RAISED = 2
+#: a drag kernel gave a non-finite or non-positive resistance below ``phi_c``
+LAW_BAD_DRAG = 3
+
+
+class Model(NamedTuple):
+    """What the step loop integrates: the grid and wall constants and the laws' kernels.
+
+    ``rheology``, ``closure``, ``drag`` are first-class functions ``kernel(p, cells)`` with
+    their parameter tuples; ``python`` is the fallback callback ``int32(int64 code)`` and
+    ``python_laws`` the mask of the ``PY_*`` laws it serves. ``const_drag``: ``R`` does not
+    depend on ``phi`` (the mobility is computed once, and the reduced solve applies).
+    """
+
+    dz: float
+    kappa: float
+    phi_c: float
+    const_drag: bool
+    python_laws: int
+    rheology: Any
+    rheology_params: Any
+    closure: Any
+    closure_params: Any
+    drag: Any
+    drag_params: Any
+    python: Any
+
+
+class StepOptions(NamedTuple):
+    """The numerical options of the step loop (``fixed_step`` 0: adaptive; ``max_step`` 0:
+    no bound)."""
+
+    rtol: float
+    atol: float
+    newton_tol: float
+    max_newton: int
+    fixed_step: float
+    max_step: float
+    max_order: int
+
+
+class History(NamedTuple):
+    """The BDF history: row 0 the newest state, then older ones (``rows >= max_order + 1``)."""
+
+    v: np.ndarray  # (rows, N) 1/phi
+    q: np.ndarray  # (rows, N) ln P
+    W: np.ndarray  # (rows,) integrated top-wall position H_wall
+    t: np.ndarray  # (rows,) strains
+
+
+class Landed(NamedTuple):
+    """The states at the landing strains of one call (row ``k`` for target ``k``)."""
+
+    v: np.ndarray
+    q: np.ndarray
+    W: np.ndarray
+    h: np.ndarray  # the last step taken before the landing
+    counters: np.ndarray  # (targets, 4) int64: the counters at the landing
+
+
+class Work(NamedTuple):
+    """Work arrays of the step loop (allocated by the engine, so that the Python fallback
+    sees the iterate ``v, q`` and the rate ``f``, and writes ``m, dm`` or ``cells``)."""
+
+    f: np.ndarray
+    fvL: np.ndarray
+    fvD: np.ndarray
+    fvU: np.ndarray
+    fqL: np.ndarray
+    fqD: np.ndarray
+    fqU: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    r: np.ndarray
+    x: np.ndarray
+    Cp: np.ndarray
+    dp: np.ndarray
+    psi: np.ndarray
+    vp: np.ndarray
+    qp: np.ndarray
+    v: np.ndarray
+    q: np.ndarray
+    iw: np.ndarray
+    m: np.ndarray
+    dm: np.ndarray
+    cells: Cells
+
+    @classmethod
+    def empty(cls, n: int, phi_c: float) -> Work:
+        """Work arrays for ``n`` cells; ``cells.q`` is the iterate ``q`` itself."""
+        one = [np.zeros(n) for _ in range(7)]
+        blocks = [np.zeros((n, 2, 2)) for _ in range(3)]
+        rest = [np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2, 2)), np.zeros((n, 2))]
+        more = [np.zeros(n) for _ in range(8)]
+        q = more[4]
+        c = Cells.empty(n, phi_c)._replace(q=q)
+        return cls(*one, *blocks, *rest, *more, c)
+
 
 #: status codes of :func:`advance`
 REACHED = 0
@@ -49,11 +157,15 @@ PAUSED = 5
 JAMMED_FIXED = 6
 #: steps cut below the smallest step because every try put a cell at or above ``phi_c``
 STEP_TOO_SMALL_JAMMED = 7
+#: a law failed: the Python fallback raised (the engine re-raises it) or a drag kernel gave a
+#: non-finite or non-positive resistance
+LAWS_FAILED = 8
 
 #: results of :func:`newton`
 CONVERGED = 0
 DIVERGED = 1
 INADMISSIBLE = 2
+LAW_FAILED = 3
 
 #: smallest strain step ``H_MIN * max(H_FLOOR, t)``: relative to the strain (``t + h`` keeps
 #: about two digits of ``h``); at strain 0 (the start) down to ``H_MIN * H_FLOOR``
@@ -91,28 +203,6 @@ def P_work(Cp):
     return Cp[:, 0, 0]
 
 
-@njit(cache=True, error_model="numpy")
-def closure_terms(kind, gamma0, phi_c, K, beta, v, q, P, f, F, Fphi, Fdot, FP):
-    """Residual and partials of a built-in closure at ``phi = 1/v``, ``phidot = -phi^2 f``,
-    ``P = exp(q)``."""
-    n = v.size
-    ok = True
-    for i in range(n):
-        phi = 1.0 / v[i]
-        Pb = math.exp(-beta * q[i])
-        F[i] = phi - (phi_c - K * Pb)
-        Fphi[i] = 1.0
-        FP[i] = -K * beta * Pb / P[i]
-        if kind == DARCY_REYNOLDS:
-            F[i] += gamma0 * (-phi * phi * f[i])
-            Fdot[i] = gamma0
-        else:
-            Fdot[i] = 0.0
-        if not (math.isfinite(F[i]) and math.isfinite(FP[i])):
-            ok = False
-    return ok
-
-
 #: a predicted (not measured) Newton convergence is trusted for at most this many steps
 NEWTON_REFRESH = 10
 
@@ -143,33 +233,103 @@ def newton_accepts(ns, it, nrm, prev, s, newton_tol):
 
 
 @njit(cache=True, error_model="numpy")
-def newton(v, q, psi, c, Pext, dz, kappa, m, dm, law, iw, iwq, newton_tol, max_newton, w, ns):
-    """Newton for ``v - psi - c f = 0, F = 0`` from the predictor in ``(v, q)`` (overwritten).
+def mobility_terms(model, w):
+    """``m = 1/R(phi)`` and ``dm/dv`` at the iterate ``w.v`` (a phi-dependent drag): the
+    drag's kernel, or the Python fallback. Returns a ``LAW_*`` result."""
+    if model.python_laws & PY_DRAG:
+        return model.python(PY_DRAG)
+    c = w.cells
+    v = w.v
+    for i in range(v.size):
+        c.phi[i] = 1.0 / v[i]
+    model.drag(model.drag_params, c)
+    for i in range(v.size):
+        phi = c.phi[i]
+        R = c.R[i]
+        dR = c.dR_dphi[i]
+        if phi < model.phi_c and not (R > 0.0 and R < np.inf and math.isfinite(dR)):
+            return LAW_BAD_DRAG
+        w.m[i] = 1.0 / R
+        w.dm[i] = dR * phi * phi / (R * R)
+    return LAW_OK
 
-    ``law = (kind, gamma0, phi_c, K, beta)``; ``w`` is the work tuple; ``ns`` the
-    convergence memory of :func:`newton_accepts`. Returns ``(result, iterations, u_top)``:
-    :data:`CONVERGED`, :data:`DIVERGED` (no convergence, divergence, a singular or
-    non-finite system) or :data:`INADMISSIBLE` (an iterate or the converged state has a cell
-    at or above ``phi_c``, or a non-finite or non-positive ``1/phi`` or ``P``: the step is
-    cut, never the state clipped).
+
+@njit(cache=True, error_model="numpy")
+def law_terms(model, w):
+    """The closure's ``F`` and partials at ``phi = 1/v``, ``phidot = -phi^2 f``, ``P = e^q``
+    of the iterate (``w.cells.P`` already holds ``e^q``): the rheology's kernel, then the
+    closure's (or the Python fallback for either). Returns a ``LAW_*`` result."""
+    c = w.cells
+    v = w.v
+    n = v.size
+    if model.python_laws & PY_CLOSURE:
+        res = model.python(PY_CLOSURE)
+        if res != LAW_OK:
+            return res
+    else:
+        for i in range(n):
+            phi = 1.0 / v[i]
+            c.phi[i] = phi
+            c.phidot[i] = -phi * phi * w.f[i]
+        if model.python_laws & PY_RHEOLOGY:
+            res = model.python(PY_RHEOLOGY)
+            if res != LAW_OK:
+                return res
+        else:
+            model.rheology(model.rheology_params, c)
+        model.closure(model.closure_params, c)
+    for i in range(n):
+        if not (math.isfinite(c.F[i]) and math.isfinite(c.F_P[i])):
+            return LAW_NONFINITE
+    return LAW_OK
+
+
+@njit(cache=True, error_model="numpy")
+def newton(psi, c, Pext, iwq, model, opts, w, ns):
+    """Newton for ``v - psi - c f = 0, F = 0`` from the predictor in ``(w.v, w.q)``
+    (overwritten); ``w.iw`` holds the error weights of ``v``.
+
+    ``ns`` is the convergence memory of :func:`newton_accepts`. Returns ``(result,
+    iterations, u_top)``: :data:`CONVERGED`, :data:`DIVERGED` (no convergence, divergence, a
+    singular or non-finite system), :data:`INADMISSIBLE` (an iterate or the converged state
+    has a cell at or above ``phi_c``, or a non-finite or non-positive ``1/phi`` or ``P``: the
+    step is cut, never the state clipped) or :data:`LAW_FAILED` (the Python fallback raised,
+    or a drag kernel gave an invalid resistance: the run stops).
     """
-    kind, gamma0, phi_c, K, beta = law
-    f, fvL, fvD, fvU, fqL, fqD, fqU, F, Fphi, Fdot, FP, A, B, C, r, x, P, Cp, dp = w
+    v, q, x, iw = w.v, w.q, w.x, w.iw
+    P = w.cells.P
+    phi_c = model.phi_c
     n = v.size
     prev = np.inf
-    for it in range(1, max_newton + 1):
+    for it in range(1, opts.max_newton + 1):
         for i in range(n):
             P[i] = math.exp(q[i])
-        flux_divergence_p(v, P, m, dm, dz, Pext, kappa, f, fvL, fvD, fvU, fqL, fqD, fqU)
-        if not closure_terms(kind, gamma0, phi_c, K, beta, v, q, P, f, F, Fphi, Fdot, FP):
-            return DIVERGED, it, 0.0
-        assemble_step_p(
-            v, P, psi, c, f, fvL, fvD, fvU, fqL, fqD, fqU, F, Fphi, Fdot, FP, A, B, C, r
-        )
-        # the numba path has a constant drag: v couples only within a cell
-        if not reduced_thomas(A, B, C, r, x, P_work(Cp), dp[:, 0]):
-            if not block_thomas_work(A, B, C, r, x, Cp, dp):
+        if not model.const_drag:
+            res = mobility_terms(model, w)
+            if res == LAW_NONFINITE:
                 return DIVERGED, it, 0.0
+            if res != LAW_OK:
+                return LAW_FAILED, it, 0.0
+        flux_divergence_p(
+            v, P, w.m, w.dm, model.dz, Pext, model.kappa, w.f, w.fvL, w.fvD, w.fvU, w.fqL, w.fqD,
+            w.fqU,
+        )  # fmt: skip
+        res = law_terms(model, w)
+        if res == LAW_NONFINITE:
+            return DIVERGED, it, 0.0
+        if res != LAW_OK:
+            return LAW_FAILED, it, 0.0
+        cl = w.cells
+        assemble_step_p(
+            v, P, psi, c, w.f, w.fvL, w.fvD, w.fvU, w.fqL, w.fqD, w.fqU, cl.F, cl.F_phi,
+            cl.F_phidot, cl.F_P, w.A, w.B, w.C, w.r,
+        )  # fmt: skip
+        # a constant drag: v couples only within a cell (the reduced solve)
+        solved = model.const_drag and reduced_thomas(
+            w.A, w.B, w.C, w.r, x, P_work(w.Cp), w.dp[:, 0]
+        )
+        if not solved and not block_thomas_work(w.A, w.B, w.C, w.r, x, w.Cp, w.dp):
+            return DIVERGED, it, 0.0
         s = 1.0
         big = 0.0
         for i in range(n):
@@ -197,19 +357,28 @@ def newton(v, q, psi, c, Pext, dz, kappa, m, dm, law, iw, iwq, newton_tol, max_n
             return DIVERGED, it, 0.0
         if not admissible(v, q, phi_c):
             return INADMISSIBLE, it, 0.0
-        if newton_accepts(ns, it, nrm, prev, s, newton_tol):
+        if newton_accepts(ns, it, nrm, prev, s, opts.newton_tol):
             for i in range(n):
                 P[i] = math.exp(q[i])
-            ut = flux_divergence_p(v, P, m, dm, dz, Pext, kappa, f, fvL, fvD, fvU, fqL, fqD, fqU)
+            if not model.const_drag:
+                res = mobility_terms(model, w)
+                if res == LAW_NONFINITE:
+                    return DIVERGED, it, 0.0
+                if res != LAW_OK:
+                    return LAW_FAILED, it, 0.0
+            ut = flux_divergence_p(
+                v, P, w.m, w.dm, model.dz, Pext, model.kappa, w.f, w.fvL, w.fvD, w.fvU, w.fqL,
+                w.fqD, w.fqU,
+            )  # fmt: skip
             for i in range(n):
-                v[i] = psi[i] + c * f[i]
+                v[i] = psi[i] + c * w.f[i]
             if not admissible(v, q, phi_c):
                 return INADMISSIBLE, it, 0.0
             return CONVERGED, it, ut
         if it >= 3 and nrm > prev:
             return DIVERGED, it, 0.0
         prev = nrm if s == 1.0 else np.inf
-    return DIVERGED, max_newton, 0.0
+    return DIVERGED, opts.max_newton, 0.0
 
 
 #: largest step growth per step at orders 1..5 (variable-step BDF zero stability: below the
@@ -396,58 +565,8 @@ def bdf_setup(ht, nh, t_new, max_order, cpsi, cpred):
 
 
 @njit(cache=True, error_model="numpy")
-def work_arrays(n):
-    """The work arrays of :func:`advance` for ``n`` cells (allocated once per call of
-    :func:`advance_targets`) and a fresh Newton convergence memory."""
-    w = (
-        np.empty(n),
-        np.empty(n),
-        np.empty(n),
-        np.empty(n),
-        np.empty(n),
-        np.empty(n),
-        np.empty(n),
-        np.empty(n),
-        np.empty(n),
-        np.empty(n),
-        np.empty(n),
-        np.empty((n, 2, 2)),
-        np.empty((n, 2, 2)),
-        np.empty((n, 2, 2)),
-        np.empty((n, 2)),
-        np.empty((n, 2)),
-        np.empty(n),
-        np.empty((n, 2, 2)),
-        np.empty((n, 2)),
-    )
-    ns = np.array([-1.0, 0.0])
-    return w, np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), ns
-
-
-@njit(cache=True, error_model="numpy")
-def advance(
-    t,
-    target,
-    h,
-    hv,
-    hq,
-    hW,
-    ht,
-    nh,
-    f_n,
-    logJ_a,
-    logJ_b,
-    dz,
-    kappa,
-    m,
-    dm,
-    law,
-    opts,
-    counters,
-    work,
-    ostate,
-    budget,
-):
+def advance(t, target, h, hist, nh, f_n, logJ_a, logJ_b, model, opts, counters, w, ostate, ns,
+            budget):  # fmt: skip
     """Advance the BDF history from ``t`` to ``target`` (landed on exactly), or until the
     step budget is spent.
 
@@ -455,52 +574,50 @@ def advance(
     ----------
     t, target, h : float
         Current strain, landing strain, proposed step.
-    hv, hq : (rows, N) arrays
-        History of ``v`` and ``q``: row 0 the newest state, then older ones
-        (``rows >= max_order + 1``).
-    hW : (rows,) array
-        History of the integrated wall position ``H_wall``.
-    ht : (rows,) array
-        Strains of the history rows.
+    hist : History
+        The BDF history (updated in place).
     nh : int
         Number of valid history states (1 after a (re)start).
     f_n : (N,) array
         ``dv/dt`` at the newest state (the backward-Euler predictor after a restart).
     logJ_a, logJ_b : float
         ``ln J_ext(t) = logJ_a + logJ_b t`` on ``(t, target]`` (log-linear ramps, constants).
-    law : tuple
-        ``(kind, gamma0, phi_c, K, beta)``.
-    opts : tuple
-        ``(rtol, atol, newton_tol, max_newton, fixed_step (0: adaptive), max_step (0: none),
-        max_order)``.
+    model : Model
+        The grid, the wall and the laws' kernels.
+    opts : StepOptions
     counters : (4,) int64 array
         Accepted steps, rejected steps, Newton iterations (incremented); the order of the last
         accepted step.
-    work : tuple
-        Work arrays (:func:`work_arrays`).
+    w : Work
+        Work arrays.
     ostate : (2,) int64 array
         ``[order, accepted steps at that order]`` of the adaptive order selection
         (:func:`next_step`; ``[1, 0]`` after a restart). Fixed steps take the order
         ``min(max_order, nh)``.
+    ns : (2,) array
+        The Newton convergence memory (:func:`newton_accepts`).
     budget : (1,) int64 array
         Step attempts (accepted or rejected) left in this call, decremented. At 0 the call
         returns :data:`PAUSED` before the next attempt with everything the loop needs in
-        its arguments and results (``t, h, nh``, the history, ``ostate``, the Newton memory
-        in ``work``): calling again with them continues exactly as if it had not stopped,
-        so the trajectory does not depend on the budget.
+        its arguments and results (``t, h, nh``, the history, ``ostate``, ``ns``): calling
+        again with them continues exactly as if it had not stopped, so the trajectory does
+        not depend on the budget.
 
     Returns
     -------
     (status, t, h, nh, last_h)
     """
-    rtol, atol, newton_tol, max_newton, fixed, max_step, max_order = opts
+    hv, hq, hW, ht = hist
     n = hv.shape[1]
     cpsi = np.empty(hv.shape[0])
     cpred = np.empty(hv.shape[0])
-    iw = np.empty(n)
-    iwq = 1.0 / (atol + rtol)
+    iw = w.iw
+    iwq = 1.0 / (opts.atol + opts.rtol)
+    fixed = opts.fixed_step
+    max_step = opts.max_step
+    max_order = opts.max_order
     adaptive = fixed == 0.0
-    w, psi, vp, qp, v, q, ns = work
+    psi, vp, qp, v, q = w.psi, w.vp, w.qp, w.v, w.q
     last_h = 0.0
     while t < target:
         if budget[0] <= 0:
@@ -544,11 +661,11 @@ def advance(
             qp[i] = a2
             v[i] = a1
             q[i] = a2
-        inverse_weights(hv[0], rtol, atol, iw)
-        res, its, ut = newton(
-            v, q, psi, c, Pext, dz, kappa, m, dm, law, iw, iwq, newton_tol, max_newton, w, ns
-        )
+        inverse_weights(hv[0], opts.rtol, opts.atol, iw)
+        res, its, ut = newton(psi, c, Pext, iwq, model, opts, w, ns)
         counters[2] += its
+        if res == LAW_FAILED:
+            return LAWS_FAILED, t, h_try, nh, last_h
         if res != CONVERGED:
             counters[1] += 1
             if not adaptive:
@@ -618,60 +735,30 @@ def advance(
 
 
 @njit(cache=True, error_model="numpy")
-def advance_targets(
-    t,
-    targets,
-    logJ_a,
-    logJ_b,
-    h,
-    hv,
-    hq,
-    hW,
-    ht,
-    nh,
-    f_n,
-    dz,
-    kappa,
-    m,
-    dm,
-    law,
-    opts,
-    counters,
-    out_v,
-    out_q,
-    out_W,
-    out_h,
-    out_c,
-    ostate,
-    ns,
-    budget,
-):
+def advance_targets(t, targets, logJ_a, logJ_b, h, hist, nh, f_n, model, opts, counters, out,
+                    w, ostate, ns, budget):  # fmt: skip
     """:func:`advance` through the landing strains ``targets`` in turn (no jump inside: a
-    jump may only be the last one), storing the state at each in the ``out_*`` rows.
+    jump may only be the last one), storing the state at each in ``out`` (a :class:`Landed`).
 
-    ``ns`` is the Newton convergence memory (:func:`newton_accepts`, updated) and ``budget``
-    the step attempts this call may make (:func:`advance`). Returns
-    ``(status, done, t, h, nh)``: ``done`` targets were reached; with :data:`PAUSED` the
-    state is on the way to target ``done`` (call again from there).
+    Returns ``(status, done, t, h, nh)``: ``done`` targets were reached; with :data:`PAUSED`
+    the state is on the way to target ``done`` (call again from there).
     """
     done = 0
     last_h = 0.0
-    w, psi, vp, qp, v, q, _ = work_arrays(hv.shape[1])
-    work = (w, psi, vp, qp, v, q, ns)
     for k in range(targets.size):
         status, t, h, nh, lh = advance(
-            t, targets[k], h, hv, hq, hW, ht, nh, f_n, logJ_a[k], logJ_b[k], dz, kappa, m, dm,
-            law, opts, counters, work, ostate, budget,
+            t, targets[k], h, hist, nh, f_n, logJ_a[k], logJ_b[k], model, opts, counters, w,
+            ostate, ns, budget,
         )  # fmt: skip
         if status != REACHED:
             return status, done, t, h, nh
         t = targets[k]
         if lh > 0.0:
             last_h = lh
-        out_v[k] = hv[0]
-        out_q[k] = hq[0]
-        out_W[k] = hW[0]
-        out_h[k] = last_h
-        out_c[k] = counters
+        out.v[k] = hist.v[0]
+        out.q[k] = hist.q[0]
+        out.W[k] = hist.W[0]
+        out.h[k] = last_h
+        out.counters[k] = counters
         done += 1
     return REACHED, done, t, h, nh

@@ -380,12 +380,12 @@ def test_bottom_pressure_uses_the_second_order_extrapolation_to_the_wall():
     assert math.isclose(y[0], 0.5 * 33.0 / 50, rel_tol=1e-12)
 
 
-# ----------------------------------------------------------------------------- numba path
+# ----------------------------------------------------------------------------- compiled laws
 
 
 @pytest.mark.parametrize("closure", CLOSURES)
 @pytest.mark.parametrize("max_order", [1, 2, 3, 5])
-def test_numba_step_loop_reproduces_the_generic_python_path(closure, max_order):
+def test_compiled_kernels_reproduce_the_python_fallback_of_the_laws(closure, max_order):
     schedule = (
         "protocol.schedule=[{strain=0, J=0.1}, {strain=1, J=0.01}, "
         "{strain=2, J=0.05, kind='ramp'}, {strain=3, J=2e-3}]"
@@ -393,7 +393,8 @@ def test_numba_step_loop_reproduces_the_generic_python_path(closure, max_order):
     common = [f"closure.law={closure}", "engine.cells=40", "protocol.strain=6", schedule]
     fast, eng_fast = run([*common, "engine.jit=true", f"engine.max_order={max_order}"])
     slow, eng_slow = run([*common, "engine.jit=false", f"engine.max_order={max_order}"])
-    assert eng_fast.jit_law() is not None and eng_slow.jit_law() is None
+    assert all(eng_fast.compiled_laws().values())
+    assert eng_slow.compiled_laws() == {"rheology": False, "closure": False, "drag": True}
     assert eng_fast.steps == eng_slow.steps
     for name in SERIES:
         np.testing.assert_allclose(fast.series[name], slow.series[name], rtol=1e-10, err_msg=name)
@@ -444,3 +445,24 @@ def test_fifth_order_errors_stay_proportional_to_the_tolerance(closure):
         for name in ("Pp_bottom_over_Pext", "H_over_a"):
             err = np.max(np.abs(hook.series[name] / ref.series[name] - 1))
             assert err < 5 * rtol, (name, rtol, err)
+
+
+@pytest.mark.parametrize(
+    "laws",
+    [
+        ["closure.law=darcy-reynolds-phi", "closure.alpha=2"],
+        ["drag.law=hindered", "drag.n=3"],
+    ],
+    ids=["gamma0-phi-closure", "hindered-drag"],
+)
+def test_plugin_laws_with_kernels_run_compiled_and_match_their_python_fallback(laws):
+    pytest.importorskip("granflow_gamma0_phi")
+    pytest.importorskip("granflow_hindered_drag")
+    common = [*laws, "engine.cells=40", "protocol.strain=2"]
+    fast, eng_fast = run([*common, "engine.jit=true"])
+    slow, eng_slow = run([*common, "engine.jit=false"])
+    assert all(eng_fast.compiled_laws().values())
+    assert not eng_slow.compiled_laws()["closure"]
+    assert eng_fast.steps == eng_slow.steps
+    for name in SERIES:
+        np.testing.assert_allclose(fast.series[name], slow.series[name], rtol=1e-10, err_msg=name)
