@@ -48,9 +48,10 @@ class ContinuumOptions(Law):
         ``max_order`` on smooth relaxation. 5 (the default) is the fastest at tolerances
         1e-4 and tighter (benchmarks/README.md); 1 or 2 give an A-stable integrator.
     jit : bool
-        Run the whole step loop in numba when the scene's laws have kernels for it (the
-        built-in closures, the power law, a constant drag); ``False`` forces the generic
-        Python path that any plugin law takes (same algorithm, same results).
+        Run the scene's laws on their compiled kernels (:mod:`granflow.laws.kernels`; the
+        step loop itself is always compiled); ``False`` calls every law's Python methods
+        back from the loop, the fallback a law without a kernel takes (same algorithm, the
+        same results to round-off, several times slower).
     """
 
     name = "continuum"

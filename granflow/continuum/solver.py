@@ -67,7 +67,10 @@ of ``P`` (near jamming ``P = 1/J_ext`` is large and the pressure differences are
 ``J_ext = 1e-12`` on 200 cells they are a relative 1e-17, and the profiles used to come out as
 round-off noise, past ``phi_c``).
 
-Calls of the step loop (numba or Python) are bounded by a budget of step attempts sized from
+The step loop is one numba function for every scene (:mod:`granflow.continuum.stepper`):
+the laws enter through their compiled kernels (:mod:`granflow.laws.kernels`), a law without
+one through a call back into its Python methods (:meth:`ContinuumEngine.compiled_laws` says
+which). Calls of the step loop are bounded by a budget of step attempts sized from
 the measured time per attempt (:data:`CALL_SECONDS`): the records reached go to the hooks after
 every call, then ``hooks.tick()`` if the hooks have one (the run store can flush on it), and
 Ctrl-C acts between calls. A call that spends its budget returns the whole state, and the next

@@ -43,3 +43,10 @@ def test_a_scene_can_select_the_plugin_and_set_its_parameters():
     assert scene.closure.alpha == 2.0
     with pytest.raises(granflow.SceneError, match=r"closure\.alpha"):
         granflow.load_scene("dilation", ["closure.law=darcy-reynolds-phi", "closure.alpha=-1"])
+
+
+def test_the_kernel_gives_the_python_residual_and_partials():
+    from granflow.laws.kernels import check_kernel
+
+    for alpha in (0.0, 1.0, 2.5):
+        check_kernel(Gamma0OfPhi(gamma0_c=0.3, alpha=alpha))

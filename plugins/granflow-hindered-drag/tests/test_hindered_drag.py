@@ -104,3 +104,10 @@ def test_particle_layer_sheared_through_a_hindered_drag_is_looser():
     _, H_stokes, _ = _particle_run({})
     _, H_hind, _ = _particle_run({"drag.law": "hindered", "drag.n": 2.0})
     assert H_hind[0] > 1.02 * H_stokes[0]
+
+
+def test_the_kernel_gives_the_python_resistance():
+    from granflow.laws.kernels import check_kernel
+
+    check_kernel(HinderedDrag(R0=6.0, n=3.0))
+    check_kernel(HinderedDrag(R0="auto", n=4.65).resolve(1.4))

@@ -3,17 +3,41 @@
 ``F = gamma0(phi) phidot + phi - phi_SS(1/P)`` with ``gamma0(phi) = gamma0_c (phi_c/phi)^alpha``:
 looser packings relax over a longer strain when ``alpha > 0``. Registered in the
 ``granflow.closures`` entry-point group as ``darcy-reynolds-phi``.
+
+The law carries its compiled kernel (``gamma0_of_phi_kernel``, the residual and partials per
+cell, see :mod:`granflow.laws.kernels`), so the continuum engine runs it at the speed of its
+built-in closures.
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import attrs
 import numpy as np
+from numba import njit
 
 from granflow.laws import Closure
 from granflow.laws.base import non_negative, positive
 
 __all__ = ["Gamma0OfPhi"]
+
+
+class Gamma0Parameters(NamedTuple):
+    gamma0_c: float
+    alpha: float
+
+
+@njit(cache=True, error_model="numpy")
+def gamma0_of_phi_kernel(p, c):
+    """The residual and partials of :class:`Gamma0OfPhi` in every cell of ``c``."""
+    for i in range(c.phi.size):
+        phi = c.phi[i]
+        g = p.gamma0_c * (c.phi_c / phi) ** p.alpha
+        c.F[i] = g * c.phidot[i] + phi - c.phi_ss[i]
+        c.F_phi[i] = 1.0 + (-p.alpha * g / phi) * c.phidot[i]
+        c.F_phidot[i] = g
+        c.F_P[i] = -c.dphi_ss_dlogP[i] / c.P[i]
 
 
 @attrs.frozen
@@ -29,6 +53,8 @@ class Gamma0OfPhi(Closure):
     """
 
     name = "darcy-reynolds-phi"
+    kernel = gamma0_of_phi_kernel
+    Parameters = Gamma0Parameters
 
     gamma0_c: float = attrs.field(default=0.3, validator=positive)
     alpha: float = attrs.field(default=1.0, validator=non_negative)

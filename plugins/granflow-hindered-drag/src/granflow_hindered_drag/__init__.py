@@ -3,14 +3,18 @@
 ``R(phi) = R0 (1 - phi)^(-n)``: the continuum resistance in ``-d_y P = phi R(phi) u`` and, on
 the particle side, each disk's Stokes drag scaled by ``R(phi_i)/R(0)`` with ``phi_i`` the
 local area fraction around it. Registered in the ``granflow.drags`` group as ``hindered``.
+The continuum engine runs the law's compiled kernel (``hindered_kernel``, see
+:mod:`granflow.laws.kernels`).
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import attrs
 import numpy as np
+from numba import njit
 
 from granflow.errors import SceneError
 from granflow.laws import Drag
@@ -18,6 +22,19 @@ from granflow.laws.base import positive, unit_interval
 from granflow.laws.drags import stokes_resistance_of_mix
 
 __all__ = ["HinderedDrag"]
+
+
+class HinderedParameters(NamedTuple):
+    R0: float
+    n: float
+
+
+@njit(cache=True, error_model="numpy")
+def hindered_kernel(p, c):
+    """``R = R0 (1 - phi)^(-n)`` and its derivative in every cell of ``c``."""
+    for i in range(c.phi.size):
+        c.R[i] = p.R0 * (1.0 - c.phi[i]) ** (-p.n)
+        c.dR_dphi[i] = p.n * p.R0 * (1.0 - c.phi[i]) ** (-p.n - 1.0)
 
 
 def _r0_value(inst, attribute, value):
@@ -44,6 +61,7 @@ class HinderedDrag(Drag):
 
     name = "hindered"
     needs_local_phi = True
+    kernel = hindered_kernel
 
     R0: float | str = attrs.field(default=6.0, validator=_r0_value)
     n: float = attrs.field(default=3.0, validator=positive)
@@ -53,6 +71,9 @@ class HinderedDrag(Drag):
         if self.R0 == "auto":
             return attrs.evolve(self, R0=stokes_resistance_of_mix(size_ratio))
         return self
+
+    def kernel_parameters(self):
+        return HinderedParameters(self._R0(), float(self.n))
 
     def _R0(self) -> float:
         if self.R0 == "auto":
