@@ -130,6 +130,10 @@ def _parser() -> argparse.ArgumentParser:
 
     add_sweep(sub)
 
+    from granflow.export import add_parser as add_export
+
+    add_export(sub)
+
     c = sub.add_parser(
         "compare",
         help="a particle scene against both continuum models, started from its own state",
@@ -310,6 +314,10 @@ def _demo(args) -> int:
 
 
 def cmd_plot(args) -> int:
+    if args.particles is not None or args.movie is not None:
+        from granflow.plot_particles import cmd_particles
+
+        return cmd_particles(args)
     from granflow.plot import plot_runs
     from granflow.runs.store import open_run
 
@@ -427,6 +435,12 @@ def _cmd_sweep(args) -> int:
     return cmd_sweep(args)
 
 
+def _cmd_export(args) -> int:
+    from granflow.export import cmd_export
+
+    return cmd_export(args)
+
+
 def _cmd_calibrate(args) -> int:
     from granflow.study.cli import cmd_calibrate
 
@@ -442,6 +456,7 @@ COMMANDS = {
     "calibrate": _cmd_calibrate,
     "compare": cmd_compare,
     "sweep": _cmd_sweep,
+    "export": _cmd_export,
 }
 
 

@@ -325,6 +325,18 @@ def _springs(inst, attribute, value):
         raise ValueError(f'one of "auto", "implicit", "explicit"|{value!r}')
 
 
+def _snapshot_every(inst, attribute, value):
+    if value == "none":
+        return
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not math.isfinite(value)
+        or not value > 0
+    ):
+        raise ValueError(f'a strain > 0 between particle snapshots, or "none"|{value!r}')
+
+
 def lubrication_skin(a_max: float, margin: float) -> float:
     """Skin that lists every pair within the lubrication cut-off plus ``margin`` (units a)."""
     from granflow.particles.lubrication import GAP_CUTOFF
@@ -382,6 +394,13 @@ class ParticleOptions(Law):
         re-decided whenever the auto stiffness changes ``k_n``; frictionless scenes are explicit
         under "auto" (their normal springs are slow against the dashpots). The drag-only kernel
         is always explicit (its springs relax against the drag alone, its solve is diagonal).
+    snapshot_every : float or "none"
+        Strain between particle snapshots after the step (``snapshots/`` of the run store:
+        positions, radii, velocities, per-particle contact and lubrication forces; 0, every,
+        2 every, ...). ``"none"`` (the default): snapshots at ``protocol.record_profiles_at``
+        and at the end only, which are events of the run anyway, so the trajectory is the
+        same with and without snapshots; an interval adds its strains as kernel goals (a step
+        cut short to land on each: the trajectory then differs at round-off).
     """
 
     name = "particles"
@@ -392,6 +411,7 @@ class ParticleOptions(Law):
     workers: int = attrs.field(default=1, validator=_integer_at_least(1))
     contact_time_fraction: float | str = attrs.field(default="auto", validator=_fraction)
     springs: str = attrs.field(default="auto", validator=_springs)
+    snapshot_every: float | str = attrs.field(default="none", validator=_snapshot_every)
 
     @property
     def checkpoint_wall_seconds(self) -> float:

@@ -345,3 +345,31 @@ def state_summary(state, scene=None) -> dict[str, float]:
         r_top = radii[n_mobile + n_bottom :]
         out["kappa"] = float(scene.walls.top.particle_kappa(float(r_top.sum()) / width))
     return out
+
+
+def particle_pressures(pos, radii, pairs, fpair, width, stresslets=None) -> np.ndarray:
+    """The pressure of every disk (n,), engine units: minus half the trace of its stresslet
+    over its area ``pi a_i^2``.
+
+    Contacts: each pair's virial ``r . F`` (``r = x_j - x_i``, minimum image in x; ``F`` the
+    force on ``j``, positive when the disks push apart) shared by radius, ``a_i / (a_i + a_j)``
+    to ``i`` (as the slab profiles share ``r_y F_y``), halved (2-D: ``P = -tr(sigma) / 2``).
+    With ``stresslets`` (``(m, 6)``, :func:`pair_lubrication_stresslets`) each sphere adds
+    ``-(S_xx + S_yy) / 2``. Summed over the disks (times their areas) it is the isotropic
+    counterpart of the layer's ``P_p l_x H`` (:meth:`~granflow.particles.solver.Simulation.
+    measure` keeps the ``yy`` part).
+    """
+    n = pos.shape[0]
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    i, j = pairs[:, 0], pairs[:, 1]
+    r = pos[j] - pos[i]
+    r[:, 0] -= width * np.rint(r[:, 0] / width)
+    w = 0.5 * (r[:, 0] * fpair[:, 0] + r[:, 1] * fpair[:, 1])
+    s = radii[i] + radii[j]
+    acc = np.zeros(n)
+    np.add.at(acc, i, w * radii[i] / s)
+    np.add.at(acc, j, w * radii[j] / s)
+    if stresslets is not None and len(stresslets):
+        np.add.at(acc, i, -0.5 * (stresslets[:, 0] + stresslets[:, 2]))
+        np.add.at(acc, j, -0.5 * (stresslets[:, 3] + stresslets[:, 5]))
+    return acc / (math.pi * radii**2)

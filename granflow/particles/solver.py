@@ -24,6 +24,7 @@ from granflow.errors import SceneError, SolverError
 from granflow.particles import cells, forces, measure, stepper, wall_stress
 from granflow.particles.config import LUBRICATED_CONTACT_FRACTION, ParticleOptions, ParticleSection
 from granflow.particles.packing import Layout, initial_state
+from granflow.particles.snapshots import particle_snapshot
 from granflow.runs.hooks import SERIES, Hooks, ProfileRecord, RunInfo
 from granflow.solvers import Solver
 
@@ -849,11 +850,13 @@ class Simulation:
 
 
 def _events(scene):
-    """Run-phase events: (strain, record, profile), sorted: the kernel lands exactly on each.
+    """Run-phase events: (strain, record, profile, snapshot), sorted: the kernel lands exactly
+    on each.
 
     Checkpoints are not events (they are taken between kernel calls, where the run would go on
     unchanged, :class:`_Checkpoints`), so the checkpoint interval changes nothing in the
-    trajectory."""
+    trajectory. Snapshots (:func:`_snapshot_strains`) are taken at the profile strains and
+    the end, events anyway, and at ``engine.snapshot_every``, which adds events."""
     p = scene.protocol
     rec = np.asarray(p.record_strains())  # the record grid every engine shares
     sched = list(p.schedule.kinks()) + list(p.schedule.jumps())
@@ -862,9 +865,29 @@ def _events(scene):
         if g.kind == "ramp":
             fine.extend(np.linspace(p.schedule.segments[i - 1].strain, g.strain, 101)[1:-1])
     all_s = np.unique(np.concatenate([rec, sched, fine]))
+    snaps = _snapshot_strains(scene, all_s)
+    all_s = np.unique(np.concatenate([all_s, snaps]))
     prof = set(np.asarray(p.record_profiles_at, float).tolist())
     recs = set(rec.tolist())
-    return [(float(s), s in recs, s in prof) for s in all_s if s <= p.strain]
+    snap = set(snaps.tolist())
+    return [(float(s), s in recs, s in prof, s in snap) for s in all_s if s <= p.strain]
+
+
+def _snapshot_strains(scene, events) -> np.ndarray:
+    """Strains of the particle snapshots: the profile strains, the end (``protocol.strain``)
+    and every ``engine.snapshot_every`` from the step; one within 1e-9 (relative) of an event
+    strain is that strain."""
+    p = scene.protocol
+    end = float(p.strain)
+    out = {end, *(float(s) for s in p.record_profiles_at if s <= end)}
+    every = scene.engine.options.snapshot_every
+    if every != "none":
+        ev = np.asarray(events, float)
+        for k in range(math.floor(end / every * (1 + 1e-12)) + 1):
+            s = min(k * float(every), end)
+            near = ev[np.abs(ev - s) <= 1e-9 * max(abs(s), 1.0)] if ev.size else ev
+            out.add(float(near[0]) if near.size else s)
+    return np.array(sorted(out))
 
 
 def _preshear_marks(scene) -> list[tuple[float, float]]:
@@ -935,6 +958,9 @@ def run_member(
     Kept states (``hooks.keep_state(strain, state)``, strain relative to the step): the end of
     the preparation (``-preshear_strain``), every ``particles.keep_states_every`` strain of the
     pre-shear counted back from the step, and the step itself (0: the end of the pre-shear).
+
+    Snapshots (``hooks.snapshot(strain, data, meta)``, :func:`granflow.particles.snapshots.
+    particle_snapshot`): at the profile strains, every ``engine.snapshot_every`` and the end.
     """
     hk = hooks if isinstance(hooks, Hooks) else Hooks(hooks)
     if state is not None:
@@ -975,13 +1001,13 @@ def run_member(
     cps.phase_started(sim)
     prev = events[done - 1][0] if done > 0 else 0.0
     for k in range(done, len(events)):
-        s, is_rec, is_prof = events[k]
+        s, is_rec, is_prof, is_snap = events[k]
         J_here = p.schedule(s)
         # J over the interval ending at s: the schedule at its midpoint (steps are events)
         J_int = p.schedule(0.5 * (prev + s)) if s > 0 else p.schedule(0.0)
         if s > sim.strain:
             sim.advance_to(s, J_int)
-        if is_rec or is_prof:
+        if is_rec or is_prof or is_snap:
             sim.check_inside()
         if is_rec:
             rec = sim.measure(J_here)
@@ -990,6 +1016,10 @@ def run_member(
         if is_prof:
             y, phi, pp, _ = sim.profiles(J_here)
             hk.profile(ProfileRecord(strain=s, y_over_a=y, phi=phi, Pp_over_Pext=pp))
+        if is_snap:  # per-particle forces: only here (the physics a scene asks for)
+            data, meta = particle_snapshot(sim, J_here)
+            meta["strain"] = s
+            hk.snapshot(s, data, meta)
         sim.events_done = k + 1
         prev = s
     return sim

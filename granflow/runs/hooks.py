@@ -6,6 +6,8 @@ A solver knows nothing of files or progress bars. It calls, in order,
 - ``record(rec)`` at every series record (a dict of the ``series/`` names to floats);
 - ``profile(prof)`` at every requested profile strain (a :class:`ProfileRecord`);
 - ``checkpoint(state)`` where the engine supports resuming (a dict of numpy arrays);
+- ``snapshot(strain, data, meta)`` where a particle engine takes a snapshot of its particles
+  (``data``: the arrays of :data:`SNAPSHOT_FIELDS` it has, ``meta``: plain scalars);
 
 and the runner (:func:`granflow.run`) calls ``finish(status, message)`` once, also when the
 solver raised or was interrupted. Hooks must not raise on ``finish``.
@@ -32,6 +34,25 @@ SERIES = (
 
 #: units attribute of each series (dimensionless ones say so)
 SERIES_UNITS = {name: "dimensionless" for name in SERIES}
+
+
+#: per-particle arrays of a particle snapshot: name -> (dimension names, units). Engine
+#: units (length ``a``, time ``1/gammadot``, force per unit depth of the monolayer
+#: ``eta_f gammadot a``). Walls included: mobile disks first, then the bottom-wall and the
+#: top-wall disks (``species``). ``lubrication_force`` only when the scene is lubricated.
+SNAPSHOT_FIELDS = {
+    "position": (("particle", "xy"), "mean_radius"),
+    "radius": (("particle",), "mean_radius"),
+    "species": (("particle",), "dimensionless"),  # SPECIES codes
+    "velocity": (("particle", "xy"), "mean_radius*shear_rate"),
+    "angular_velocity": (("particle",), "shear_rate"),
+    "contact_force": (("particle", "xy"), "fluid_viscosity*shear_rate*mean_radius"),
+    "lubrication_force": (("particle", "xy"), "fluid_viscosity*shear_rate*mean_radius"),
+    "pressure_over_Pext": (("particle",), "dimensionless"),
+}
+
+#: values of a snapshot's ``species`` array
+SPECIES = {0: "small", 1: "large", 2: "bottom_wall", 3: "top_wall"}
 
 
 @attrs.frozen
@@ -90,6 +111,11 @@ class Hook:
         """A restart state to keep for good (strain relative to the step; the run store's
         ``states/``, :mod:`granflow.states`): what ``particles.start_from`` branches from."""
 
+    def snapshot(self, strain: float, data: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
+        """The particles at ``strain`` (since the step): ``data`` the per-particle arrays of
+        :data:`SNAPSHOT_FIELDS`, ``meta`` plain scalars (``J_ext``, ``H_over_a``,
+        ``width_over_a``, ...); the run store's ``snapshots/``."""
+
     def tick(self) -> None:
         """Called by the engines between two calls of their compiled step loops (every ~0.1 s
         of a running solve, records or not): a chance to flush by wall time."""
@@ -126,6 +152,12 @@ class Hooks(Hook):
             if keep is not None:
                 keep(strain, state)
 
+    def snapshot(self, strain, data, meta):
+        for h in self.hooks:
+            snap = getattr(h, "snapshot", None)  # (a hook written before snapshot)
+            if snap is not None:
+                snap(strain, data, meta)
+
     def tick(self):
         for h in self.hooks:
             tick = getattr(h, "tick", None)  # (a hook written before tick)
@@ -141,12 +173,14 @@ class Hooks(Hook):
 
 
 class MemoryHook(Hook):
-    """Keeps everything in memory: ``series`` (dict of arrays) and ``profiles`` (list)."""
+    """Keeps everything in memory: ``series`` (dict of arrays), ``profiles`` (list) and
+    ``snapshots`` (strain -> ``(data, meta)``)."""
 
     def __init__(self):
         self.info: RunInfo | None = None
         self._rows: list[dict[str, float]] = []
         self.profiles: list[ProfileRecord] = []
+        self.snapshots: dict[float, tuple[dict[str, np.ndarray], dict[str, Any]]] = {}
         self.checkpoints: list[dict[str, Any]] = []
         self.status: str | None = None
         self.message = ""
@@ -162,6 +196,9 @@ class MemoryHook(Hook):
 
     def checkpoint(self, state):
         self.checkpoints.append(state)
+
+    def snapshot(self, strain, data, meta):
+        self.snapshots[float(strain)] = (dict(data), dict(meta))
 
     def finish(self, status, message=""):
         self.status, self.message = status, message

@@ -70,6 +70,16 @@ class _TimedHooks(Hooks):
         finally:
             self.seconds += time.perf_counter() - t0
 
+    def snapshot(self, strain, data, meta):
+        t0 = time.perf_counter()
+        try:
+            for h in self.hooks:
+                snap = getattr(h, "snapshot", None)
+                if snap is not None:
+                    snap(strain, data, meta)
+        finally:
+            self.seconds += time.perf_counter() - t0
+
     def keep_state(self, strain, state):
         t0 = time.perf_counter()
         try:

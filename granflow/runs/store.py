@@ -553,6 +553,23 @@ class Run:
             return None
         return read_checkpoint(self._group, self._where)
 
+    @property
+    def snapshot_strains(self) -> list[float]:
+        """Strains of the particle snapshots this run keeps (``snapshots/``; a realisations
+        store keeps them per member: ``run.members[k].snapshot_strains``)."""
+        from granflow.runs.snapshots import snapshot_strains
+
+        return snapshot_strains(self._group)
+
+    def snapshot(self, strain: float) -> dict[str, Any]:
+        """The particle snapshot at ``strain``: its arrays (``position``, ``radius``,
+        ``species``, ``velocity``, ...), attributes and ``units``
+        (:func:`granflow.runs.snapshots.read_snapshot`)."""
+        from granflow.runs.snapshots import read_snapshot
+
+        members = len(self.members) if self._group is not None else 0
+        return read_snapshot(self._group, strain, self._where, members)
+
     def at_strain(self, name: str, strain: float) -> float:
         """Series ``name`` at ``strain``: the record there, else linear interpolation
         (NaN outside the recorded range)."""

@@ -883,6 +883,20 @@ class StoreWriter(Hook):
         self._check()
         states.write_state(self._group, strain, dict(state), {"written": _now()})
 
+    @_timed
+    @_uninterrupted
+    def snapshot(self, strain: float, data: Mapping[str, Any], meta: Mapping[str, Any]) -> None:
+        """Write a particle snapshot as ``snapshots/<strain>/``
+        (:func:`granflow.runs.snapshots.write_snapshot`: the arrays first, ``complete`` last,
+        so a kill in between leaves no snapshot a reader takes for whole)."""
+        from granflow.runs import snapshots
+
+        self._check()
+        try:
+            snapshots.write_snapshot(self._group, strain, dict(data), {**meta, "written": _now()})
+        except OSError as exc:
+            raise StoreError(f"cannot write a snapshot of {str(self.path)!r}: {exc}") from exc
+
     @_uninterrupted
     def finish(self, status: str, message: str = "") -> None:
         """Write the final status (never raises: a failure is kept in :attr:`error`)."""
