@@ -34,8 +34,15 @@ How the particle points are made (one *source* per ``J_i`` and size, branches pe
   :func:`~granflow.continuum.analytic.nonlocal_length` at ``J_i`` with the same numbers.
 
 Every store is resumable and kept: rerunning the same call runs only what is missing
-(interrupted stores resume from their checkpoints). The particle ensembles run through the
-engine's realisations path (``engine.workers`` members at a time).
+(interrupted stores resume from their checkpoints). By default every store is an ordinary run
+store run in this process, members one after the other. With ``client=`` (a dask.distributed
+client, scheduler address or scheduler file) or ``Settings.workers > 1`` (local worker
+processes) every store is a one-point sweep store of :func:`granflow.sweep` (its run is
+``STORE/points/0``): the realisations of a branch run on the executor's workers, a worker lost
+mid-member is rerun from its checkpoint, and the same call again resumes only what is not
+complete (``granflow.runs.ensemble``; a cluster needs the output folder on a file system shared
+by the driver and the workers). The full grid (3 J_i x 3 sizes, N up to 1500, compactions to
+J = 1e-4) is days of CPU: that form is meant for a cluster.
 """
 
 from __future__ import annotations
@@ -107,7 +114,7 @@ class Settings:
     reeq: float = 0.5
     strain: float = 0.01
     factor: float = 4.0
-    workers: int = 1
+    workers: int = 1  # > 1: local worker processes (module docstring)
     extra: tuple[str, ...] = ()  # more particle overrides (e.g. the quick form's preparation)
 
     def __attrs_post_init__(self):
@@ -164,12 +171,44 @@ def _source_scene(J_i: float, height: float, sizes, st: Settings):
     return load_scene("particles-dilation", over)
 
 
+def _ensure(scene, path: Path, *, client, workers: int, progress: bool) -> Path:
+    """Run ``scene`` into ``path``, or keep or resume what is there; the run's path: ``path``
+    itself, or with ``client`` or ``workers > 1`` a one-point sweep store's ``points/0``."""
+    if client is None and workers <= 1:
+        from granflow.study.compare import run_or_resume
+
+        run_or_resume(scene, path, overwrite=False, progress=progress)
+        return path
+    from granflow.runs.ensemble import sweep
+
+    done = sweep(scene, [{}], path, client=client, workers=workers, progress=progress)
+    failed = done.failures()
+    if failed:
+        first = failed[0]
+        raise GranflowError(
+            f"{str(path)!r}: {len(failed)} member(s) failed (member {first.get('member')}: "
+            f"{first.get('message')}); rerun the same call to retry them"
+        )
+    return path / "points" / "0"
+
+
+def _state_root(run_path: Path) -> Path:
+    """Where a one-member run keeps its states: the run itself, or its member 0."""
+    import zarr
+
+    g = zarr.open_group(str(run_path), mode="r")
+    if "states" not in g and "members" in g and "0" in g["members"]:
+        return run_path / "members" / "0"
+    return run_path
+
+
 def kept_states(src: Path, st: Settings) -> list[str]:
-    """The state specs of the ``realizations`` last kept states of the source ``src``."""
+    """The state specs of the ``realizations`` last kept states of the source run ``src``."""
     import zarr
 
     from granflow import states
 
+    src = _state_root(src)
     kept = states.kept_strains(zarr.open_group(str(src), mode="r"))
     want = sorted(-k * st.spacing for k in range(st.realizations))
     missing = [s for s in want if not any(abs(s - t) < 1e-9 for t in kept)]
@@ -205,7 +244,7 @@ def _branch_scene(step: Step, specs: Sequence[str], k0: float, sizes, st: Settin
         f"protocol.strain={st.strain}",
         f"protocol.record_profiles_at={strains}",
         f"protocol.first_record={min(1e-3, st.strain)}",
-        f"engine.workers={st.workers}",
+        "engine.workers=1",  # parallel members: the sweep's executor (module docstring)
         "engine.checkpoint_wall='5 min'",
         *st.extra,
     ]
@@ -246,15 +285,16 @@ def run_collapse(
     sizes: Mapping[float, tuple[int, float]] = SIZES,
     curves: int = 9,
     progress: bool = False,
+    client=None,
 ) -> dict[str, Any]:
     """Run the grid's particle ensembles (resuming what is there), both continuum models on
     each, and the Darcy–Reynolds curves; write ``collapse.json`` in ``out_dir`` and return it.
 
-    ``curves``: points of each continuum curve (0: none).
+    ``curves``: points of each continuum curve (0: none). ``client``: run the stores'
+    members on this dask.distributed cluster (module docstring).
     """
     from granflow.runs.store import open_run
     from granflow.scene import load_scene
-    from granflow.study.compare import run_or_resume
     from granflow.study.twin import twin_inputs
 
     st = settings or Settings()
@@ -269,14 +309,14 @@ def run_collapse(
         key = (step.J_i, step.height)
         if key not in sources:
             src = source_path(out_dir, *key)
-            run_or_resume(_source_scene(*key, sizes, st), src, overwrite=False, progress=progress)
+            scene = _source_scene(*key, sizes, st)
+            src = _ensure(scene, src, client=client, workers=st.workers, progress=progress)
             specs = kept_states(src, st)
             sources[key] = (specs, k_ref(specs))
         specs, k0 = sources[key]
         path = branch_path(out_dir, step)
         scene = _branch_scene(step, specs, k0, sizes, st)
-        run_or_resume(scene, path, overwrite=False, progress=progress)
-        run = open_run(path)
+        run = open_run(_ensure(scene, path, client=client, workers=st.workers, progress=progress))
         inputs = twin_inputs(run)
         rh = scene.rheology
         R = float(scene.drag.resistance(rh.phi_ss(step.J_i)))

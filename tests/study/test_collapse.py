@@ -123,3 +123,14 @@ def test_an_unknown_size_is_refused_before_running(tmp_path):
     with pytest.raises(GranflowError, match="no particle size for H/a = 50; known: 33, 68, 140"):
         C.run_collapse(tmp_path, C.grid([1e-2], [10.0], [50.0]))
     assert not list(tmp_path.glob("*.zarr"))
+
+
+def test_on_local_worker_processes_each_store_is_a_one_point_sweep(made, tmp_path):
+    """The same grid through granflow.sweep's executor (2 local processes): the same rows."""
+    result, _ = made
+    st = C.Settings(realizations=2, spacing=0.1, settle=0.2, reeq=0.05, strain=0.01, workers=2)
+    swept = C.run_collapse(tmp_path, STEPS, settings=st, sizes=SIZES, curves=0)
+    assert granflow.open_sweep(tmp_path / swept["rows"][0]["store"]).counts()["complete"] == 2
+    for a, b in zip(swept["rows"], result["rows"]):
+        assert a["@0.01"]["particles"] == pytest.approx(b["@0.01"]["particles"], rel=1e-12)
+        assert a["H_i"] == pytest.approx(b["H_i"], rel=1e-12)
