@@ -73,7 +73,8 @@ def main(argv=None) -> int:
     ap.add_argument("--settle", type=float, default=10.0)
     ap.add_argument("--reeq", type=float, default=0.5)
     ap.add_argument("--factor", type=float, default=4.0, help="stiffness / k_ref (module doc)")
-    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--workers", type=int, default=1, help="> 1: local worker processes")
+    ap.add_argument("--scheduler", help="a dask.distributed scheduler address or file")
     ap.add_argument("--tag", default="")
     args = ap.parse_args(argv)
     if args.quick:
@@ -96,7 +97,9 @@ def main(argv=None) -> int:
         tag = args.tag or "paper"
     out_dir = RESULTS / "paper_figures" / tag
     t0 = time.perf_counter()
-    result = C.run_collapse(out_dir, steps, settings=st, sizes=sizes, progress=False)
+    result = C.run_collapse(
+        out_dir, steps, settings=st, sizes=sizes, progress=False, client=args.scheduler
+    )
     result["wall_seconds_this_call"] = time.perf_counter() - t0
     result["solver_seconds"] = cpu_seconds(out_dir)
     print(C.format_table(result))
