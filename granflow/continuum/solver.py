@@ -524,7 +524,8 @@ class ContinuumEngine:
                 kernel, params = no_kernel, ()
             else:
                 params = self._call(kind, "kernel_parameters")
-            slots[kind] = (kernel, params, _kernel_type(kernel, typeof(params)))
+            pointer, ftype = _kernel_pointer(kernel, typeof(params))
+            slots[kind] = (pointer, params, ftype)
         callback = _PythonLaws(self, work)
         self._python_laws = callback  # kept alive while the loop may call it
         if self._const_drag:
@@ -1133,16 +1134,30 @@ _KERNEL_TYPES: dict = {}
 _LOOPS: dict = {}
 
 
-def _kernel_type(kernel, params_type):
-    """The first-class function type of ``kernel`` for these parameters, compiling it (or
-    loading it from its cache) on first use."""
+class _KernelPointer:
+    """A compiled kernel as the step loop receives it: the address of its C wrapper, found
+    once (numba's protocol for first-class function objects; handing the loop the dispatcher
+    itself would look the compiled version up again at every call of the loop, ~1 ms)."""
+
+    def __init__(self, kernel, sig):
+        self.kernel = kernel  # keeps the compiled code alive
+        cres = kernel.get_compile_result(sig)
+        self._address = cres.library.get_pointer_to_function(cres.fndesc.llvm_cfunc_wrapper_name)
+
+    def __wrapper_address__(self):
+        return self._address
+
+
+def _kernel_pointer(kernel, params_type):
+    """``(pointer, first-class function type)`` of ``kernel`` for these parameters,
+    compiling it (or loading it from its cache) on first use."""
     key = (kernel, params_type)
     if key not in _KERNEL_TYPES:
         from numba import types
 
         sig = types.void(params_type, _loop_types()["cells"])
         kernel.compile(sig)
-        _KERNEL_TYPES[key] = types.FunctionType(sig)
+        _KERNEL_TYPES[key] = (_KernelPointer(kernel, sig), types.FunctionType(sig))
     return _KERNEL_TYPES[key]
 
 
