@@ -122,15 +122,21 @@ def test_discovery_reads_metadata_only_of_distributions_that_register_laws(monke
         registry.refresh()
 
 
-def test_the_command_still_runs_a_scene_end_to_end(tmp_path):
+def test_run_writes_its_store_without_importing_plotting_or_cluster_libraries(tmp_path):
     out = tmp_path / "dil.zarr"
+    code = (
+        "from granflow.cli import main\n"
+        f"assert main(['run', 'dilation', '-o', {str(out)!r}, '--quiet']) == 0"
+    )
+    probe = f"{code}\nimport json, sys\nprint(json.dumps(sorted(sys.modules)))"
     proc = subprocess.run(
-        [sys.executable, "-m", "granflow.cli", "run", "dilation", "-o", str(out), "--quiet"],
-        capture_output=True,
-        text=True,
-        timeout=300,
+        [sys.executable, "-c", probe], capture_output=True, text=True, timeout=300
     )
     assert proc.returncode == 0, proc.stderr
+    loaded = set(json.loads(proc.stdout.strip().splitlines()[-1]))
+    assert {"zarr", "numba", "pint"} <= loaded  # what the run needs
+    # (pint itself imports dask.base when dask is installed: not granflow's to avoid)
+    assert not loaded & {"matplotlib", "xarray", "distributed", "tqdm"}
     run = granflow.open_run(out)
     assert run.status == "complete"
     assert json.loads(json.dumps(run.scene))["engine"]["solver"] == "continuum"
