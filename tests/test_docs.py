@@ -273,3 +273,33 @@ def test_licence_matches_the_package_metadata_and_the_package_is_typed():
     assert (ROOT / "granflow" / "py.typed").exists()
     assert "py.typed" in meta["tool"]["setuptools"]["package-data"]["granflow"]
     assert "docs" in meta["project"]["optional-dependencies"]
+
+
+# ----------------------------------------------------------------------------- the site
+
+
+@pytest.mark.docs
+@pytest.mark.skipif(
+    not __import__("os").environ.get("GRANFLOW_DOCS"),
+    reason="builds the whole site (runs every tutorial): GRANFLOW_DOCS=1 pytest -m docs",
+)
+def test_the_documentation_builds_with_warnings_as_errors(tmp_path):
+    """The Sphinx build of docs/ with -W (the command of docs/conf.py). Not in .ci/run: in a
+    fresh environment the docs extra installs in about 30 s and the build, which runs every
+    tutorial, takes 1.5 to 4 minutes on CI's two shared cores."""
+    pytest.importorskip("sphinx")
+    pytest.importorskip("myst_parser")
+    out = tmp_path / "html"
+    proc = subprocess.run(
+        [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html",
+         str(ROOT / "docs"), str(out)],
+        capture_output=True, text=True, timeout=1800,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-5000:]
+    scenes = (out / "_generated" / "scenes.html").read_text()
+    assert "gamma0" in scenes and "Accepts" in scenes
+    gallery = (out / "_generated" / "tutorials" / "index.html").read_text()
+    assert gallery.count('class="gallery-item') == len(list((ROOT / "tutorials").glob("0*.py")))
+    assert list((out / "_images").glob("02_nonlocal_collapse*.png"))
+    schema = json.loads((ROOT / "docs" / "_generated" / "scene.schema.json").read_text())
+    assert schema == json.loads(json.dumps(scenedoc.json_schema()))
