@@ -54,3 +54,16 @@ def test_a_sweep_prints_its_points_and_a_failed_member_exits_3(tmp_path, capsys)
     # the same command again: the good points are kept, the bad one fails again alone
     code = main(["sweep", "dilation", *SETS, vary, "--workers=1", "-o", str(out), "--quiet"])
     assert code == 3 and open_sweep(out).manifest[0]["finished"] == res.manifest[0]["finished"]
+
+
+def test_without_vary_a_sweep_is_one_point_of_the_scene_itself(tmp_path, capsys):
+    out = tmp_path / "one.zarr"
+    code = main(["sweep", "dilation", *SETS, "--workers=1", "-o", str(out), "--quiet"])
+    assert code == 0
+    res = open_sweep(out)
+    assert len(res) == 1 and res.overrides == [{}] and res[0].status == "complete"
+    import granflow
+
+    direct = granflow.run(granflow.load_scene("dilation", list(TINY)), progress=False)
+    got = res[0].run.at_strain("Pp_bottom_over_Pext", 0.01)
+    assert got == direct.at_strain("Pp_bottom_over_Pext", 0.01)

@@ -10,7 +10,9 @@ failed, each named with its error; errors of the command line are
                    [--transport store|client] -o SWEEP.zarr [--overwrite] [--quiet]
 
 Without ``--scheduler`` the members run in ``--workers`` local processes (default: one per
-CPU); with it, on that dask.distributed cluster. Running the same command again resumes the
+CPU); with it, on that dask.distributed cluster. Without ``--vary`` the sweep has one point:
+the realisations of one scene, run on those workers (``granflow run`` runs a scene's
+realisations in threads of one process). Running the same command again resumes the
 sweep: only members that are not complete run.
 """
 
@@ -43,9 +45,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--vary",
         action="append",
         default=[],
-        required=True,
         metavar="SECTION.KEY=V1,V2,...",
-        help="a swept key and its values (repeatable: the points are the grid of all)",
+        help=(
+            "a swept key and its values (repeatable: the points are the grid of all; none: "
+            "one point, the scene's realisations, e.g. on a cluster)"
+        ),
     )
     s.add_argument(
         "--set",
