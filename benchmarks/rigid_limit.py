@@ -268,7 +268,10 @@ class _Pooled:
         self.runs = [open_run(s) for s in stores]
         self.name = "+".join(s.name for s in stores)
         self.scene = self.runs[0].scene
-        self.members = [m for r in self.runs for m in r.members]
+        # only complete members enter the statistics (a store stopped mid-way and resumed
+        # later: its finished members count now, the rest when they finish)
+        self.all_members = [m for r in self.runs for m in r.members]
+        self.members = [m for m in self.all_members if m.status == "complete"]
         ref = _flat(self.scene)
         for r in self.runs[1:]:  # keys of an older store's scene missing: their defaults
             other = _flat(r.scene)
@@ -334,7 +337,7 @@ def analyse(args) -> dict:
             "stiffness": k,
             "factor": k / k0,
             "members": len(run.members),
-            "statuses": [m.status for m in run.members],
+            "statuses": [m.status for m in run.all_members],
         }
         over = []
         for m in run.members:
