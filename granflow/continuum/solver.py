@@ -494,16 +494,16 @@ class ContinuumEngine:
 
     def step_loop(self, work: stepper.Work):
         """The :class:`~granflow.continuum.stepper.Model` of this run and the compiled
-        :func:`~granflow.continuum.stepper.advance_targets` for it.
+        :func:`~granflow.continuum.stepper.advance_targets`.
 
-        The loop is compiled (or loaded from numba's cache) once per combination of the
-        laws' parameter types; the kernels are passed as first-class function pointers, so
-        a change in a plugin's kernel needs no recompilation of the loop, and the loop's cache
-        never holds a plugin's code.
+        The loop is compiled (or loaded from numba's cache) once for all laws: every kernel
+        reaches it as a first-class function pointer of the one type ``void(float64[::1],
+        Cells)``, its parameters as a ``float64[::1]`` array (:mod:`granflow.laws.parameters`).
+        A law costs only its own kernel's compilation, cached in its own module's file, and
+        the loop's cache never holds a plugin's code.
         """
-        from numba import typeof
-
         from granflow.laws.compiled import no_kernel
+        from granflow.laws.parameters import pack
 
         compiled = self.compiled_laws()
         python_laws = 0
@@ -521,11 +521,10 @@ class ContinuumEngine:
         ):
             kernel = law_kernels.kernel_of(law, kind)
             if kernel is None or python_laws & bit or (kind == "drag" and self._const_drag):
-                kernel, params = no_kernel, ()
+                kernel, packed = no_kernel, pack(())
             else:
-                params = self._call(kind, "kernel_parameters")
-            pointer, ftype = _kernel_pointer(kernel, typeof(params))
-            slots[kind] = (pointer, params, ftype)
+                packed = law_kernels.packed_parameters(law, self._call(kind, "kernel_parameters"))
+            slots[kind] = (_kernel_pointer(kernel, packed.cls), packed.array)
         callback = _PythonLaws(self, work)
         self._python_laws = callback  # kept alive while the loop may call it
         if self._const_drag:
@@ -537,16 +536,12 @@ class ContinuumEngine:
             float(self.phi_c),
             bool(self._const_drag),
             int(python_laws),
-            slots["rheology"][0],
-            slots["rheology"][1],
-            slots["closure"][0],
-            slots["closure"][1],
-            slots["drag"][0],
-            slots["drag"][1],
+            *slots["rheology"],
+            *slots["closure"],
+            *slots["drag"],
             callback,
         )
-        key = tuple((slots[k][2], typeof(slots[k][1])) for k in ("rheology", "closure", "drag"))
-        return model, _compiled_loop(key)
+        return model, compiled_loop()
 
     # ------------------------------------------------------------------ constraint solve
     def _constraint_newton(self, v, q, Pext, dz, max_iter=60):
@@ -1128,16 +1123,19 @@ def _loop_types():
 
 
 _LOOP_TYPES = None
-#: memo of the compiled kernels' and loop's signatures (numba's own cache is on disk; this
-#: only saves building the types again in the same process)
-_KERNEL_TYPES: dict = {}
-_LOOPS: dict = {}
+#: memo of the kernels' pointers and of the compiled loop (numba's own cache is on disk; this
+#: only saves looking them up again in the same process)
+_KERNEL_POINTERS: dict = {}
+_LOOP = None
 
 
 class _KernelPointer:
     """A compiled kernel as the step loop receives it: the address of its C wrapper, found
     once (numba's protocol for first-class function objects; handing the loop the dispatcher
-    itself would look the compiled version up again at every call of the loop, ~1 ms)."""
+    itself would look the compiled version up again at every call of the loop, ~1 ms).
+
+    The kernel is compiled for ``(ParametersType(cls), Cells)``, whose machine types are
+    those of ``(float64[::1], Cells)``: the pointer has the loop's one kernel type."""
 
     def __init__(self, kernel, sig):
         self.kernel = kernel  # keeps the compiled code alive
@@ -1148,39 +1146,49 @@ class _KernelPointer:
         return self._address
 
 
-def _kernel_pointer(kernel, params_type):
-    """``(pointer, first-class function type)`` of ``kernel`` for these parameters,
+def _kernel_pointer(kernel, params_cls):
+    """The pointer to ``kernel`` for its parameters ``params_cls`` (a NamedTuple class),
     compiling it (or loading it from its cache) on first use."""
-    key = (kernel, params_type)
-    if key not in _KERNEL_TYPES:
+    key = (kernel, params_cls)
+    if key not in _KERNEL_POINTERS:
+        sig = law_kernels.compile_kernel(kernel, params_cls)
+        _KERNEL_POINTERS[key] = _KernelPointer(kernel, sig)
+    return _KERNEL_POINTERS[key]
+
+
+def kernel_type():
+    """The one first-class function type of every law kernel in the step loop,
+    ``void(float64[::1], Cells)``."""
+    from numba import types
+
+    from granflow.laws.parameters import ERASED
+
+    return types.FunctionType(types.void(ERASED, _loop_types()["cells"]))
+
+
+def compiled_loop():
+    """:func:`granflow.continuum.stepper.advance_targets` compiled for its one signature
+    (any laws), or loaded from numba's cache."""
+    global _LOOP
+    if _LOOP is None:
         from numba import types
 
-        sig = types.void(params_type, _loop_types()["cells"])
-        kernel.compile(sig)
-        _KERNEL_TYPES[key] = (_KernelPointer(kernel, sig), types.FunctionType(sig))
-    return _KERNEL_TYPES[key]
-
-
-def _compiled_loop(key):
-    """:func:`granflow.continuum.stepper.advance_targets` compiled for the kernels' types
-    ``key`` (compiled once per combination of parameter types, then loaded from numba's
-    cache)."""
-    if key not in _LOOPS:
-        from numba import types
+        from granflow.laws.parameters import ERASED
 
         T = _loop_types()
         f8, i8, vec, ivec = types.float64, types.int64, T["vec"], T["ivec"]
-        (rk, rp), (ck, cp), (dk, dp) = key
+        kt = kernel_type()
         model_type = types.NamedTuple(
-            [f8, f8, f8, types.boolean, i8, rk, rp, ck, cp, dk, dp, _PythonLaws.numba_type()],
+            [f8, f8, f8, types.boolean, i8, kt, ERASED, kt, ERASED, kt, ERASED,
+             _PythonLaws.numba_type()],
             stepper.Model,
-        )
+        )  # fmt: skip
         sig = (
             f8, vec, vec, vec, f8, T["hist"], i8, vec, model_type, T["opts"], ivec,
             T["landed"], T["work"], ivec, vec, ivec,
         )  # fmt: skip
-        _LOOPS[key] = stepper.advance_targets.compile(sig)
-    return _LOOPS[key]
+        _LOOP = stepper.advance_targets.compile(sig)
+    return _LOOP
 
 
 def _log_J_coefficients(schedule, lo, hi):

@@ -3,9 +3,10 @@
 :func:`advance_targets` runs the whole step loop (predictor, Newton, error estimate, step and
 order control, landing rule) from one landing strain to the next without leaving numba. The
 laws enter through their compiled kernels (:mod:`granflow.laws.kernels`): the
-:class:`Model` holds them as first-class function pointers with their parameters, and
-:func:`law_terms` calls each once per Newton iteration over all cells. One compiled loop
-thus serves the built-in laws and any plugin's alike; a kernel is compiled and cached in its
+:class:`Model` holds them as first-class function pointers of one type with their parameters
+as float arrays, and :func:`law_terms` calls each once per Newton iteration over all cells.
+One compiled loop (one signature, compiled and cached once) thus serves the built-in laws and
+any plugin's alike; a kernel is compiled and cached in its
 own module's file. A law without a kernel is called back in Python through
 :attr:`Model.python` (the documented fallback; its exceptions come back as
 :data:`LAW_FAILED`).
@@ -53,10 +54,12 @@ LAW_BAD_DRAG = 3
 class Model(NamedTuple):
     """What the step loop integrates: the grid and wall constants and the laws' kernels.
 
-    ``rheology``, ``closure``, ``drag`` are first-class functions ``kernel(p, cells)`` with
-    their parameter tuples; ``python`` is the fallback callback ``int32(int64 code)`` and
-    ``python_laws`` the mask of the ``PY_*`` laws it serves. ``const_drag``: ``R`` does not
-    depend on ``phi`` (the mobility is computed once, and the reduced solve applies).
+    ``rheology``, ``closure``, ``drag`` are first-class functions ``kernel(p, cells)`` of the
+    one type ``void(float64[::1], Cells)``, with their parameters as ``float64[::1]`` arrays
+    (:mod:`granflow.laws.parameters`: one compiled loop for any laws); ``python`` is the
+    fallback callback ``int32(int64 code)`` and ``python_laws`` the mask of the ``PY_*`` laws
+    it serves. ``const_drag``: ``R`` does not depend on ``phi`` (the mobility is computed
+    once, and the reduced solve applies).
     """
 
     dz: float

@@ -2,11 +2,14 @@
 
 A law may carry a **kernel**: a module-level ``@numba.njit(cache=True)`` function
 ``kernel(p, c)`` over all the cells of the continuum grid at once, where ``p`` is the law's
-parameters as a ``typing.NamedTuple`` of floats (:meth:`granflow.laws.base.Law.kernel_parameters`)
-and ``c`` the :class:`Cells` below (its input arrays are read, its output arrays written; the
-kernel returns nothing). The engine's one step loop calls it through a first-class function
-pointer once per Newton iteration, so a plugin's kernel runs exactly as fast as a built-in's
-and is compiled and cached in the plugin's own file.
+parameters, read by name (``p.gamma0``), the fields of a ``typing.NamedTuple`` of floats
+(:meth:`granflow.laws.base.Law.kernel_parameters`), and ``c`` the :class:`Cells` below (its
+input arrays are read, its output arrays written; the kernel returns nothing). The engine's one
+step loop calls it through a first-class function pointer once per Newton iteration, so a
+plugin's kernel runs exactly as fast as a built-in's and is compiled and cached in the plugin's
+own file. The parameters reach the kernel as one float array with the field names attached at
+compile time (:mod:`granflow.laws.parameters`), so every kernel has the same type at the
+pointer and the loop is compiled once for all laws.
 
 What each kind of law reads and writes (arrays of the cells, engine units):
 
@@ -30,7 +33,7 @@ import it); a built-in law names its kernel as ``"module:function"`` for that re
 from __future__ import annotations
 
 import importlib
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
@@ -92,16 +95,36 @@ def parameters_of(law) -> tuple:
     return law.kernel_parameters()
 
 
-def numba_signature(kernel_params: Any, cells: Cells):
-    """The numba signature ``void(typeof(p), typeof(cells))`` every kernel is compiled for."""
+def packed_parameters(law, params=None):
+    """``law``'s kernel parameters as the step loop passes them: a
+    :class:`granflow.laws.parameters.Packed` (the ``Parameters`` class and a float64 array of
+    its fields); ``params`` the law's :meth:`~granflow.laws.base.Law.kernel_parameters`
+    when the caller has them already. A ``TypeError`` names the law whose parameters are not
+    a NamedTuple of floats."""
+    from granflow.laws.parameters import pack
+
+    params = parameters_of(law) if params is None else params
+    try:
+        return pack(params)
+    except TypeError as exc:
+        raise TypeError(f"{type(law).__name__}.kernel_parameters(): {exc}") from None
+
+
+def numba_signature(params_cls):
+    """The numba signature ``void(ParametersType(params_cls), Cells)`` a kernel is compiled
+    for: machine-identical to the step loop's one kernel type ``void(float64[::1], Cells)``
+    (:mod:`granflow.laws.parameters`)."""
     from numba import typeof, types
 
-    return types.void(typeof(kernel_params), typeof(cells))
+    from granflow.laws.parameters import parameters_type
+
+    return types.void(parameters_type(params_cls), typeof(Cells.empty(1, 1.0)))
 
 
-def compile_kernel(kernel, kernel_params, cells: Cells):
-    """Compile (or load from its cache) ``kernel`` for these parameter and cell types."""
-    sig = numba_signature(kernel_params, cells)
+def compile_kernel(kernel, params_cls):
+    """Compile (or load from its cache) ``kernel`` for parameters of the NamedTuple class
+    ``params_cls``; returns the signature."""
+    sig = numba_signature(params_cls)
     kernel.compile(sig)
     return sig
 
@@ -136,8 +159,7 @@ def check_kernel(law, rheology=None, rtol: float = 1e-12) -> None:
     rate = np.linspace(-0.5, 0.5, n)
     c = Cells.empty(n, getattr(rheology, "phi_c", np.inf))
     c.phi[:], c.phidot[:], c.P[:], c.q[:] = phi, rate, P, np.log(P)
-    p = parameters_of(law)
-    compile_kernel(kernel, p, c)
+    p = packed_parameters(law)  # the compiled code the step loop calls
     if kind == "drag":
         kernel(p, c)
         expect = {"R": law.resistance(phi), "dR_dphi": law.dresistance_dphi(phi)}
@@ -147,8 +169,7 @@ def check_kernel(law, rheology=None, rtol: float = 1e-12) -> None:
     else:
         rk = kernel_of(rheology, "rheology")
         assert rk is not None, "check_kernel needs a rheology with a kernel"
-        rp = parameters_of(rheology)
-        compile_kernel(rk, rp, c)
+        rp = packed_parameters(rheology)
         rk(rp, c)
         kernel(p, c)
         F = law.residual(phi, rate, P, rheology)
