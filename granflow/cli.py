@@ -1,4 +1,4 @@
-"""The ``granflow`` command line: ``run``, ``plot``, ``scenes``, ``show``, ``plugins``,
+"""The ``granflow`` command line: ``run``, ``plot``, ``scenes``, ``show``, ``info``, ``plugins``,
 ``calibrate``, ``compare``.
 
 Every :class:`~granflow.errors.GranflowError` (bad scene, unknown key, wrong units, missing
@@ -101,15 +101,16 @@ def _parser() -> argparse.ArgumentParser:
 
     sh = sub.add_parser(
         "show",
-        help="print a resolved scene as TOML (loadable again), or the scene reference",
+        help="print a resolved scene (or a run store's) as TOML, or the scene reference",
         description=(
-            "Print SCENE resolved (defaults filled, laws built) as TOML that loads again. "
+            "Print SCENE resolved (defaults filled, laws built) as TOML that loads again; "
+            "SCENE may be a run store (RUN.zarr): its stored scene, as the run ran it. "
             "--doc KEY prints the reference of a scene key or section instead (--doc alone: "
             "all of it), --schema a JSON Schema of scenes; both are generated from the "
             "validators and include the installed plugins' laws."
         ),
     )
-    sh.add_argument("scene", nargs="?", help="scene file or built-in name")
+    sh.add_argument("scene", nargs="?", help="scene file, built-in name or run store")
     add_set(sh)
     sh.add_argument(
         "--doc",
@@ -119,6 +120,12 @@ def _parser() -> argparse.ArgumentParser:
         help="the reference of a key (protocol.J_final), a section (closure) or all keys",
     )
     sh.add_argument("--schema", action="store_true", help="a JSON Schema of scenes")
+
+    info = sub.add_parser(
+        "info",
+        help="status, progress, records and timings of a run store (also while it runs)",
+    )
+    info.add_argument("store", metavar="RUN.zarr", help="a run store")
 
     sub.add_parser("plugins", help="list the registered laws and solvers")
 
@@ -373,8 +380,49 @@ def cmd_show(args) -> int:
     from granflow.scene import load_scene
     from granflow.tomlwrite import dumps
 
+    stored = _stored_run(args.scene)
+    if stored is not None:
+        head = (
+            f"# the scene of run store {args.scene} ({stored.label}, {stored.status}; "
+            f"{stored.attrs.get('scene_digest', 'no digest')})\n"
+        )
+        if not args.overrides:  # as stored: what the run ran
+            sys.stdout.write(head + dumps(stored.scene))
+            return 0
+        scene = load_scene(stored.scene, args.overrides, source_name=str(args.scene))
+        sys.stdout.write(head + "# with " + " ".join(args.overrides) + "\n")
+        sys.stdout.write(dumps(scene.to_dict()))
+        return 0
     scene = load_scene(args.scene, args.overrides)
     sys.stdout.write(dumps(scene.to_dict()))
+    return 0
+
+
+def _stored_run(name: str):
+    """The run stored at ``name`` when it is a run store (None for a scene file or name)."""
+    from granflow.runs.store import is_store, open_run
+
+    if not is_store(name):
+        return None
+    return open_run(name)
+
+
+def cmd_info(args) -> int:
+    from granflow.runs.store import open_run, summary_rows
+
+    r = open_run(args.store)
+    rows = summary_rows(r)
+    width = max(len(k) for k, _ in rows)
+    lines = [f"{args.store}"] + [f"  {k:<{width}}  {v}" for k, v in rows]
+    ck = r.checkpoint()
+    if ck is not None:
+        lines.append(f"  {'checkpoint':<{width}}  at record {ck.get('n_records', '?')}")
+    snaps = r.snapshot_strains
+    if snaps:
+        lines.append(
+            f"  {'snapshots':<{width}}  {len(snaps)} (strain {snaps[0]:.4g} .. {snaps[-1]:.4g})"
+        )
+    sys.stdout.write("\n".join(lines) + "\n")
     return 0
 
 
@@ -452,6 +500,7 @@ COMMANDS = {
     "plot": cmd_plot,
     "scenes": cmd_scenes,
     "show": cmd_show,
+    "info": cmd_info,
     "plugins": cmd_plugins,
     "calibrate": _cmd_calibrate,
     "compare": cmd_compare,

@@ -51,6 +51,11 @@ EXTRA_UNITS = {
 }
 
 PHASE_COMPRESS, PHASE_PRESHEAR, PHASE_RUN = 0, 1, 2
+#: the phases' names for the progress hooks (:attr:`granflow.runs.hooks.RunInfo.phases`)
+PHASE_NAMES = {PHASE_COMPRESS: "prepare", PHASE_PRESHEAR: "pre-shear", PHASE_RUN: "run"}
+#: records of the pre-shear (``preshear/``): about this many over its strain, each at the first
+#: kernel return past its strain (between kernel calls: the trajectory is not changed)
+PRESHEAR_RECORDS = 100
 
 #: preparation: displacement limit factor, growth target (largest area fraction), growth
 #: increment of the radii, relaxation per increment (in contact times c_min/k_n)
@@ -657,6 +662,7 @@ class Simulation:
         t = 0.0
         while True:
             s = min(1.0, s * (1.0 + GROW_STEP))
+            self.grown = s  # (the progress hooks': the size reached)
             self.radii[: lay.n_mobile] = r_full * s
             relax = GROW_RELAX * (GROW_FINAL_RELAX if s == 1.0 else 1.0)
             t += relax * self.prm[stepper.P_DTC] / self.opts.contact_fraction(False)
@@ -921,6 +927,7 @@ class _Checkpoints:
         self.hooks = hooks
         self.last_wall = self._clock()
         self.next_strain = None
+        self.progress = None  # called first at every kernel return (:class:`_Progress`)
 
     def phase_started(self, sim) -> None:
         self.next_strain = sim.strain + self.every
@@ -932,12 +939,58 @@ class _Checkpoints:
 
     def __call__(self, sim) -> None:  # Simulation.on_return
         self.hooks.tick()  # the store flushes buffered records by wall time
+        if self.progress is not None:
+            self.progress(sim)
         if sim.phase == PHASE_COMPRESS:
             return  # the preparation restarts from scratch on resume
         if self.next_strain is None:
             self.phase_started(sim)
         if sim.strain >= self.next_strain or self._clock() - self.last_wall >= self.wall:
             self.now(sim)
+
+
+class _Progress:
+    """What the progress hooks hear between kernel calls: the phase and how far it is
+    (``hooks.progress``), and in the pre-shear its records (``hooks.preshear``, at the first
+    kernel return past every ``preshear_strain / PRESHEAR_RECORDS``, ``strain`` relative to
+    the step). Measuring there changes nothing in the trajectory (the state is read, and the
+    largest-overlap counter it resets starts again at the step)."""
+
+    def __init__(self, scene, hooks):
+        self.hooks = hooks
+        self.total = float(scene.particles.preshear_strain)
+        self.every = self.total / PRESHEAR_RECORDS if self.total > 0 else math.inf
+        self.J_i = scene.protocol.J_initial
+        self.next_record = 0.0
+        self.strain = float(scene.protocol.strain)
+
+    def __call__(self, sim) -> None:
+        if sim.phase == PHASE_COMPRESS:
+            grown, shrink = getattr(sim, "grown", sim.shrink), sim.shrink
+            share = math.log(grown / shrink) / math.log(1 / shrink) if shrink < 1 else 1.0
+            self.hooks.progress("prepare", share, 1.0)
+        elif sim.phase == PHASE_PRESHEAR:
+            self.hooks.progress("pre-shear", sim.strain, self.total)
+            if sim.strain >= self.next_record:
+                self.record(sim)
+        else:
+            self.hooks.progress("run", sim.strain, self.strain)
+
+    def start(self, sim) -> None:
+        """The pre-shear starts at strain 0 (its first record) or resumes at ``sim.strain``
+        (from a checkpoint, taken after the record of its interval: the next one)."""
+        self.hooks.progress("pre-shear", sim.strain, self.total)
+        if sim.strain == 0.0:
+            self.record(sim)
+        elif math.isfinite(self.every):
+            self.next_record = (math.floor(sim.strain / self.every + 1e-9) + 1) * self.every
+
+    def record(self, sim) -> None:
+        rec = sim.measure(self.J_i)
+        rec["strain"] = float(sim.strain) - self.total
+        self.hooks.preshear(rec)
+        k = math.floor(sim.strain / self.every + 1e-9) + 1
+        self.next_record = k * self.every
 
 
 def _keep_state(hooks, strain: float, sim) -> None:
@@ -976,12 +1029,16 @@ def run_member(
     hk.start(_run_info(scene))
     J_i = p.J_initial
     total = float(scene.particles.preshear_strain)
+    prog = cps.progress = _Progress(scene, hk)
     if sim.phase == PHASE_COMPRESS:
+        hk.progress("prepare", 0.0, 1.0)
         sim.compress()
+        hk.progress("prepare", 1.0, 1.0)
         _keep_state(hk, -total, sim)
         cps.now(sim)  # a phase boundary
     if sim.phase == PHASE_PRESHEAR:
         cps.phase_started(sim)
+        prog.start(sim)
         for s, relative in _preshear_marks(scene):
             if s <= sim.strain:
                 continue
@@ -989,6 +1046,7 @@ def run_member(
             if relative < 0.0:
                 _keep_state(hk, relative, sim)
         sim.check_inside()
+        prog.record(sim)  # the end of the pre-shear: strain 0, at J_initial
         _keep_state(hk, 0.0, sim)
         sim.start_phase(PHASE_RUN)
         sim.tune[2] = 0.0
@@ -1241,6 +1299,14 @@ def _run_info(scene, length: int | None = None) -> RunInfo:
         extra_series=EXTRA_SERIES,
         profile_strains=tuple(p.record_profiles_at),
         extra_units=dict(EXTRA_UNITS),
+        # the preparation is short (not predicted); the pre-shear and the run cost about
+        # alike per strain (the --quick dilation scene: 22 and 15 s per strain)
+        phases=(
+            ("prepare", 1.0, 0.0),
+            ("pre-shear", float(scene.particles.preshear_strain), 1.0),
+            ("run", float(p.strain), 1.0),
+        ),
+        progress_by="records+strain",
     )
 
 

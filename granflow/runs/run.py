@@ -90,6 +90,23 @@ class _TimedHooks(Hooks):
         finally:
             self.seconds += time.perf_counter() - t0
 
+    def progress(self, phase, done, total):
+        self._optional("progress", phase, done, total)
+
+    def preshear(self, rec):
+        self._optional("preshear", rec)
+
+    def _optional(self, method: str, *args) -> None:
+        """A hook method that hooks written before it may not have."""
+        t0 = time.perf_counter()
+        try:
+            for h in self.hooks:
+                fn = getattr(h, method, None)
+                if fn is not None:
+                    fn(*args)
+        finally:
+            self.seconds += time.perf_counter() - t0
+
     def __iter__(self):  # a solver may treat its hooks as a sequence
         return iter([self])
 

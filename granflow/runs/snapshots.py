@@ -54,6 +54,8 @@ def write_snapshot(group, strain: float, data: dict[str, np.ndarray], meta: dict
     """Write ``data`` (per-particle arrays) and ``meta`` (plain scalars) as
     ``group/snapshots/<snapshot_name(strain)>``, the attribute ``complete`` last. Returns the
     snapshot's name."""
+    from granflow.runs.store import array_attrs
+
     name = snapshot_name(strain)
     try:
         sg = group.require_group(SNAPSHOTS)
@@ -71,7 +73,7 @@ def write_snapshot(group, strain: float, data: dict[str, np.ndarray], meta: dict
             dtype=a.dtype,
             chunks=tuple(max(1, n) for n in a.shape),
             dimension_names=dims,
-            attributes={"units": units},
+            attributes=array_attrs(key, units),
         )
         arr[...] = a
     attrs = {
@@ -136,7 +138,8 @@ def read_snapshot(group, strain: float, where: str = "<run>", members: int = 0) 
         for name in g.array_keys():
             a = g[name]
             out[name] = a[...]
-            units[name] = str(a.attrs.get("units", ""))
+            # (the engine unit: a store from issue 13 on keeps it beside pint's "1")
+            units[name] = str(a.attrs.get("granflow_units", a.attrs.get("units", "")))
     except Exception as exc:
         raise StoreError(f"snapshot {near:g} of {where!r} cannot be read: {exc}") from None
     out["units"] = units

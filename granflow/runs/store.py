@@ -16,9 +16,27 @@ Layout of a store (zarr v3, readable with plain ``zarr`` or ``xarray.open_zarr``
                                error (:func:`write_member_mean`)
     RUN.zarr.lock              while a writer has the store (:mod:`granflow.runs.lock`)
 
-Every array has ``dimension_names`` and a ``units`` attribute. ``series/`` and ``profiles/``
-carry zarr's consolidated metadata (their arrays' shapes in the group's own ``zarr.json``),
-so a reader sees all their shapes at once.
+Every array has ``dimension_names``, a ``units`` attribute that pint parses (``dimensionless``,
+``1``, ``N/m``, ``Pa``, ``s``; :func:`array_attrs`) and a ``long_name``. A value in engine units
+(a time step in ``1/gammadot``, a velocity in ``a gammadot``) is a dimensionless number: its
+``units`` is ``1`` and ``granflow_units`` names the scale (``1/shear_rate``, the scene's
+quantities), which :meth:`Run.to_xarray` (``si=True``) applies. The series' dimension is
+``strain`` (``series/strain`` is its coordinate for xarray), the profiles' ``strain`` and
+``cell`` (stores written before issue 13 name them ``record`` and ``profile``).
+
+``preshear/`` (particle runs from issue 13 on) holds the records of the pre-shear, before the
+step, with strains relative to the step (negative, the last one 0): the approach to the
+steady state the step starts from. :attr:`Run.series` never includes them
+(:attr:`Run.preshear`, ``to_xarray(preshear=True)``).
+
+Consolidated metadata: ``series/`` and ``profiles/`` carry their arrays' shapes in the group's
+own ``zarr.json``, and the root's ``zarr.json`` carries the whole hierarchy (zarr's
+``consolidated_metadata``, as ``zarr.consolidate_metadata`` writes it), rewritten by the writer
+at every commit and after every checkpoint, snapshot and kept state, so ``xarray.open_zarr``
+opens any group without a warning and sees whole rows; while realisations are written (by
+other writers) the root has none (readers fall back to the nodes' own metadata), and it is
+written when the run finishes. granflow's own readers never use the root's (they read every
+node's own ``zarr.json``).
 
 What a reader sees while a store is written, or after its writer was killed, is set by the
 commit protocol of :mod:`granflow.runs.writer`: every row a reader can see is whole, and the
@@ -55,6 +73,70 @@ SCHEMA = "granflow-run/1"
 STATUSES = ("running", "complete", "failed", "interrupted")
 PROFILE_FIELDS = ("y_over_a", "phi", "Pp_over_Pext")
 SERIES_CHUNK = 1024
+#: dimension names of new stores: the series' and the profiles' (strain is the coordinate)
+SERIES_DIMS = ("strain",)
+PROFILE_DIMS = ("strain", "cell")
+#: the names of scene quantities an engine unit is made of (``units`` of older stores)
+ENGINE_UNIT_NAMES = ("mean_radius", "shear_rate", "fluid_viscosity")
+
+#: ``long_name`` of the arrays granflow writes (others: their name, underscores as spaces)
+LONG_NAMES = {
+    "strain": "shear strain since the step in J_ext",
+    "J_ext": "imposed viscous number J_ext = eta_f gammadot / P_ext",
+    "H_over_a": "layer height H / a",
+    "phi_mean": "mean solid fraction of the layer",
+    "Pp_bottom_over_Pext": "particle pressure at the bottom / P_ext",
+    "Pp_mean_over_Pext": "depth-averaged particle pressure / P_ext",
+    "tau_mean_over_Pext": "depth-averaged shear stress / P_ext",
+    "P_ext": "imposed external pressure",
+    "y_over_a": "height of the cell centre y / a",
+    "phi": "solid fraction",
+    "Pp_over_Pext": "particle pressure / P_ext",
+    "dt": "time step",
+    "max_overlap": "largest overlap / pair mean diameter since the last record",
+    "stiffness": "normal contact stiffness",
+    "Pp_top_over_Pext": "particle pressure at the top / P_ext",
+    "wall_velocity": "vertical velocity of the top wall",
+    "tau_virial_over_Pext": "depth-averaged stresslet shear stress / P_ext",
+    "tau_top_pairs_over_Pext": "shear stress of the pair forces on the top wall / P_ext",
+    "tau_bottom_over_Pext": "shear stress of the pair forces on the bottom wall / P_ext",
+    "step": "step index",
+    "steps": "accepted steps since the last record",
+    "rejected_steps": "rejected steps since the last record",
+    "newton_iterations": "Newton iterations since the last record",
+    "bdf_order": "BDF order",
+    "H_wall_over_a": "top-wall height / a",
+    "solver_seconds": "wall time of the solver",
+    "position": "particle position",
+    "radius": "particle radius",
+    "species": "particle species code",
+    "velocity": "particle velocity",
+    "angular_velocity": "particle angular velocity",
+    "contact_force": "contact force per unit depth",
+    "lubrication_force": "lubrication force per unit depth",
+    "pressure_over_Pext": "particle pressure / P_ext",
+}
+
+
+def engine_units(units: str) -> bool:
+    """Whether a units text is made of the scene's quantities (``1/shear_rate``,
+    ``fluid_viscosity*shear_rate*mean_radius``): an engine unit, not a pint unit."""
+    import re
+
+    names = set(re.findall(r"[A-Za-z_]\w*", str(units)))
+    return bool(names) and names <= set(ENGINE_UNIT_NAMES)
+
+
+def array_attrs(name: str, units: str) -> dict[str, str]:
+    """The attributes of a stored array: ``units`` that pint parses with its default registry
+    (pint-xarray's ``quantify`` reads them), a ``long_name`` and, for a value in engine units,
+    ``granflow_units`` (the scale, in the scene's quantities; ``units`` is then ``1``: the
+    stored number is the value divided by that scale)."""
+    u = str(units or "dimensionless").strip() or "dimensionless"
+    long_name = LONG_NAMES.get(name, name.replace("_", " "))
+    if engine_units(u):
+        return {"units": "1", "granflow_units": u, "long_name": f"{long_name}, in {u}"}
+    return {"units": u, "long_name": long_name}
 
 
 class StoreError(GranflowError):
@@ -100,8 +182,6 @@ _WRITER_NAMES = (
     "_signals_deferred",
     "_uninterrupted",
     "_timed",
-    "_aligned",
-    "_mean_stderr",
     "_write_profile_mean",
 )
 
@@ -193,10 +273,12 @@ def external_pressure(scene: Mapping[str, Any], J_ext: np.ndarray) -> np.ndarray
 
 
 def _open_root(path, mode: str):
+    """The store's root group, read from its own metadata (never the root's consolidated
+    metadata, which may be behind the hierarchy while a run is written)."""
     import zarr
 
     try:
-        return zarr.open_group(str(path), mode=mode, zarr_format=3)
+        return zarr.open_group(str(path), mode=mode, zarr_format=3, use_consolidated=False)
     except FileNotFoundError:
         raise StoreError(f"run store {str(path)!r} does not exist") from None
 
@@ -219,9 +301,10 @@ def _require_group(parent, name: str):
         return parent.require_group(name)
 
 
-def _create_series(group, name: str, units: str, dtype: str = "f8"):
+def _create_series(group, name: str, units: str, dtype: str = "f8", dims=SERIES_DIMS):
     """A ``series/`` array: chunks of :data:`SERIES_CHUNK` records, stored uncompressed (a
-    chunk is the raw values, so a flush writes its new rows into the chunk file in place)."""
+    chunk is the raw values, so a flush writes its new rows into the chunk file in place);
+    ``dims``: its dimension name (an older store's ``("record",)`` when one is resumed)."""
     return group.create_array(
         name,
         shape=(0,),
@@ -229,8 +312,8 @@ def _create_series(group, name: str, units: str, dtype: str = "f8"):
         dtype=dtype,
         fill_value=np.nan,
         compressors=None,
-        dimension_names=("record",),
-        attributes={"units": units},
+        dimension_names=tuple(dims),
+        attributes=array_attrs(name, units),
         overwrite=True,
     )
 
@@ -296,7 +379,7 @@ def _member_keys(g) -> list[str]:
 # ----------------------------------------------------------------------------- reading
 
 
-_COUNTS = {"series": "n_records", "profiles": "n_profiles"}
+_COUNTS = {"series": "n_records", "profiles": "n_profiles", "preshear": "n_preshear"}
 
 
 def _check_attrs(attrs: Mapping[str, Any], where: str) -> None:
@@ -364,7 +447,9 @@ class Run:
         self._series = dict(series) if series is not None else None
         self._profiles = dict(profiles) if profiles is not None else None
         self._stderr = dict(series_stderr) if series_stderr is not None else None
+        self._preshear: dict[str, np.ndarray] | None = None if group is not None else {}
         self._units = dict(units) if units is not None else None
+        self._array_attrs: dict[str, dict[str, dict]] = {}
         self._group = group
         self._members: list[Run] | None = None
         # the store whose lock covers this run (a realisation's is its root's)
@@ -502,6 +587,15 @@ class Run:
         return self._series
 
     @property
+    def preshear(self) -> dict[str, np.ndarray]:
+        """The records of the pre-shear (``preshear/``; particle runs from issue 13 on): the
+        same names as :attr:`series`, ``strain`` relative to the step (negative, the last one
+        0, at ``J_initial``). Empty for a run without one. Never part of :attr:`series`."""
+        if self._preshear is None:
+            self._preshear = self._read_group("preshear")
+        return self._preshear
+
+    @property
     def series_stderr(self) -> dict[str, np.ndarray]:
         if self._stderr is None:
             self._stderr = self._read_group("series_stderr")
@@ -590,6 +684,243 @@ class Run:
         n = len(self.series.get("strain", ()))
         return f"<granflow Run {where}: {self.label}, {self.status}, {n} records>"
 
+    # -- xarray, pandas, notebooks
+    def attrs_of(self, group: str) -> dict[str, dict]:
+        """The attributes of every array of ``group`` (``units``, ``long_name``, ...; for a
+        run in memory: what the writer would store)."""
+        if group not in self._array_attrs:
+            out: dict[str, dict] = {}
+            try:
+                if self._group is not None and group in self._group:
+                    g = self._group[group]
+                    out = {k: dict(g[k].attrs.asdict()) for k in g.array_keys()}
+            except Exception as exc:
+                raise _unreadable(self._where, f"group {group}/", exc) from None
+            if not out:
+                names = (
+                    getattr(self, group, {}) if group in _COUNTS or group == "series_stderr" else {}
+                )
+                units = self.units if group != "profiles" else {}
+                out = {k: array_attrs(k, units.get(k, "dimensionless")) for k in names}
+            self._array_attrs[group] = out
+        return self._array_attrs[group]
+
+    def to_xarray(self, *, preshear: bool = False, si: bool = False):
+        """The run as an :class:`xarray.Dataset`.
+
+        The series on the dimension coordinate ``strain`` (since the step), their standard
+        errors as ``<name>_stderr`` (a realisations store), the profiles on
+        ``profile_strain`` and ``cell``; every variable with its stored ``units`` (pint
+        parses them: ``ds.pint.quantify()``) and ``long_name``; the run's metadata as
+        attributes (``scene`` as JSON text).
+
+        Parameters
+        ----------
+        preshear : bool
+            Put the pre-shear records (negative strains, :attr:`preshear`) before the series
+            on ``strain``; the variable ``preshear`` is then True on them.
+        si : bool
+            Turn values in engine units (``granflow_units``: ``dt`` in ``1/shear_rate``, ...)
+            into SI units of the scene (``units`` then says which); others are unchanged.
+        """
+        import xarray as xr
+
+        series = dict(self.series)
+        attrs_s = self.attrs_of("series")
+        strain = series.pop("strain", np.zeros(0))
+        data_vars: dict[str, Any] = {}
+        if preshear and self.preshear:
+            pre = dict(self.preshear)
+            pre_strain = pre.pop("strain")
+            n_pre = pre_strain.size
+            names = list(dict.fromkeys([*series, *pre]))
+
+            def both(name):
+                a = pre.get(name, np.full(n_pre, np.nan))
+                b = series.get(name, np.full(strain.size, np.nan))
+                return np.concatenate([a, b])
+
+            series = {k: both(k) for k in names}
+            strain = np.concatenate([pre_strain, strain])
+            data_vars["preshear"] = (
+                "strain",
+                np.arange(strain.size) < n_pre,
+                {"long_name": "a record of the pre-shear (before the step)"},
+            )
+        for name, values in series.items():
+            data_vars[name] = self._var("strain", values, attrs_s.get(name, {}), si, name)
+        stderr = self.series_stderr
+        if stderr and not preshear:
+            attrs_e = self.attrs_of("series_stderr")
+            for name, values in stderr.items():
+                if name == "strain" or values.shape != strain.shape:
+                    continue
+                var = self._var(
+                    "strain", values, attrs_e.get(name, attrs_s.get(name, {})), si, name
+                )
+                var[2]["long_name"] = f"standard error of {var[2].get('long_name', name)}"
+                data_vars[f"{name}_stderr"] = var
+        coords: dict[str, Any] = {
+            "strain": self._var("strain", strain, attrs_s.get("strain", {}), si, "strain")
+        }
+        prof = self.profiles
+        if prof and "strain" in prof:
+            attrs_p = self.attrs_of("profiles")
+            coords["profile_strain"] = (
+                "profile_strain",
+                prof["strain"],
+                {"units": "1", "long_name": "shear strain of the profile since the step"},
+            )
+            for name, values in prof.items():
+                if name != "strain":
+                    dims = ("profile_strain", "cell")
+                    data_vars[f"profile_{name}"] = self._var(
+                        dims, values, attrs_p.get(name, {}), si, name
+                    )
+        meta = {
+            k: v
+            for k, v in self.attrs.items()
+            if k != "scene" and isinstance(v, (str, int, float, bool)) and not isinstance(v, dict)
+        }
+        meta["scene"] = json.dumps(self.scene)
+        meta["status"] = self.status
+        if self.path is not None:
+            meta["source"] = str(self.path)
+        return xr.Dataset(data_vars, coords=coords, attrs=meta)
+
+    def _var(self, dims, values, stored: Mapping[str, Any], si: bool, name: str):
+        """``(dims, values, attrs)`` of a variable of :meth:`to_xarray` (scaled to SI)."""
+        a = {k: v for k, v in stored.items() if isinstance(v, (str, int, float))}
+        if not a:
+            a = array_attrs(name, "dimensionless")
+        if si and a.get("granflow_units"):
+            factor, unit = si_scale(str(a["granflow_units"]), self.scene)
+            values = np.asarray(values) * factor
+            a["units"] = unit
+            a["long_name"] = str(a.get("long_name", name)).split(", in ")[0]
+        return dims, values, a
+
+    def to_dataframe(self, *, preshear: bool = False, si: bool = False):
+        """The series (and standard errors) as a :class:`pandas.DataFrame` indexed by
+        ``strain`` (:meth:`to_xarray`'s variables on ``strain``; the profiles are left out).
+        Units are in ``df.attrs["units"]``."""
+        ds = self.to_xarray(preshear=preshear, si=si)
+        ds = ds.drop_dims([d for d in ("profile_strain", "cell") if d in ds.dims])
+        df = ds.to_dataframe()
+        df.attrs["units"] = {k: str(ds[k].attrs.get("units", "")) for k in ds.variables}
+        return df
+
+    def _repr_html_(self) -> str:
+        """A summary table for notebooks: status, progress, records, timings, the series."""
+        import html
+
+        rows = [(k, v) for k, v in summary_rows(self)]
+        head = "".join(
+            f"<tr><th style='text-align:left'>{html.escape(k)}</th>"
+            f"<td style='text-align:left'>{html.escape(v)}</td></tr>"
+            for k, v in rows
+        )
+        attrs_s = self.attrs_of("series") if self._group is not None else {}
+        names = "".join(
+            f"<tr><td style='text-align:left'><code>{html.escape(k)}</code></td>"
+            f"<td style='text-align:left'>{html.escape(str(a.get('long_name', '')))}</td>"
+            f"<td style='text-align:left'>"
+            f"{html.escape(str(a.get('granflow_units') or a.get('units', '')))}</td></tr>"
+            for k, a in attrs_s.items()
+        )
+        where = html.escape(str(self.path) if self.path is not None else "<memory>")
+        return (
+            f"<div><strong>granflow Run</strong> <code>{where}</code>"
+            f"<table>{head}</table>"
+            + (
+                "<details><summary>series</summary><table><tr><th>name</th><th>long name</th>"
+                f"<th>units</th></tr>{names}</table></details>"
+                if names
+                else ""
+            )
+            + "</div>"
+        )
+
+
+#: SI units a value in engine units is given in by ``to_xarray(si=True)``, by dimensionality
+_SI_UNITS = ("s", "1/s", "m", "m/s", "Pa", "N/m", "N/m**2", "Pa*s", "N", "kg/s")
+
+
+def si_scale(expr: str, scene: Mapping[str, Any]) -> tuple[float, str]:
+    """``(factor, units)``: a value in the engine unit ``expr`` (``1/shear_rate``,
+    ``fluid_viscosity*shear_rate*mean_radius``) times ``factor`` is in ``units`` (SI), the
+    scene's ``suspension.mean_radius``, ``suspension.fluid_viscosity`` and
+    ``protocol.shear_rate`` giving the scale."""
+    from granflow import units
+
+    sus = scene.get("suspension", {}) if isinstance(scene, Mapping) else {}
+    prot = scene.get("protocol", {}) if isinstance(scene, Mapping) else {}
+    values = {
+        "mean_radius": units.Q_(str(sus.get("mean_radius"))),
+        "fluid_viscosity": units.Q_(str(sus.get("fluid_viscosity"))),
+        "shear_rate": units.Q_(str(prot.get("shear_rate"))),
+    }
+    q = units.ureg.parse_expression(expr, **values)
+    for u in _SI_UNITS:
+        if q.check(units.ureg.parse_units(u).dimensionality):
+            return float(q.to(u).magnitude), u
+    q = q.to_base_units()
+    return float(q.magnitude), f"{q.units:~C}"
+
+
+def summary_rows(run: Run) -> list[tuple[str, str]]:
+    """``(label, value)`` rows describing a run: status, progress, records, timings (what
+    ``granflow info`` prints and the notebook repr shows)."""
+    import time
+
+    a = run.attrs
+    rows = [("solver", run.label), ("status", run.status)]
+    if run.message:
+        rows.append(("message", run.message))
+    prot = run.scene.get("protocol", {})
+    end = prot.get("strain") if isinstance(prot, Mapping) else None
+    s = run.series.get("strain", np.zeros(0))
+    phase = a.get("phase")
+    if isinstance(phase, Mapping) and run.stored_status == "running":
+        done, total = phase.get("done", 0.0), phase.get("total", 0.0)
+        share = f" ({100.0 * done / total:.0f} %)" if total else ""
+        rows.append(("phase", f"{phase.get('name', '')}{share}"))
+    if isinstance(end, (int, float)) and end > 0:
+        last = float(s[-1]) if s.size else 0.0
+        rows.append(("progress", f"strain {last:.4g} of {end:.4g} ({100.0 * last / end:.0f} %)"))
+    rows.append(("records", f"{s.size} (strain {_span(s)})"))
+    pre = run.preshear.get("strain", np.zeros(0))
+    if pre.size:
+        rows.append(("pre-shear records", f"{pre.size} (strain {_span(pre)})"))
+    rows.append(("profiles", str(len(run.profiles.get("strain", ())))))
+    if run.members:
+        each = [f"{m.status} ({len(m.series.get('strain', ()))} records)" for m in run.members]
+        rows.append(("members", f"{len(run.members)}: " + ", ".join(each)))
+    if a.get("started"):
+        rows.append(("started", str(a["started"])))
+    if a.get("finished"):
+        rows.append(("finished", str(a["finished"])))
+    elif a.get("started") and run.stored_status == "running":
+        try:
+            t0 = _dt.datetime.fromisoformat(str(a["started"]))
+            wall = time.time() - t0.timestamp()
+            rows.append(("running for", f"{wall:.0f} s"))
+        except ValueError:
+            pass
+    times = [(k, a.get(k)) for k in ("run_seconds", "solver_seconds", "store_seconds")]
+    text = ", ".join(
+        f"{k.split('_')[0]} {v:.3g} s" for k, v in times if isinstance(v, (int, float))
+    )
+    if text:
+        rows.append(("timings", text))
+    if run.stored_status == "running" and a.get("pid"):
+        rows.append(("writer", f"pid {a.get('pid')} on {a.get('host', '?')}"))
+    return rows
+
+
+def _span(s: np.ndarray) -> str:
+    return f"{float(s[0]):.4g} .. {float(s[-1]):.4g}" if s.size else "none"
+
 
 def open_run(path) -> Run:
     """Open a granflow run store for reading.
@@ -606,7 +937,8 @@ def open_run(path) -> Run:
     if not is_store(p):
         raise StoreError(f"{str(path)!r} is not a granflow run store (not a zarr group)")
     try:
-        g = zarr.open_group(str(p), mode="r")
+        # (the nodes' own metadata: the root's consolidated copy may be behind a live writer)
+        g = zarr.open_group(str(p), mode="r", use_consolidated=False)
         attrs = g.attrs.asdict()
     except Exception as exc:
         text = " ".join(str(exc).split())

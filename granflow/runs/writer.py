@@ -31,16 +31,26 @@ Commit protocol (what a reader can see)
        is never torn by a kill);
     3. each group's *consolidated metadata* (all its arrays' shapes in the group's one
        ``zarr.json``) is written to a temporary file and renamed into place, then the
-       root's ``n_records`` / ``n_profiles`` likewise (the root last).
+       root's ``n_records`` / ``n_profiles`` likewise (the root last), its ``zarr.json``
+       carrying the consolidated metadata of the whole hierarchy (the series and profile
+       shapes of this commit, the other nodes as the writer last scanned them: at its start,
+       after each checkpoint, snapshot and kept state, and at ``finish``).
+
+    The pre-shear records (``preshear/``, :meth:`StoreWriter.preshear`) are committed the
+    same way, with the count ``n_preshear``.
 
     What readers see:
 
     - :func:`~granflow.runs.store.open_run` reads ``min(shape, n_records)`` rows: the
       committed records, all arrays alike, at every instant;
-    - a reader that uses consolidated metadata (``xarray.open_zarr`` by default, plain
-      ``zarr.open_group``) reads every series shape from one file, so all series arrays
-      share one length at every instant; after a kill between the group's rename and the
-      root's it sees one flush more than ``n_records`` (whole rows);
+    - a reader that uses the root's consolidated metadata (``xarray.open_zarr`` and plain
+      ``zarr.open_group`` by default) reads every shape and ``n_records`` from one file, so
+      all series arrays share one length, ``n_records``, at every instant; one that opens
+      ``series/`` on its own reads the shapes from that group's file (after a kill between
+      the group's rename and the root's: one flush more than ``n_records``, whole rows).
+      While realisations are written (``members/<k>/``, by other writers) the root carries
+      no consolidated metadata (it could not follow them): readers fall back to the nodes'
+      own (xarray with a warning); ``finish`` writes it for the whole store;
     - what remains: a reader that opens each array's own ``zarr.json``
       (``consolidated=False``) can, for a kill landing within the microseconds of step 2,
       find arrays one flush apart in length (every row it sees is whole; ``--resume``
@@ -79,8 +89,10 @@ import numpy as np
 from granflow.runs import lock as _lock
 from granflow.runs.hooks import SERIES, SERIES_UNITS, Hook, ProfileRecord, RunInfo
 from granflow.runs.store import (
+    PROFILE_DIMS,
     PROFILE_FIELDS,
     SCHEMA,
+    SERIES_DIMS,
     STATUSES,
     Run,
     StoreError,
@@ -93,6 +105,7 @@ from granflow.runs.store import (
     _open_root,
     _require_group,
     _version,
+    array_attrs,
     external_pressure,
     is_store,
     pressure_units,
@@ -100,6 +113,8 @@ from granflow.runs.store import (
 )
 
 _DEFERRED = (signal.SIGINT, signal.SIGTERM)
+#: longest wall time between two writes of the root's ``phase`` attribute (seconds)
+PHASE_SECONDS = 10.0
 
 
 @contextlib.contextmanager
@@ -310,9 +325,20 @@ class _Committer:
         }
         self.files.append((self._tmp(json.dumps(doc).encode()), node.dir / "zarr.json"))
 
-    def root(self, node: _Node, updates: Mapping[str, Any]) -> None:
+    def root(
+        self, node: _Node, updates: Mapping[str, Any], consolidated: dict | None = None
+    ) -> None:
+        """The root's attributes (with ``updates``) and, given, the hierarchy's consolidated
+        metadata (``path -> zarr.json document``, as ``zarr.consolidate_metadata`` writes)."""
         node.attrs.update(updates)
-        doc = {"attributes": node.attrs, "zarr_format": 3, "node_type": "group"}
+        doc: dict[str, Any] = {"attributes": node.attrs, "zarr_format": 3}
+        if consolidated is not None:
+            doc["consolidated_metadata"] = {
+                "kind": "inline",
+                "must_understand": False,
+                "metadata": consolidated,
+            }
+        doc["node_type"] = "group"
         self.files.append((self._tmp(json.dumps(doc).encode()), node.dir / "zarr.json"))
         self.after.append((node, None))
 
@@ -332,6 +358,34 @@ class _Committer:
                 g = obj.group._async_group
                 attrs = dict(obj.attrs)
                 object.__setattr__(g, "metadata", dataclasses.replace(g.metadata, attributes=attrs))
+
+
+def _scan_nodes(root: Path, skip: tuple[str, ...] = ()) -> dict[str, dict]:
+    """Every node's ``zarr.json`` below ``root`` (``"a/b" -> document``; groups without their
+    own consolidated metadata, the subtrees of ``skip`` left out), for the root's
+    consolidated metadata. A node whose file cannot be read is left out."""
+    out: dict[str, dict] = {}
+    for dirpath, dirnames, filenames in os.walk(root):
+        rel = os.path.relpath(dirpath, root)
+        if rel == ".":
+            dirnames[:] = sorted(d for d in dirnames if d not in skip)
+            continue
+        if "zarr.json" not in filenames:
+            dirnames[:] = []
+            continue
+        try:
+            with open(os.path.join(dirpath, "zarr.json"), "rb") as f:
+                doc = json.load(f)
+        except (OSError, ValueError):
+            dirnames[:] = []
+            continue
+        if doc.get("node_type") == "array":
+            dirnames[:] = []  # (its chunks)
+        else:
+            doc.pop("consolidated_metadata", None)
+            dirnames.sort()
+        out[rel.replace(os.sep, "/")] = doc
+    return out
 
 
 def _overwrite_all(items: list[tuple[Path, bytes]]) -> None:
@@ -479,6 +533,18 @@ class StoreWriter(Hook):
         self._nodes: dict[str, _Node] = {}
         self._scratch: Path | None = None
         self._inplace: dict[int, int] = {}  # id(series array): chunk length
+        # the pre-shear records (preshear/): buffered, written and committed like the series
+        self._pre: dict[str, Any] = {}
+        self._pre_buffer: list[dict[str, float]] = []
+        self._n_pre = 0
+        self._committed_pre = 0
+        # the root's consolidated metadata: the nodes outside series/, profiles/, preshear/
+        # as last scanned (None: not scanned yet), and whether it is written at all (not
+        # while realisations are written by other writers)
+        self._others: dict[str, dict] | None = None
+        self._consolidate_root = member is None
+        self._phase: dict[str, Any] | None = None
+        self._phase_written = 0.0
         if member is None:
             if resume and not self.path.exists():  # (before the lock: nothing to create)
                 raise StoreError(
@@ -521,6 +587,7 @@ class StoreWriter(Hook):
         When this writer resumes, the member writer resumes that member from its own
         checkpoint (or from its start if it has none), rewriting its records in place."""
         token = self._lock.token if self._lock is not None else self._lock_token
+        self._stop_consolidating()
         return StoreWriter(
             self.path,
             member=int(k),
@@ -532,6 +599,33 @@ class StoreWriter(Hook):
     @property
     def group(self):
         return self._group
+
+    def _stop_consolidating(self) -> None:
+        """Realisations are about to be written by their own writers: the root's
+        consolidated metadata could not follow them, so it goes (until ``finish``)."""
+        if not self._consolidate_root:
+            return
+        self._consolidate_root = False
+        if self._group is not None and self._scratch is not None and not self._finished:
+            with _signals_deferred():
+                self._check()
+                self._commit_meta(root_updates={})
+
+    def _consolidated(self, rescan: bool = False) -> dict[str, dict] | None:
+        """The root's consolidated metadata for this commit (None when it has none): the
+        series, profile and pre-shear nodes as this commit leaves them, the others as last
+        scanned (``rescan``: now)."""
+        if not self._consolidate_root or self.member is not None or self._scratch is None:
+            return None
+        nodes = {k: n for k, n in self._nodes.items() if k != "root"}
+        if rescan or self._others is None:
+            self._others = _scan_nodes(self._nodes["root"].dir, skip=tuple(nodes))
+        out = dict(self._others)
+        for key, node in nodes.items():
+            out[key] = {"attributes": dict(node.attrs), "zarr_format": 3, "node_type": "group"}
+            for name, doc in node.docs.items():
+                out[f"{key}/{name}"] = doc
+        return out
 
     @property
     def lock_token(self) -> str | None:
@@ -602,7 +696,7 @@ class StoreWriter(Hook):
         if self.member is not None:
             if self._lock is None:
                 self._lock = self._member_lock()
-            root = zarr.open_group(str(self.path), mode="a", zarr_format=3)
+            root = zarr.open_group(str(self.path), mode="a", zarr_format=3, use_consolidated=False)
             self._dir_id = _dir_id(self.path)
             members = _require_group(root, "members")  # realisations start it at once
             name = str(self.member)
@@ -663,8 +757,8 @@ class StoreWriter(Hook):
             dtype="f8",
             fill_value=np.nan,
             compressors=None,  # (raw chunks: rows written in place)
-            dimension_names=("profile",),
-            attributes={"units": "dimensionless"},
+            dimension_names=PROFILE_DIMS[:1],
+            attributes=array_attrs("strain", "dimensionless"),
         )
         for field in PROFILE_FIELDS:
             self._profile_arrays[field] = pg.create_array(
@@ -674,9 +768,11 @@ class StoreWriter(Hook):
                 dtype="f8",
                 fill_value=np.nan,
                 compressors=None,
-                dimension_names=("profile", "cell"),
-                attributes={"units": "dimensionless"},
+                dimension_names=PROFILE_DIMS,
+                attributes=array_attrs(field, "dimensionless"),
             )
+        if "members" in g:
+            self._consolidate_root = False
         self._track(g, sg, pg)
         self._commit_meta(
             {name: a.shape for name, a in self._series.items()},
@@ -686,19 +782,25 @@ class StoreWriter(Hook):
         )
         self._last_flush = time.perf_counter()
 
-    def _track(self, g, sg, pg) -> None:
+    def _track(self, g, sg, pg, pre=None) -> None:
         self._nodes = {
             "root": _Node(g),
             "series": _Node(sg, self._series),
             "profiles": _Node(pg, self._profile_arrays),
         }
+        if pre is not None:
+            self._nodes["preshear"] = _Node(pre, self._pre)
         first = next(iter(self._series.values()), None)
         self._scratch = _local_dir(first) if first is not None else None
         if self._scratch is None or any(n.dir is None for n in self._nodes.values()):
             self._scratch = None  # not a local store: plain zarr writes
         self._inplace = {}
         if self._scratch is not None:
-            for arr in (*self._series.values(), *self._profile_arrays.values()):
+            for arr in (
+                *self._series.values(),
+                *self._profile_arrays.values(),
+                *self._pre.values(),
+            ):
                 chunk = _inplace_rows(arr)
                 if chunk:
                     self._inplace[id(arr)] = chunk
@@ -709,11 +811,24 @@ class StoreWriter(Hook):
         profile_shapes: Mapping[str, tuple] | None = None,
         root_updates: Mapping[str, Any] | None = None,
         consolidate: bool = False,
+        preshear_shapes: Mapping[str, tuple] | None = None,
+        rescan: bool = False,
     ) -> None:
-        """Commit new shapes and root attributes (the second step of the protocol)."""
+        """Commit new shapes and root attributes (the second step of the protocol); the root's
+        ``zarr.json`` is rewritten at every commit, with the hierarchy's consolidated
+        metadata (``rescan``: the nodes outside the writer's groups scanned again)."""
         nodes = self._nodes
+        if root_updates is None and self._phase is not None:
+            root_updates = {}
+        if root_updates is not None and self._phase is not None:
+            root_updates = {**root_updates, "phase": dict(self._phase)}
+            self._phase_written = time.perf_counter()
         if self._scratch is None:  # another store: the plain zarr calls
-            for key, shapes in (("series", series_shapes), ("profiles", profile_shapes)):
+            for key, shapes in (
+                ("series", series_shapes),
+                ("profiles", profile_shapes),
+                ("preshear", preshear_shapes),
+            ):
                 for name, shape in (shapes or {}).items():
                     arr = nodes[key].arrays[name]
                     if tuple(arr.shape) != tuple(shape):
@@ -728,8 +843,10 @@ class StoreWriter(Hook):
             c.shapes(nodes["series"], series_shapes or {})
         if profile_shapes or consolidate:
             c.shapes(nodes["profiles"], profile_shapes or {})
-        if root_updates:
-            c.root(nodes["root"], root_updates)
+        if "preshear" in nodes and (preshear_shapes or consolidate):
+            c.shapes(nodes["preshear"], preshear_shapes or {})
+        # the root last, with the consolidated metadata of every shape committed above
+        c.root(nodes["root"], root_updates or {}, self._consolidated(rescan))
         c.commit()
 
     def _start_resumed(self, g, info: RunInfo) -> None:
@@ -771,10 +888,27 @@ class StoreWriter(Hook):
                         f"rows, fewer than the {count} committed"
                     )
         units = {**SERIES_UNITS, **dict(info.extra_units)}
+        first = next(iter(self._series.values()), None)
+        dims = tuple(first.metadata.dimension_names or SERIES_DIMS) if first is not None else None
         for name in (*SERIES, *info.extra_series):
             if name not in self._series:  # (NaN up to the committed count)
-                self._series[name] = _create_series(sg, name, units.get(name, "dimensionless"))
-        self._track(g, sg, pg)
+                self._series[name] = _create_series(
+                    sg, name, units.get(name, "dimensionless"), dims=dims or SERIES_DIMS
+                )
+        committed_pre = _count(attrs, "n_preshear", where)
+        pre = None
+        if "preshear" in g:
+            pre = g["preshear"]
+            for name in pre.array_keys():
+                self._pre[name] = pre[name]
+            if any(a.shape[0] < committed_pre for a in self._pre.values()):
+                raise StoreError(
+                    f"cannot resume run store {where!r}: preshear/ has fewer rows than the "
+                    f"{committed_pre} committed"
+                )
+        if "members" in g:
+            self._consolidate_root = False
+        self._track(g, sg, pg, pre)
         if self._scratch is not None:
             nodes = self._nodes.values()
             _sweep_partials([n.dir for n in nodes] + [n.dir / a for n in nodes for a in n.arrays])
@@ -783,6 +917,7 @@ class StoreWriter(Hook):
         p_shapes = {
             name: (committed_p, *arr.shape[1:]) for name, arr in self._profile_arrays.items()
         }
+        pre_shapes = {name: (committed_pre,) for name in self._pre}
         self._commit_meta(
             s_shapes,
             p_shapes,
@@ -796,7 +931,12 @@ class StoreWriter(Hook):
                 "writer_token": self.lock_token or "",
             },
             consolidate=True,
+            preshear_shapes=pre_shapes or None,
+            rescan=True,
         )
+        self._n_pre = int(ck.attrs.get("n_preshear", committed_pre)) if ck is not None else 0
+        self._n_pre = min(self._n_pre, committed_pre)
+        self._committed_pre = committed_pre
         self._n_written, self._committed = pos, committed
         self._n_profiles, self._committed_profiles = pos_p, committed_p
         self._last_flush = time.perf_counter()
@@ -805,8 +945,68 @@ class StoreWriter(Hook):
     def tick(self) -> None:
         """Between two calls of a solver's step loop: flush buffered records that are older
         than ``flush_seconds`` (a long stretch of steps after a burst of records)."""
-        if self._buffer and time.perf_counter() - self._last_flush >= self.flush_seconds:
+        now = time.perf_counter()
+        if (self._buffer or self._pre_buffer) and now - self._last_flush >= self.flush_seconds:
             self._flush()
+        elif (
+            self._phase is not None
+            and self._group is not None
+            and now - self._phase_written >= PHASE_SECONDS
+        ):
+            self._write_phase()
+
+    @_uninterrupted
+    def _write_phase(self) -> None:
+        """The root's ``phase`` attribute now (``granflow info`` of a run between records)."""
+        self._check()
+        try:
+            self._commit_meta(root_updates={})
+        except OSError as exc:
+            raise StoreError(f"cannot write run store {str(self.path)!r}: {exc}") from exc
+
+    def progress(self, phase: str, done: float, total: float) -> None:
+        """Where the solver is (``phase``, ``done`` of ``total``): kept as the root attribute
+        ``phase`` at the next commit, or after :data:`PHASE_SECONDS` at a ``tick``, and at
+        once when the phase changes."""
+        new = self._phase is None or self._phase.get("name") != phase
+        self._phase = {"name": str(phase), "done": float(done), "total": float(total)}
+        if new and self._group is not None and not self._finished:
+            self._write_phase()
+
+    @_timed
+    def preshear(self, rec: Mapping[str, float]) -> None:
+        """A record of the pre-shear (``strain`` relative to the step, <= 0): ``preshear/``,
+        committed as the series are (count ``n_preshear``)."""
+        if self._group is None:
+            return
+        if not self._pre:
+            self._create_preshear()
+        self._pre_buffer.append(rec)
+        if time.perf_counter() - self._last_flush >= self.flush_seconds:
+            self._flush()
+
+    @_uninterrupted
+    def _create_preshear(self) -> None:
+        self._check()
+        g = self._group
+        pre = g.require_group("preshear")
+        units = {**SERIES_UNITS, **dict(self.info.extra_units)}
+        dims = tuple(next(iter(self._series.values())).metadata.dimension_names or SERIES_DIMS)
+        for name, arr in self._series.items():
+            u = units.get(name, "dimensionless")
+            if name == "P_ext":
+                u = str(arr.attrs.get("units", "N/m"))
+            self._pre[name] = _create_series(pre, name, u, dims=dims)
+        self._nodes["preshear"] = _Node(pre, self._pre)
+        for arr in self._pre.values():
+            chunk = _inplace_rows(arr) if self._scratch is not None else None
+            if chunk:
+                self._inplace[id(arr)] = chunk
+        self._commit_meta(
+            preshear_shapes={name: (0,) for name in self._pre},
+            root_updates={"n_preshear": 0},
+            consolidate=True,
+        )
 
     @_timed
     def record(self, rec: Mapping[str, float]) -> None:
@@ -867,11 +1067,13 @@ class StoreWriter(Hook):
                 "sequence": seq,
                 "n_records": self._n_written,
                 "n_profiles": self._n_profiles,
+                "n_preshear": self._n_pre,
                 "written": _now(),
                 "complete": True,
             }
         )
         ck.update_attributes({"current": slot, "sequence": seq})
+        self._rescan()
 
     @_timed
     @_uninterrupted
@@ -882,6 +1084,7 @@ class StoreWriter(Hook):
 
         self._check()
         states.write_state(self._group, strain, dict(state), {"written": _now()})
+        self._rescan()
 
     @_timed
     @_uninterrupted
@@ -896,6 +1099,16 @@ class StoreWriter(Hook):
             snapshots.write_snapshot(self._group, strain, dict(data), {**meta, "written": _now()})
         except OSError as exc:
             raise StoreError(f"cannot write a snapshot of {str(self.path)!r}: {exc}") from exc
+        self._rescan()
+
+    def _rescan(self) -> None:
+        """The writer changed the hierarchy (a checkpoint, a snapshot, a kept state): the
+        root's consolidated metadata follows at once."""
+        if self._consolidate_root and self._scratch is not None and self.member is None:
+            try:
+                self._commit_meta(root_updates={}, rescan=True)
+            except OSError as exc:
+                raise StoreError(f"cannot write run store {str(self.path)!r}: {exc}") from exc
 
     @_uninterrupted
     def finish(self, status: str, message: str = "") -> None:
@@ -936,7 +1149,12 @@ class StoreWriter(Hook):
                 # write_member_mean rewrote the root's attributes: read them again
                 self._nodes["root"] = _Node(_open_root(self.path, "r+"))
                 self._group = self._nodes["root"].group
-            self._commit_meta(root_updates=attrs)
+                # its groups are written: the whole store is consolidated (nothing follows)
+                self._nodes = {"root": self._nodes["root"]}
+                self._consolidate_root = self.member is None
+            self._phase = None
+            self._nodes["root"].attrs.pop("phase", None)  # (where a run is: while it goes)
+            self._commit_meta(root_updates=attrs, rescan=True)
         except Exception as exc:
             # no final status (a full disk): the lock stays, and readers see a dead writer
             self.error = StoreError(
@@ -947,6 +1165,18 @@ class StoreWriter(Hook):
             return
         if self._lock is not None and self._lock.owner:
             self._lock.release()
+
+    def _columns(self, rows: list, arrays: Mapping[str, Any]) -> dict[str, np.ndarray]:
+        """The values of ``rows`` for every array (NaN where a row has none; ``P_ext`` from
+        ``J_ext`` and the scene)."""
+        cols = {
+            name: np.array([float(r.get(name, np.nan)) for r in rows])
+            for name in arrays
+            if name != "P_ext"
+        }
+        if "P_ext" in arrays:
+            cols["P_ext"] = external_pressure(self.info.scene, cols.get("J_ext", np.nan))
+        return cols
 
     def _cut_to_written(self) -> None:
         """A resumed run that completes short of the rows committed before: its own rows."""
@@ -973,10 +1203,14 @@ class StoreWriter(Hook):
         """Write the buffered records (and the profile writes ``more``): the data, then the
         shapes and the counts ``n_records`` / ``n_profiles`` that make them visible."""
         self._last_flush = time.perf_counter()
-        if self._group is None or (not self._buffer and not more):
+        if self._group is None or (not self._buffer and not more and not self._pre_buffer):
             return
         self._check()
         rows = self._buffer
+        pre_rows = self._pre_buffer
+        q0 = self._n_pre
+        q1 = q0 + len(pre_rows)
+        q_shape = max(q1, self._committed_pre)
         n0 = self._n_written
         n1 = n0 + len(rows)
         shape = max(n1, self._committed)
@@ -993,15 +1227,15 @@ class StoreWriter(Hook):
                         UserWarning,
                         stacklevel=3,
                     )
-            cols = {
-                name: np.array([float(r.get(name, np.nan)) for r in rows])
-                for name in self._series
-                if name != "P_ext"
-            }
-            if "P_ext" in self._series:
-                cols["P_ext"] = external_pressure(self.info.scene, cols.get("J_ext", np.nan))
+            cols = self._columns(rows, self._series)
             writes += [
                 (self._series[name], slice(n0, n1), values, (shape,))
+                for name, values in cols.items()
+            ]
+        if pre_rows:
+            cols = self._columns(pre_rows, self._pre)
+            writes += [
+                (self._pre[name], slice(q0, q1), values, (q_shape,))
                 for name, values in cols.items()
             ]
         p_shape = self._committed_profiles
@@ -1027,18 +1261,26 @@ class StoreWriter(Hook):
                 counts["n_records"] = shape
             if p_shape != self._committed_profiles:
                 counts["n_profiles"] = p_shape
+            if pre_rows and q_shape != self._committed_pre:
+                counts["n_preshear"] = q_shape
             self._commit_meta(
                 {name: (shape,) for name in self._series} if "n_records" in counts else None,
                 {name: (p_shape, *a.shape[1:]) for name, a in self._profile_arrays.items()}
                 if "n_profiles" in counts
                 else None,
                 counts or None,
+                preshear_shapes={name: (q_shape,) for name in self._pre}
+                if "n_preshear" in counts
+                else None,
             )
         except OSError as exc:
             raise StoreError(f"cannot write run store {str(self.path)!r}: {exc}") from exc
         self._n_written = n1
         self._committed = shape
         self._buffer = []
+        self._n_pre = q1
+        self._committed_pre = q_shape
+        self._pre_buffer = []
         if n_profiles is not None:
             self._n_profiles = n_profiles
             self._committed_profiles = p_shape
@@ -1059,52 +1301,6 @@ def _resumable_member(g) -> bool:
 
 
 # ----------------------------------------------------------------------------- realisations
-
-
-def _aligned(members: list[dict[str, np.ndarray]], names) -> dict[str, np.ndarray] | None:
-    """Member series stacked on a common strain axis: the shortest member's strains.
-
-    Members whose strains agree with it (to 1e-9 relative) are taken as they are; others are
-    interpolated linearly in strain (they must be increasing).
-    """
-    lengths = [len(m.get("strain", ())) for m in members]
-    if not members or min(lengths) == 0:
-        return None
-    ref_k = int(np.argmin(lengths))
-    ref = members[ref_k]["strain"]
-    n = ref.size
-    stacked = {}
-    for name in names:
-        rows = []
-        for m in members:
-            values = m.get(name)
-            if values is None:
-                rows.append(np.full(n, np.nan))
-                continue
-            s = m["strain"]
-            if np.allclose(s[:n], ref, rtol=1e-9, atol=1e-12):
-                rows.append(values[:n])
-            elif np.all(np.diff(s) >= 0):
-                rows.append(np.interp(ref, s, values))
-            else:
-                rows.append(np.full(n, np.nan))
-        stacked[name] = np.vstack(rows)
-    return stacked
-
-
-def _mean_stderr(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Mean and standard error over axis 0, ignoring NaN (NaN where undefined)."""
-    ok = np.isfinite(x)
-    n = ok.sum(axis=0)
-    filled = np.where(ok, x, 0.0)
-    mean = np.full(x.shape[1:], np.nan)
-    np.divide(filled.sum(axis=0), n, out=mean, where=n > 0)
-    dev = np.where(ok, x - np.where(np.isfinite(mean), mean, 0.0), 0.0)
-    var = np.full(x.shape[1:], np.nan)
-    np.divide((dev**2).sum(axis=0), n - 1, out=var, where=n > 1)
-    stderr = np.full(x.shape[1:], np.nan)
-    np.divide(np.sqrt(np.where(n > 1, var, 0.0)), np.sqrt(n), out=stderr, where=n > 1)
-    return mean, stderr
 
 
 def _consolidate(group) -> None:
@@ -1146,12 +1342,14 @@ def write_member_mean(path) -> int:
     runs = [r for r in runs if r.series]
     if not runs:
         return 0
+    from granflow.runs.ensemble import align_series, mean_stderr
+
     names = [n for n in runs[0].series if n != "strain"]
     units = runs[0].units
-    stacked = _aligned([r.series for r in runs], names)
-    if stacked is None:
+    aligned = align_series([r.series for r in runs], names)
+    if aligned is None:
         return len(runs)
-    ref = min((r.series["strain"] for r in runs), key=len)
+    ref, stacked = aligned
     for group_name in ("series", "series_stderr"):
         if group_name in g:
             del g[group_name]
@@ -1161,7 +1359,7 @@ def write_member_mean(path) -> int:
     a.resize(ref.shape)
     a[:] = ref
     for name in names:
-        mean, err = _mean_stderr(stacked[name])
+        mean, err = mean_stderr(stacked[name])
         u = units.get(name, "dimensionless")
         for grp, values in ((sg, mean), (eg, err)):
             arr = _create_series(grp, name, u)
@@ -1190,62 +1388,39 @@ def write_member_mean(path) -> int:
 
 
 def _write_profile_mean(g, runs: list[Run]) -> None:
+    """``profiles/`` and ``profiles_stderr/`` of the members' profiles
+    (:func:`granflow.runs.ensemble._profile_statistics`: at the strains every member has,
+    interpolated onto the first member's ``y_over_a``)."""
+    from granflow.runs.ensemble import _profile_statistics
+
     for name in ("profiles", "profiles_stderr"):
         if name in g:
             del g[name]
-    profs = [r.profiles for r in runs]
-    if any(not p or p["strain"].size == 0 for p in profs):
+    stats = _profile_statistics([r.profiles for r in runs])
+    if stats is None:
         return
-    common = [
-        s for s in profs[0]["strain"] if all(np.any(np.isclose(p["strain"], s)) for p in profs)
-    ]
-    if not common:
-        return
-    y0 = profs[0]["y_over_a"]
-    rows = {"y_over_a": [], "phi": [], "Pp_over_Pext": []}
-    errs = {"phi": [], "Pp_over_Pext": []}
-    for s in common:
-        k0 = int(np.argmin(np.abs(profs[0]["strain"] - s)))
-        y = y0[k0]
-        stack = {f: [] for f in ("phi", "Pp_over_Pext")}
-        for p in profs:
-            k = int(np.argmin(np.abs(p["strain"] - s)))
-            yk = p["y_over_a"][k]
-            ok = np.isfinite(yk)
-            for f in stack:
-                vals = p[f][k]
-                if ok.sum() < 2:
-                    stack[f].append(np.full(y.shape, np.nan))
-                    continue
-                yy, vv = yk[ok], vals[ok]
-                order = np.argsort(yy)
-                interp = np.interp(y, yy[order], vv[order], left=np.nan, right=np.nan)
-                stack[f].append(np.where(np.isfinite(y), interp, np.nan))
-        rows["y_over_a"].append(y)
-        for f in stack:
-            m, e = _mean_stderr(np.vstack(stack[f]))
-            rows[f].append(m)
-            errs[f].append(e)
-    pg = g.create_group("profiles")
-    eg = g.create_group("profiles_stderr")
-    n = y0.shape[1]
-    for grp, fields in ((pg, rows), (eg, errs)):
+    strain, y, means, errs = stats
+    for group_name, fields in (
+        ("profiles", {"y_over_a": y, **means}),
+        ("profiles_stderr", errs),
+    ):
+        grp = g.create_group(group_name)
         st = grp.create_array(
             "strain",
-            shape=(len(common),),
+            shape=strain.shape,
             dtype="f8",
-            dimension_names=("profile",),
-            attributes={"units": "dimensionless"},
+            dimension_names=PROFILE_DIMS[:1],
+            attributes=array_attrs("strain", "dimensionless"),
         )
-        st[:] = np.asarray(common, dtype=float)
+        st[:] = strain
         for f, values in fields.items():
             arr = grp.create_array(
                 f,
-                shape=(len(common), n),
+                shape=values.shape,
                 dtype="f8",
                 fill_value=np.nan,
-                dimension_names=("profile", "cell"),
-                attributes={"units": "dimensionless"},
+                dimension_names=PROFILE_DIMS,
+                attributes=array_attrs(f, "dimensionless"),
             )
-            arr[...] = np.vstack(values)
+            arr[...] = values
         _consolidate(grp)

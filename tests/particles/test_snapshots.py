@@ -120,7 +120,7 @@ def test_each_array_carries_its_dimension_names_and_units(stored):
     for name in g.array_keys():
         dims, units = SNAPSHOT_FIELDS[name]
         assert tuple(g[name].metadata.dimension_names) == dims
-        assert g[name].attrs["units"] == units
+        assert g[name].attrs.get("granflow_units", g[name].attrs["units"]) == units
     assert run.snapshot(0.01)["units"]["velocity"] == "mean_radius*shear_rate"
 
 
@@ -183,7 +183,7 @@ def test_a_snapshot_killed_half_written_is_neither_listed_nor_read(stored, tmp_p
     _, run = stored
     copy = tmp_path / "copy.zarr"
     shutil.copytree(run.path, copy)
-    g = zarr.open_group(str(copy), mode="r+")
+    g = zarr.open_group(str(copy), mode="r+", use_consolidated=False)  # (as a writer)
     snap = run.snapshot(0.01)
     data = {k: snap[k] for k in ("position", "radius")} | {"velocity": _Explodes()}
     with pytest.raises(KeyboardInterrupt):

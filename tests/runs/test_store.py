@@ -62,8 +62,8 @@ def test_every_array_has_dimension_names_and_units_for_readers_without_granflow(
             assert arr.metadata.dimension_names is not None
             assert len(arr.metadata.dimension_names) == arr.ndim
             assert "units" in arr.attrs
-    assert g["series/strain"].metadata.dimension_names == ("record",)
-    assert g["profiles/phi"].metadata.dimension_names == ("profile", "cell")
+    assert g["series/strain"].metadata.dimension_names == ("strain",)
+    assert g["profiles/phi"].metadata.dimension_names == ("strain", "cell")
     assert g["series/P_ext"].attrs["units"] == "N/m"
 
 
@@ -71,7 +71,7 @@ def test_xarray_reads_the_store_with_named_dimensions(fake_scene, tmp_path):
     xr = pytest.importorskip("xarray")
     run(fake_scene(), tmp_path / "r.zarr", progress=False)
     ds = xr.open_zarr(tmp_path / "r.zarr", group="series", consolidated=False)
-    assert ds["H_over_a"].dims == ("record",)
+    assert ds["H_over_a"].dims == ("strain",)
 
 
 def test_short_profile_rows_are_nan_padded(fake_scene, tmp_path, fakes):
@@ -234,7 +234,7 @@ KILL_POINTS = {"data": (0, 0), "half-shapes": (6, 0), "shapes": (None, 0),
                "series-group": (None, 1), "groups": (None, 2)}  # fmt: skip
 
 
-@pytest.mark.filterwarnings("ignore:Failed to open Zarr store with consolidated metadata")
+@pytest.mark.filterwarnings("error:Failed to open Zarr store with consolidated metadata")
 @pytest.mark.parametrize("point", KILL_POINTS)
 def test_a_kill_in_the_middle_of_a_flush_leaves_whole_rows_for_every_reader(
     point, fake_scene, tmp_path, fakes, monkeypatch
@@ -277,12 +277,12 @@ def test_a_kill_in_the_middle_of_a_flush_leaves_whole_rows_for_every_reader(
     for name in SERIES:
         np.testing.assert_array_equal(r.series[name], want[name][:3])
     assert r.profiles["strain"].tolist() == [0.02]
-    # xarray (consolidated metadata): every series of one length, every row whole
+    # xarray (the root's consolidated metadata, renamed last): the committed records
     xr = pytest.importorskip("xarray")
     ds = xr.open_zarr(out, group="series").load()
-    assert ds.sizes["record"] == (5 if n_renames else 3)
+    assert ds.sizes["strain"] == 3
     for name in SERIES:
-        np.testing.assert_array_equal(ds[name].values, want[name][: ds.sizes["record"]])
+        np.testing.assert_array_equal(ds[name].values, want[name][: ds.sizes["strain"]])
     assert not np.isnan(xr.open_zarr(out, group="profiles")["phi"].values).any()
     # a reader of each array's own metadata: every row it sees whole
     g = zarr.open_group(str(out), mode="r", use_consolidated=False)

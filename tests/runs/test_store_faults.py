@@ -409,7 +409,7 @@ def case_kill_during_flushes_leaves_whole_rows_for_every_reader(tmp: Path, rng=N
         except Exception as exc:
             bad("traceback", f"xarray.open_zarr(group={group!r}): {type(exc).__name__}: {exc}")
         if group == "series":
-            m = ds.sizes["record"]
+            m = ds.sizes["strain"]
             if m < n:
                 bad("lost-records", f"xarray reads {m} records, open_run {n}")
             _same({name: ds[name].values for name in want}, want, m, "xarray.open_zarr")
