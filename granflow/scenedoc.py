@@ -497,7 +497,7 @@ def _key_text(doc: KeyDoc, indent: str = "") -> str:
     if doc.expected:
         lines.append(f"{sub}accepts: {doc.expected}")
     if doc.exclusive:
-        lines.append(f"{sub}one of it and: {doc.exclusive}")
+        lines.append(f"{sub}exclusive with: {doc.exclusive}")
     return "\n".join(lines)
 
 
@@ -588,7 +588,7 @@ def _rst_table(keys: Iterable[KeyDoc], doc_is_rst: bool) -> list[str]:
         if k.expected:
             parts.append(f"Accepts: {_rst_escape(k.expected)}.")
         if k.exclusive:
-            parts.append(f"One of it and {_rst_escape(k.exclusive)}.")
+            parts.append(f"Exclusive with {_rst_escape(k.exclusive)}.")
         default = "" if k.default is NO_DEFAULT else f"``{format_value(k.default)}``"
         out += [
             f"   * - ``{k.leaf}``",
