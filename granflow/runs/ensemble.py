@@ -255,6 +255,7 @@ def member_statistics(runs: Sequence[Run]) -> MemberStatistics | None:
 def _write_statistics(g, stats: MemberStatistics) -> None:
     """Write ``series/``, ``series_stderr/``, ``profiles/``, ``profiles_stderr/`` of a point
     group (the layout of a realisations store, :func:`granflow.runs.writer.write_member_mean`)."""
+    from granflow.runs.store import PROFILE_DIMS, array_attrs
     from granflow.runs.writer import _consolidate
 
     for name in ("series", "series_stderr", "profiles", "profiles_stderr"):
@@ -282,8 +283,8 @@ def _write_statistics(g, stats: MemberStatistics) -> None:
                 shape=v.shape,
                 dtype="f8",
                 fill_value=np.nan,
-                dimension_names=("profile",) if v.ndim == 1 else ("profile", "cell"),
-                attributes={"units": "dimensionless"},
+                dimension_names=PROFILE_DIMS[: v.ndim],
+                attributes=array_attrs(name, "dimensionless"),
             )
             arr[...] = v
         _consolidate(pg)
