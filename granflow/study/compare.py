@@ -45,14 +45,29 @@ class Comparison:
     twin_source: str
 
 
-def _same_scene(stored: dict, scene) -> bool:
-    def norm(d):
-        d = {k: v for k, v in dict(d).items() if k != "derived"}
-        return json.dumps(d, sort_keys=True, default=str)
+def _flat(d, prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in dict(d).items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[prefix + k] = v
+    return out
 
+
+def _same_scene(stored: dict, scene) -> bool:
+    """Whether a store's ``stored`` scene is ``scene``: every stored key equal (through JSON, as
+    stored), the ``derived`` table aside. Keys the store does not hold are ignored: a key
+    added to granflow after the store was written has a default that keeps the older runs'
+    behaviour, so such a store is still a run of this scene."""
     from granflow.runs.store import _json
 
-    return norm(stored) == norm(_json(scene.to_dict()))
+    def norm(d):
+        flat = _flat({k: v for k, v in dict(d).items() if k != "derived"})
+        return {k: json.dumps(v, sort_keys=True, default=str) for k, v in flat.items()}
+
+    old, new = norm(stored), norm(_json(scene.to_dict()))
+    return all(k in new and new[k] == v for k, v in old.items())
 
 
 def run_or_resume(scene, out: Path, *, overwrite: bool, progress: bool):

@@ -103,3 +103,23 @@ def test_the_cli_compares_and_prints_the_table(tmp_path, capsys):
     assert main(args) == 0
     printed = capsys.readouterr().out
     assert "darcy-reynolds" in printed and "continuum twins from states/0" in printed
+
+
+def test_a_store_of_an_older_granflow_is_the_same_scene_unless_a_stored_key_differs():
+    """A key added to granflow later (absent from the stored scene) does not make a stored run
+    another scene; a stored key with another value, or a key granflow no longer has, does."""
+    from granflow.runs.store import _json
+    from granflow.study.compare import _same_scene
+
+    scene = granflow.load_scene("particles-dilation", TINY)
+    stored = _json(scene.to_dict())
+    assert _same_scene(stored, scene)
+    older = json.loads(json.dumps(stored))
+    del older["particles"]["lubrication_shift"]
+    assert _same_scene(older, scene)
+    other = json.loads(json.dumps(stored))
+    other["particles"]["count"] = 81
+    assert not _same_scene(other, scene)
+    gone = json.loads(json.dumps(stored))
+    gone["particles"]["no_such_key"] = 1
+    assert not _same_scene(gone, scene)
