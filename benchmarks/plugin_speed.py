@@ -20,7 +20,9 @@ built-in law of the same tree. ``--before REV`` adds a worker on ``git archive R
 Cold start (``--cold``, default on): the first run of one scene per law in a fresh process with
 an empty numba cache (``NUMBA_CACHE_DIR`` a new temporary directory), wall and CPU time, and
 the time the law adds in a fresh process whose cache already holds the built-in laws' code
-(what a user pays the first time a plugin is used).
+(what a user pays the first time a plugin is used). ``benchmarks/cold_start.py`` measures the
+cold start in full (before/after trees, particles too); the committed result was run with
+``--no-cold``.
 
     python benchmarks/plugin_speed.py [--repeats 15] [--before HEAD~3] [--no-cold]
 
