@@ -55,15 +55,31 @@ def _flat(d, prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def _resolved_specs(specs) -> list[str]:
+    from granflow.states import StateError, parse_spec
+
+    out = []
+    for spec in [specs] if isinstance(specs, str) else list(specs):
+        try:
+            path, strain = parse_spec(spec)
+            out.append(f"{path.resolve()}:{strain:g}")
+        except (StateError, TypeError):
+            out.append(str(spec))
+    return out
+
+
 def _same_scene(stored: dict, scene) -> bool:
     """Whether a store's ``stored`` scene is ``scene``: every stored key equal (through JSON, as
     stored), the ``derived`` table aside. Keys the store does not hold are ignored: a key
     added to granflow after the store was written has a default that keeps the older runs'
-    behaviour, so such a store is still a run of this scene."""
+    behaviour, so such a store is still a run of this scene. ``particles.start_from`` specs
+    compare by the files they name (a relative and an absolute path to one state agree)."""
     from granflow.runs.store import _json
 
     def norm(d):
         flat = _flat({k: v for k, v in dict(d).items() if k != "derived"})
+        if flat.get("particles.start_from"):  # the same kept states, however the paths read
+            flat["particles.start_from"] = _resolved_specs(flat["particles.start_from"])
         return {k: json.dumps(v, sort_keys=True, default=str) for k, v in flat.items()}
 
     old, new = norm(stored), norm(_json(scene.to_dict()))

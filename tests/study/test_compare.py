@@ -123,3 +123,13 @@ def test_a_store_of_an_older_granflow_is_the_same_scene_unless_a_stored_key_diff
     gone = json.loads(json.dumps(stored))
     gone["particles"]["no_such_key"] = 1
     assert not _same_scene(gone, scene)
+
+
+def test_start_from_specs_compare_by_the_state_they_name(tmp_path, monkeypatch):
+    from granflow.study.compare import _resolved_specs
+
+    monkeypatch.chdir(tmp_path)
+    rel = ["runs/src.zarr:-2", "runs/src.zarr:0"]
+    absolute = [f"{tmp_path}/runs/src.zarr:-2", f"{tmp_path}/runs/./src.zarr:0"]
+    assert _resolved_specs(rel) == _resolved_specs(absolute)
+    assert _resolved_specs(rel) != _resolved_specs(["runs/src.zarr:-4", "runs/src.zarr:0"])
