@@ -718,7 +718,7 @@ class Simulation:
         same state share one solve.
         """
         from granflow.particles.resistance import LubricatedSystem
-        from granflow.particles.stepper_lubricated import FREE_WALL_DRAG
+        from granflow.particles.step_loop import wall_drag
 
         key = (self.strain, float(J_ext), self.k_n)
         cached = getattr(self, "_lub_cache", None)
@@ -734,9 +734,8 @@ class Simulation:
             self.pos, self.radii, self.pairs, self.xi.copy(), lay.width, self.prm[stepper.P_KN],
             self.prm[stepper.P_KT], self.prm[stepper.P_MU], force, torque, fpair,
         )  # fmt: skip
-        kappa_lx = self.kappa * lay.width
-        if kappa_lx <= 0.0:  # as the lubricated stepper: a negligible drag keeps it definite
-            kappa_lx = FREE_WALL_DRAG * float(np.sum(self.c_t[: lay.n_mobile]))
+        # as the lubricated kernels: a wall without resistance gets a negligible drag
+        kappa_lx = float(wall_drag(self.kappa * lay.width, self.c_t, lay.n_mobile))
         lub = LubricatedSystem(
             lay.n_mobile, lay.top_start, n, continuous=self._lubrication_shift(),
             contact_lub=self._contact_lub(),

@@ -1,4 +1,6 @@
-"""The time-step kernel: Heun (predictor–corrector) steps of the overdamped dynamics.
+"""The drag-only time-step kernel: Heun (predictor–corrector) steps of the overdamped dynamics.
+
+A scheme of the one step loop (:func:`granflow.particles.step_loop.run_steps`).
 
 One step from ``(x, xi, H)``: forces at the state, the velocity solve
 (:mod:`granflow.particles.resistance`), the top wall's vertical velocity (below), the
@@ -35,54 +37,48 @@ from numba import njit
 
 from granflow.particles import forces
 from granflow.particles.resistance import solve_drag_only
-
-# indices of the wall state array
-W_H, W_OFFSET, W_VY, W_FW, W_STRAIN_SINCE_BUILD, W_NA_Y = range(6)
-WALL_STATE_SIZE = 6
-
-# indices of the parameter array
-(
-    P_WIDTH,
+from granflow.particles.step_loop import (  # noqa: F401  (the engine's array layout, kept here)
+    O_CAPPED,
+    O_DT,
+    O_FW,
+    O_G,
+    O_KW,
+    O_OVERLAP,
+    O_RETRIES,
+    O_STATUS,
+    O_STEPS,
+    O_STRAIN,
+    O_VY,
+    OUT_SIZE,
+    P_ABORT,
+    P_DMAX,
+    P_DTC,
+    P_KAPPA,
     P_KN,
     P_KT,
     P_MU,
     P_PEXT,
-    P_KAPPA,
-    P_DMAX,
-    P_DTC,
+    P_REACH,
     P_SHEAR,
     P_SKIN,
-    P_REACH,
-    P_ABORT,
-) = range(12)
-PARAM_SIZE = 12
-
-# indices of the output array
-(
-    O_STRAIN,
-    O_STEPS,
-    O_OVERLAP,
-    O_DT,
-    O_STATUS,
-    O_CAPPED,
-    O_FW,
-    O_KW,
-    O_G,
-    O_VY,
-    O_RETRIES,
-) = range(11)
-OUT_SIZE = 11
-
-STATUS_GOAL, STATUS_REBUILD, STATUS_MAX_STEPS, STATUS_OVERLAP = 0, 1, 2, 3
-
-
-@njit(cache=True)
-def set_top_wall(pos, top_start, top_base_x, offset, H, width):
-    """Place the top-wall disks at ``x = base + offset (mod l_x)``, ``y = H``."""
-    for k in range(top_base_x.shape[0]):
-        x = top_base_x[k] + offset
-        pos[top_start + k, 0] = x - width * math.floor(x / width)
-        pos[top_start + k, 1] = H
+    P_WIDTH,
+    PARAM_SIZE,
+    STATUS_GOAL,
+    STATUS_MAX_STEPS,
+    STATUS_OVERLAP,
+    STATUS_REBUILD,
+    STATUS_SOLVE_FAILED,
+    W_FW,
+    W_H,
+    W_NA_Y,
+    W_OFFSET,
+    W_STRAIN_SINCE_BUILD,
+    W_VY,
+    WALL_STATE_SIZE,
+    no_correction,
+    run_steps,
+    set_top_wall,
+)
 
 
 @njit(cache=True)
@@ -123,190 +119,51 @@ def wall_velocity(Fw, Kw, G, dt, P_lx, kappa_lx, dmax):
     return math.copysign(dmax / dt, num), True, free
 
 
-@njit(cache=True)
-def _mobile_nonaffine_max(na, n_mobile):
-    m = 0.0
-    for i in range(n_mobile):
-        v = na[i, 0] * na[i, 0] + na[i, 1] * na[i, 1]
-        if v > m:
-            m = v
-    return math.sqrt(m)
-
-
-# ---- the stages both kernels share (this one and stepper_lubricated's lubricated twin)
+@njit(inline="always")
+def first_stage(pair_forces, s, aux, H0, remaining, worst, out):
+    """``first`` of the scheme: contact forces, the diagonal drag solve, the step and the wall's
+    end-of-step velocity at the state."""
+    p = s.par
+    ov = pair_forces(s.pos, s.radii, s.pairs, s.xi, p.width, p.k_n, p.k_t, p.mu, s.force,
+                     s.torque, s.fpair)  # fmt: skip
+    worst = max(worst, ov)
+    vmax = solve_drag_only(s.force, s.torque, s.pos, s.c_t, s.c_r, s.n_mobile, p.shear, s.vel0,
+                           s.om0)  # fmt: skip
+    Fw, Kw, G = wall_terms(s.pos, s.radii, s.pairs, s.top_pairs, s.fpair, s.vel0, p.width, p.k_n,
+                           p.shear * H0)  # fmt: skip
+    dmax = p.dmax
+    dt = p.dt_c
+    if vmax * dt > dmax:
+        dt = dmax / vmax
+    vy0, capped, free = wall_velocity(Fw, Kw, G, dt, p.P_lx, p.kappa_lx, dmax)
+    if capped and p.kappa_lx > 0.0:  # a resisted wall sets the step instead
+        dt = dmax / abs(free) * 0.999
+        vy0, capped, free = wall_velocity(Fw, Kw, G, dt, p.P_lx, p.kappa_lx, dmax)
+    last = dt >= remaining
+    if last:
+        dt = remaining
+        vy0, capped, free = wall_velocity(Fw, Kw, G, dt, p.P_lx, p.kappa_lx, dmax)
+    if capped:
+        out[O_CAPPED] += 1
+    out[O_FW] = Fw
+    out[O_KW] = Kw
+    out[O_G] = G
+    out[O_VY] = vy0
+    return True, dt, last, vy0, Fw, worst
 
 
 @njit(inline="always")
-def parameters(prm):
-    """The kernel's parameters from ``prm``: ``(l_x, k_n, k_t, mu_p, P_ext l_x, kappa l_x,
-    dmax, P_DTC, shear, skin, reach, abort)``."""
-    width = prm[P_WIDTH]
-    return (
-        width, prm[P_KN], prm[P_KT], prm[P_MU], prm[P_PEXT] * width, prm[P_KAPPA] * width,
-        prm[P_DMAX], prm[P_DTC], prm[P_SHEAR], prm[P_SKIN], prm[P_REACH], prm[P_ABORT],
-    )  # fmt: skip
-
-
-@njit(inline="always")
-def set_wall_velocity(vel, top_start, u_x, v_y):
-    """The top-wall disks move as one rigid body with ``(u_x, v_y)``."""
-    for k in range(top_start, vel.shape[0]):
-        vel[k, 0] = u_x
-        vel[k, 1] = v_y
-
-
-@njit(inline="always")
-def predictor(pos, xi, vel0, rate0, dt, n_mobile, pos1, xi1):
-    """Euler predictor of the mobile disks and the springs into ``pos1, xi1``."""
-    for i in range(n_mobile):
-        pos1[i, 0] = pos[i, 0] + dt * vel0[i, 0]
-        pos1[i, 1] = pos[i, 1] + dt * vel0[i, 1]
-    for p in range(xi.shape[0]):
-        xi1[p, 0] = xi[p, 0] + dt * rate0[p, 0]
-        xi1[p, 1] = xi[p, 1] + dt * rate0[p, 1]
-
-
-@njit(inline="always")
-def corrector(pos, pos1, xi, na, wall, vel0, vel1, rate0, rate1, vy0, vy1, H0, H1, off0, Fw,
-              dt, shear, width, n_mobile):  # fmt: skip
-    """Trapezoidal corrector of positions (wrapped in x), springs, the non-affine
-    displacement ``na`` and the wall state, in place."""
-    h = 0.5 * dt
-    for i in range(n_mobile):
-        y0 = pos[i, 1]
-        y1 = pos1[i, 1]
-        vx = vel0[i, 0] + vel1[i, 0]
-        vy = vel0[i, 1] + vel1[i, 1]
-        na[i, 0] += h * (vx - shear * (y0 + y1))
-        na[i, 1] += h * vy
-        x = pos[i, 0] + h * vx
-        pos[i, 0] = x - width * math.floor(x / width)
-        pos[i, 1] = y0 + h * vy
-    for p in range(xi.shape[0]):
-        xi[p, 0] += h * (rate0[p, 0] + rate1[p, 0])
-        xi[p, 1] += h * (rate0[p, 1] + rate1[p, 1])
-    wall[W_H] = H0 + h * (vy0 + vy1)
-    wall[W_OFFSET] = off0 + h * shear * (H0 + H1)
-    wall[W_OFFSET] -= width * math.floor(wall[W_OFFSET] / width)
-    wall[W_VY] = 0.5 * (vy0 + vy1)
-    wall[W_FW] = Fw
-    wall[W_NA_Y] += h * (vy0 + vy1)
-    wall[W_STRAIN_SINCE_BUILD] += dt * shear
-
-
-@njit(inline="always")
-def needs_rebuild(na, n_mobile, wall, reach, skin):
-    """Pair-list validity: twice the largest non-affine displacement since the build plus the
-    affine shear of the listed pairs must stay within the skin."""
-    na_max = max(_mobile_nonaffine_max(na, n_mobile), abs(wall[W_NA_Y]))
-    return 2.0 * na_max + (reach + skin) * wall[W_STRAIN_SINCE_BUILD] > skin
-
-
-@njit(nogil=True)
-def _advance_impl(
-    pair_forces,
-    spring_rates,
-    pos,
-    radii,
-    c_t,
-    c_r,
-    n_mobile,
-    top_start,
-    top_base_x,
-    wall,
-    pairs,
-    top_pairs,
-    xi,
-    na,
-    prm,
-    strain_goal,
-    max_steps,
-    out,
-):
-    """Heun steps until ``out[O_STRAIN]`` reaches ``strain_goal``, the pair list needs a
-    rebuild, an overlap passes ``prm[P_ABORT]`` (the caller stiffens the springs), or
-    ``max_steps`` steps were taken.
-
-    ``pos, xi, wall, na`` are updated in place; ``out[O_STRAIN]`` is the strain counter of
-    the caller (advanced here), ``out[O_STATUS]`` says why the call returned. ``na`` is the
-    non-affine displacement since the last pair-list build.
-    """
-    n = pos.shape[0]
-    m = pairs.shape[0]
-    width, k_n, k_t, mu, P_lx, kappa_lx, dmax, dt_c, shear, skin, reach, abort = parameters(prm)
-    force = np.zeros((n, 2))
-    torque = np.zeros(n)
-    fpair = np.zeros((m, 2))
-    vel0 = np.zeros((n, 2))
-    om0 = np.zeros(n)
-    vel1 = np.zeros((n, 2))
-    om1 = np.zeros(n)
-    rate0 = np.zeros((m, 2))
-    rate1 = np.zeros((m, 2))
-    pos1 = pos.copy()
-    xi1 = xi.copy()
-    worst = out[O_OVERLAP]
-    steps = 0
-    out[O_STATUS] = STATUS_MAX_STEPS
-    while steps < max_steps:
-        remaining = strain_goal - out[O_STRAIN]
-        if remaining <= 0.0:
-            out[O_STATUS] = STATUS_GOAL
-            break
-        H0 = wall[W_H]
-        off0 = wall[W_OFFSET]
-        set_top_wall(pos, top_start, top_base_x, off0, H0, width)
-        ov = pair_forces(pos, radii, pairs, xi, width, k_n, k_t, mu, force, torque, fpair)
-        worst = max(worst, ov)
-        vmax = solve_drag_only(force, torque, pos, c_t, c_r, n_mobile, shear, vel0, om0)
-        Fw, Kw, G = wall_terms(pos, radii, pairs, top_pairs, fpair, vel0, width, k_n, shear * H0)
-        dt = dt_c
-        if vmax * dt > dmax:
-            dt = dmax / vmax
-        vy0, capped, free = wall_velocity(Fw, Kw, G, dt, P_lx, kappa_lx, dmax)
-        if capped and kappa_lx > 0.0:  # a resisted wall sets the step instead
-            dt = dmax / abs(free) * 0.999
-            vy0, capped, free = wall_velocity(Fw, Kw, G, dt, P_lx, kappa_lx, dmax)
-        last = dt >= remaining
-        if last:
-            dt = remaining
-            vy0, capped, free = wall_velocity(Fw, Kw, G, dt, P_lx, kappa_lx, dmax)
-        if capped:
-            out[O_CAPPED] += 1
-        out[O_FW] = Fw
-        out[O_KW] = Kw
-        out[O_G] = G
-        out[O_VY] = vy0
-        set_wall_velocity(vel0, top_start, shear * H0, vy0)
-        spring_rates(pos, radii, pairs, vel0, om0, width, rate0)
-        predictor(pos, xi, vel0, rate0, dt, n_mobile, pos1, xi1)
-        H1 = H0 + dt * vy0
-        off1 = off0 + dt * shear * H0
-        set_top_wall(pos1, top_start, top_base_x, off1, H1, width)
-        ov = pair_forces(pos1, radii, pairs, xi1, width, k_n, k_t, mu, force, torque, fpair)
-        worst = max(worst, ov)
-        solve_drag_only(force, torque, pos1, c_t, c_r, n_mobile, shear, vel1, om1)
-        Fw1, Kw1, G1 = wall_terms(
-            pos1, radii, pairs, top_pairs, fpair, vel1, width, k_n, shear * H1
-        )
-        vy1, _capped1, _free1 = wall_velocity(Fw1, Kw1, G1, dt, P_lx, kappa_lx, dmax)
-        set_wall_velocity(vel1, top_start, shear * H1, vy1)
-        spring_rates(pos1, radii, pairs, vel1, om1, width, rate1)
-        corrector(pos, pos1, xi, na, wall, vel0, vel1, rate0, rate1, vy0, vy1, H0, H1, off0, Fw,
-                  dt, shear, width, n_mobile)  # fmt: skip
-        out[O_STRAIN] = strain_goal if last else out[O_STRAIN] + dt
-        if not last:  # the last full step (not one cut short to land on the goal)
-            out[O_DT] = dt
-        steps += 1
-        if needs_rebuild(na, n_mobile, wall, reach, skin):
-            out[O_STATUS] = STATUS_REBUILD
-            break
-        if worst > abort:
-            out[O_STATUS] = STATUS_OVERLAP
-            break
-    set_top_wall(pos, top_start, top_base_x, wall[W_OFFSET], wall[W_H], width)
-    out[O_STEPS] += steps
-    out[O_OVERLAP] = worst
+def second_stage(pair_forces, s, aux, H1, dt, worst):
+    """``second`` of the scheme: the same at the predicted state, with the step's ``dt``."""
+    p = s.par
+    ov = pair_forces(s.pos1, s.radii, s.pairs, s.xi1, p.width, p.k_n, p.k_t, p.mu, s.force,
+                     s.torque, s.fpair)  # fmt: skip
+    worst = max(worst, ov)
+    solve_drag_only(s.force, s.torque, s.pos1, s.c_t, s.c_r, s.n_mobile, p.shear, s.vel1, s.om1)
+    Fw1, Kw1, G1 = wall_terms(s.pos1, s.radii, s.pairs, s.top_pairs, s.fpair, s.vel1, p.width,
+                              p.k_n, p.shear * H1)  # fmt: skip
+    vy1, _capped1, _free1 = wall_velocity(Fw1, Kw1, G1, dt, p.P_lx, p.kappa_lx, p.dmax)
+    return True, vy1, worst
 
 
 @njit(cache=True, nogil=True)
@@ -314,11 +171,13 @@ def advance_frictional(
     pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na, prm,
     strain_goal, max_steps, out,
 ):  # fmt: skip
-    """:func:`_advance_impl` with Cundall–Strack friction (tangential springs, torques)."""
-    _advance_impl(
+    """Drag-only steps (:func:`~granflow.particles.step_loop.run_steps`) with Cundall–Strack
+    friction (tangential springs, torques)."""
+    run_steps(
+        first_stage, second_stage, no_correction,
         forces.pair_forces_frictional, forces.spring_rates_frictional,
         pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na,
-        prm, strain_goal, max_steps, out,
+        prm, strain_goal, max_steps, out, (),
     )  # fmt: skip
 
 
@@ -327,11 +186,12 @@ def advance_frictionless(
     pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na, prm,
     strain_goal, max_steps, out,
 ):  # fmt: skip
-    """:func:`_advance_impl` with normal springs only (``mu_p = 0``)."""
-    _advance_impl(
+    """Drag-only steps with normal springs only (``mu_p = 0``)."""
+    run_steps(
+        first_stage, second_stage, no_correction,
         forces.pair_forces_frictionless, forces.spring_rates_none,
         pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na,
-        prm, strain_goal, max_steps, out,
+        prm, strain_goal, max_steps, out, (),
     )  # fmt: skip
 
 

@@ -54,12 +54,12 @@ allow that.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 from granflow.particles import forces
-from granflow.particles import stepper as st
 from granflow.particles.contact_stiffness import add_contact_stiffness, apply_contact_stiffness
 from granflow.particles.resistance import (
     assemble_state,
@@ -67,10 +67,20 @@ from granflow.particles.resistance import (
     solve_state,
     write_velocities,
 )
-from granflow.particles.stepper_lubricated import (
-    FREE_WALL_DRAG,
-    STATUS_SOLVE_FAILED,
-    _top_wall_force,
+from granflow.particles.step_loop import (
+    O_CAPPED,
+    O_DT,
+    O_FW,
+    O_G,
+    O_KW,
+    O_RETRIES,
+    O_VY,
+    P_DTC,
+    P_KAPPA,
+    P_WIDTH,
+    run_steps,
+    top_wall_force,
+    wall_drag,
 )
 
 #: ROS2's ``gamma``: Verwer et al.'s root of ``g^2 - 2 g + 1/2`` (the default), and the other
@@ -86,201 +96,182 @@ MAX_TRIES = 8
 DT_SLACK = 1.1
 
 
-@njit(nogil=True)
-def _advance_implicit_impl(
-    pair_forces,
-    spring_rates,
-    with_friction,
-    pos,
-    radii,
-    c_t,
-    c_r,
-    n_mobile,
-    top_start,
-    top_base_x,
-    wall,
-    pairs,
-    top_pairs,
-    xi,
-    na,
-    prm,
-    strain_goal,
-    max_steps,
-    out,
-    state_a,
-    state_m,
-    gamma,
-    contact_lub,
-):
-    """ROS2 steps; arguments and returns as the lubricated Heun kernel, with two solve states
-    for the same pair list (``state_a``: the stage-1 matrix ``R + g h K``, ``state_m``: the
-    plain ``R`` of stage 2; each keeps its own factorisation) and the squeeze function in
-    contact ``contact_lub`` of both stages (at this call's ``k_n``; negative: the lubrication
-    frozen at zero gap)."""
-    n = pos.shape[0]
-    m = pairs.shape[0]
-    width, k_n, k_t, mu, P_lx, kappa_lx, dmax, dt_c, shear, skin, reach, abort = st.parameters(prm)
-    kappa_eff = kappa_lx
-    if kappa_eff <= 0.0:
-        kappa_eff = FREE_WALL_DRAG * np.sum(c_t[:n_mobile])
-    x_a = state_a[13]
-    x_m = state_m[13]
-    rhs_a = state_a[12]
-    n_unknown = rhs_a.shape[0]
-    force = np.zeros((n, 2))
-    torque = np.zeros(n)
-    fpair = np.zeros((m, 2))
-    vel0 = np.zeros((n, 2))
-    om0 = np.zeros(n)
-    vel1 = np.zeros((n, 2))
-    om1 = np.zeros(n)
-    zvel = np.zeros((n, 2))
-    zom = np.zeros(n)
-    rvel = np.zeros((n, 2))
-    rom = np.zeros(n)
-    rate0 = np.zeros((m, 2))
-    rate1 = np.zeros((m, 2))
-    rate_r = np.zeros((m, 2))
-    rate_z = np.zeros((m, 2))
-    kind = np.zeros(m, dtype=np.int8)
-    b2 = np.zeros(n_unknown)
-    z = np.zeros(n_unknown)
-    pos1 = pos.copy()
-    xi1 = xi.copy()
-    worst = out[st.O_OVERLAP]
-    dt_next = dt_c
-    if out[st.O_DT] > 0.0:
-        dt_next = min(dt_c, DT_GROWTH * out[st.O_DT])
-    steps = 0
-    failed = False
-    out[st.O_STATUS] = st.STATUS_MAX_STEPS
-    while steps < max_steps:
-        remaining = strain_goal - out[st.O_STRAIN]
-        if remaining <= 0.0:
-            out[st.O_STATUS] = st.STATUS_GOAL
+@njit(inline="always")
+def first_stage(pair_forces, s, aux, H0, remaining, worst, out):
+    """``first`` of ROS2: stage 1, ``(R_n + g h K_n) k1 = b_n``, solved again on a
+    shorter step while ``k1`` moves a disk (or a resisted wall) past the displacement limit;
+    the next step's length (``aux.work.dt_next``) from this one's velocities."""
+    state_a, gamma, kappa_eff, contact_lub, ws = (
+        aux.state_a,
+        aux.gamma,
+        aux.kappa_eff,
+        aux.contact_lub,
+        aux.work,
+    )
+    p = s.par
+    dmax = p.dmax
+    kappa_lx = p.kappa_lx
+    ov = pair_forces(s.pos, s.radii, s.pairs, s.xi, p.width, p.k_n, p.k_t, p.mu, s.force,
+                     s.torque, s.fpair)  # fmt: skip
+    worst = max(worst, ov)
+    Fw = top_wall_force(s.fpair, s.top_pairs)
+    dt = min(p.dt_c, ws.dt_next[0])
+    vy0 = 0.0
+    vmax = 0.0
+    for attempt in range(MAX_TRIES):
+        dt = min(dt, remaining)
+        assemble_state(state_a, s.pos, s.radii, s.pairs, p.width, s.c_t, s.c_r, s.n_mobile,
+                       s.top_start, p.shear, p.shear * H0, s.force, s.torque, Fw - p.P_lx,
+                       kappa_eff, contact_lub)  # fmt: skip
+        add_contact_stiffness(
+            s.pos, s.radii, s.pairs, s.xi, p.width, s.n_mobile, s.top_start, p.k_n, p.k_t, p.mu,
+            aux.with_friction, gamma * dt, p.shear, p.shear * H0, state_a[2], state_a[11],
+            state_a[12], ws.kind,
+        )  # fmt: skip
+        if solve_state(state_a) != 0:
+            return False, dt, False, vy0, Fw, worst
+        vmax, vy0 = write_velocities(state_a[13], s.pos, s.n_mobile, s.top_start, p.shear,
+                                     s.vel0, s.om0)  # fmt: skip
+        shorter = dt
+        if vmax * dt > DT_SLACK * dmax:
+            shorter = dmax / vmax
+        if kappa_lx > 0.0 and abs(vy0) * dt > DT_SLACK * dmax:
+            shorter = min(shorter, dmax / abs(vy0))
+        if shorter >= dt or attempt == MAX_TRIES - 1:
             break
-        H0 = wall[st.W_H]
-        off0 = wall[st.W_OFFSET]
-        st.set_top_wall(pos, top_start, top_base_x, off0, H0, width)
-        ov = pair_forces(pos, radii, pairs, xi, width, k_n, k_t, mu, force, torque, fpair)
-        worst = max(worst, ov)
-        Fw = _top_wall_force(fpair, top_pairs)
-        dt = min(dt_c, dt_next)
-        vy0 = 0.0
-        vmax = 0.0
-        for attempt in range(MAX_TRIES):
-            dt = min(dt, remaining)
-            assemble_state(state_a, pos, radii, pairs, width, c_t, c_r, n_mobile, top_start,
-                           shear, shear * H0, force, torque, Fw - P_lx, kappa_eff,
-                           contact_lub)  # fmt: skip
-            add_contact_stiffness(
-                pos, radii, pairs, xi, width, n_mobile, top_start, k_n, k_t, mu, with_friction,
-                gamma * dt, shear, shear * H0, state_a[2], state_a[11], rhs_a, kind,
-            )  # fmt: skip
-            if solve_state(state_a) != 0:
-                failed = True
-                break
-            vmax, vy0 = write_velocities(x_a, pos, n_mobile, top_start, shear, vel0, om0)
-            shorter = dt
-            if vmax * dt > DT_SLACK * dmax:
-                shorter = dmax / vmax
-            if kappa_lx > 0.0 and abs(vy0) * dt > DT_SLACK * dmax:
-                shorter = min(shorter, dmax / abs(vy0))
-            if shorter >= dt or attempt == MAX_TRIES - 1:
-                break
-            out[st.O_RETRIES] += 1
-            dt = shorter
-        if failed:
-            break
-        last = dt >= remaining
-        if last:
-            dt = remaining
-        capped = False
-        if kappa_lx <= 0.0 and abs(vy0) * dt > dmax:
-            vy0 = math.copysign(dmax / dt, vy0)
-            capped = True
-        if capped:
-            out[st.O_CAPPED] += 1
-        out[st.O_FW] = Fw
-        out[st.O_KW] = 0.0
-        out[st.O_G] = 0.0
-        out[st.O_VY] = vy0
-        # stage 1 done: k1 = (vel0, om0, vy0), its spring rates at y_n
-        st.set_wall_velocity(vel0, top_start, shear * H0, vy0)
-        spring_rates(pos, radii, pairs, vel0, om0, width, rate0)
-        st.predictor(pos, xi, vel0, rate0, dt, n_mobile, pos1, xi1)
-        H1 = H0 + dt * vy0
-        off1 = off0 + dt * shear * H0
-        st.set_top_wall(pos1, top_start, top_base_x, off1, H1, width)
-        # stage 2: f at the predicted state (the plain lubricated solve)
-        ov = pair_forces(pos1, radii, pairs, xi1, width, k_n, k_t, mu, force, torque, fpair)
-        worst = max(worst, ov)
-        Fw1 = _top_wall_force(fpair, top_pairs)
-        assemble_state(state_m, pos1, radii, pairs, width, c_t, c_r, n_mobile, top_start, shear,
-                       shear * H1, force, torque, Fw1 - P_lx, kappa_eff, contact_lub)  # fmt: skip
-        if solve_state(state_m) != 0:
-            failed = True
-            break
-        _, vy1 = write_velocities(x_m, pos1, n_mobile, top_start, shear, vel1, om1)
-        if kappa_lx <= 0.0 and abs(vy1) * dt > dmax:
-            vy1 = math.copysign(dmax / dt, vy1)
-        st.set_wall_velocity(vel1, top_start, shear * H1, vy1)
-        spring_rates(pos1, radii, pairs, vel1, om1, width, rate1)
-        # stage 3: (R_n + g h K_n) z = K_n (V_1 - 2 k1)
-        for i in range(n_mobile):
-            rvel[i, 0] = vel1[i, 0] - 2.0 * vel0[i, 0]
-            rvel[i, 1] = vel1[i, 1] - 2.0 * vel0[i, 1]
-            rom[i] = om1[i] - 2.0 * om0[i]
-        for p in range(m):
-            rate_r[p, 0] = rate1[p, 0] - 2.0 * rate0[p, 0]
-            rate_r[p, 1] = rate1[p, 1] - 2.0 * rate0[p, 1]
-        apply_contact_stiffness(pos, radii, pairs, width, n_mobile, top_start, k_n, k_t, kind,
-                                rvel, rom, vy1 - 2.0 * vy0, rate_r, b2)  # fmt: skip
-        if solve_again(state_a, b2, z) != 0:
-            failed = True
-            break
-        for i in range(n_mobile):
-            zvel[i, 0] = z[3 * i]
-            zvel[i, 1] = z[3 * i + 1]
-            zom[i] = z[3 * i + 2]
-        z_vy = z[n_unknown - 1] if top_start < n else 0.0
-        for k in range(top_start, n):
-            zvel[k, 0] = 0.0
-            zvel[k, 1] = z_vy
-        spring_rates(pos, radii, pairs, zvel, zom, width, rate_z)
-        gh = gamma * dt
-        for i in range(n_mobile):
-            vel1[i, 0] -= gh * zvel[i, 0]
-            vel1[i, 1] -= gh * zvel[i, 1]
-            om1[i] -= gh * zom[i]
-        for p in range(m):
-            rate1[p, 0] -= gh * rate_z[p, 0]
-            rate1[p, 1] -= gh * rate_z[p, 1]
-        vy1 -= gh * z_vy
-        if kappa_lx <= 0.0 and abs(vy1) * dt > dmax:
-            vy1 = math.copysign(dmax / dt, vy1)
-        st.corrector(pos, pos1, xi, na, wall, vel0, vel1, rate0, rate1, vy0, vy1, H0, H1, off0,
-                     Fw, dt, shear, width, n_mobile)  # fmt: skip
-        out[st.O_STRAIN] = strain_goal if last else out[st.O_STRAIN] + dt
-        if not last:
-            out[st.O_DT] = dt
-        # the next step: DT_GROWTH longer if this one's velocities allow it, else the same
-        dt_next = DT_GROWTH * dt
-        speed = max(vmax, abs(vy0)) if kappa_lx > 0.0 else vmax
-        if speed * dt_next > dmax:
-            dt_next = dt
-        steps += 1
-        if st.needs_rebuild(na, n_mobile, wall, reach, skin):
-            out[st.O_STATUS] = st.STATUS_REBUILD
-            break
-        if worst > abort:
-            out[st.O_STATUS] = st.STATUS_OVERLAP
-            break
-    if failed:
-        out[st.O_STATUS] = STATUS_SOLVE_FAILED
-    st.set_top_wall(pos, top_start, top_base_x, wall[st.W_OFFSET], wall[st.W_H], width)
-    out[st.O_STEPS] += steps
-    out[st.O_OVERLAP] = worst
+        out[O_RETRIES] += 1
+        dt = shorter
+    last = dt >= remaining
+    if last:
+        dt = remaining
+    capped = False
+    if kappa_lx <= 0.0 and abs(vy0) * dt > dmax:
+        vy0 = math.copysign(dmax / dt, vy0)
+        capped = True
+    if capped:
+        out[O_CAPPED] += 1
+    out[O_FW] = Fw
+    out[O_KW] = 0.0
+    out[O_G] = 0.0
+    out[O_VY] = vy0
+    # the next step: DT_GROWTH longer if this one's velocities allow it, else the same
+    dt_next = DT_GROWTH * dt
+    speed = max(vmax, abs(vy0)) if kappa_lx > 0.0 else vmax
+    if speed * dt_next > dmax:
+        dt_next = dt
+    ws.dt_next[0] = dt_next
+    return True, dt, last, vy0, Fw, worst
+
+
+@njit(inline="always")
+def second_stage(pair_forces, s, aux, H1, dt, worst):
+    """``second`` of ROS2: stage 2, the plain lubricated solve at ``y_n + h k1``."""
+    state_m, kappa_eff, contact_lub = aux.state_m, aux.kappa_eff, aux.contact_lub
+    p = s.par
+    ov = pair_forces(s.pos1, s.radii, s.pairs, s.xi1, p.width, p.k_n, p.k_t, p.mu, s.force,
+                     s.torque, s.fpair)  # fmt: skip
+    worst = max(worst, ov)
+    Fw1 = top_wall_force(s.fpair, s.top_pairs)
+    assemble_state(state_m, s.pos1, s.radii, s.pairs, p.width, s.c_t, s.c_r, s.n_mobile,
+                   s.top_start, p.shear, p.shear * H1, s.force, s.torque, Fw1 - p.P_lx,
+                   kappa_eff, contact_lub)  # fmt: skip
+    if solve_state(state_m) != 0:
+        return False, 0.0, worst
+    _, vy1 = write_velocities(state_m[13], s.pos1, s.n_mobile, s.top_start, p.shear, s.vel1,
+                              s.om1)  # fmt: skip
+    if p.kappa_lx <= 0.0 and abs(vy1) * dt > p.dmax:
+        vy1 = math.copysign(p.dmax / dt, vy1)
+    return True, vy1, worst
+
+
+@njit(inline="always")
+def third_stage(spring_rates, s, aux, dt, vy0, vy1):
+    """``correct`` of ROS2: stage 3, ``(R_n + g h K_n) z = K_n (V_1 - 2 k1)`` on the
+    matrix of stage 1, and the second velocities corrected by ``-g h z``."""
+    state_a, gamma, ws = aux.state_a, aux.gamma, aux.work
+    p = s.par
+    n = s.pos.shape[0]
+    m = s.pairs.shape[0]
+    n_mobile = s.n_mobile
+    top_start = s.top_start
+    vel0, om0, vel1, om1 = s.vel0, s.om0, s.vel1, s.om1
+    rate0, rate1 = s.rate0, s.rate1
+    rvel, rom, zvel, zom, rate_r, rate_z, b2, z = (
+        ws.rvel, ws.rom, ws.zvel, ws.zom, ws.rate_r, ws.rate_z, ws.b2, ws.z,
+    )  # fmt: skip
+    n_unknown = b2.shape[0]
+    for i in range(n_mobile):
+        rvel[i, 0] = vel1[i, 0] - 2.0 * vel0[i, 0]
+        rvel[i, 1] = vel1[i, 1] - 2.0 * vel0[i, 1]
+        rom[i] = om1[i] - 2.0 * om0[i]
+    for q in range(m):
+        rate_r[q, 0] = rate1[q, 0] - 2.0 * rate0[q, 0]
+        rate_r[q, 1] = rate1[q, 1] - 2.0 * rate0[q, 1]
+    apply_contact_stiffness(s.pos, s.radii, s.pairs, p.width, n_mobile, top_start, p.k_n, p.k_t,
+                            ws.kind, rvel, rom, vy1 - 2.0 * vy0, rate_r, b2)  # fmt: skip
+    if solve_again(state_a, b2, z) != 0:
+        return False, vy1
+    for i in range(n_mobile):
+        zvel[i, 0] = z[3 * i]
+        zvel[i, 1] = z[3 * i + 1]
+        zom[i] = z[3 * i + 2]
+    z_vy = z[n_unknown - 1] if top_start < n else 0.0
+    for k in range(top_start, n):
+        zvel[k, 0] = 0.0
+        zvel[k, 1] = z_vy
+    spring_rates(s.pos, s.radii, s.pairs, zvel, zom, p.width, rate_z)
+    gh = gamma * dt
+    for i in range(n_mobile):
+        vel1[i, 0] -= gh * zvel[i, 0]
+        vel1[i, 1] -= gh * zvel[i, 1]
+        om1[i] -= gh * zom[i]
+    for q in range(m):
+        rate1[q, 0] -= gh * rate_z[q, 0]
+        rate1[q, 1] -= gh * rate_z[q, 1]
+    vy1 -= gh * z_vy
+    if p.kappa_lx <= 0.0 and abs(vy1) * dt > p.dmax:
+        vy1 = math.copysign(p.dmax / dt, vy1)
+    return True, vy1
+
+
+class Work(NamedTuple):
+    """ROS2's own work arrays (beside the loop's :class:`~granflow.particles.step_loop.Step`)."""
+
+    dt_next: np.ndarray  #: (1,) the next step's length
+    kind: np.ndarray  #: (m,) int8: the contact state of each pair (add_contact_stiffness)
+    rvel: np.ndarray  #: stage 3's right-hand side velocities V_1 - 2 k1
+    rom: np.ndarray
+    rate_r: np.ndarray
+    zvel: np.ndarray  #: stage 3's solution z
+    zom: np.ndarray
+    rate_z: np.ndarray
+    b2: np.ndarray
+    z: np.ndarray
+
+
+class Implicit(NamedTuple):
+    """The ROS2 scheme's data (``aux`` of :func:`~granflow.particles.step_loop.run_steps`)."""
+
+    state_a: tuple  #: solve state of the stage-1 matrix R + g h K
+    state_m: tuple  #: solve state of the plain R of stage 2
+    gamma: float  #: ROS2's gamma
+    kappa_eff: float  #: the top wall's drag (:func:`~granflow.particles.step_loop.wall_drag`)
+    contact_lub: float  #: the squeeze function in contact
+    with_friction: bool
+    work: Work
+
+
+@njit(inline="always")
+def _work(n, m, n_unknown, out, dt_c):
+    dt_next = np.empty(1)
+    dt_next[0] = dt_c
+    if out[O_DT] > 0.0:
+        dt_next[0] = min(dt_c, DT_GROWTH * out[O_DT])
+    return Work(
+        dt_next, np.zeros(m, dtype=np.int8), np.zeros((n, 2)), np.zeros(n), np.zeros((m, 2)),
+        np.zeros((n, 2)), np.zeros(n), np.zeros((m, 2)), np.zeros(n_unknown),
+        np.zeros(n_unknown),
+    )  # fmt: skip
 
 
 @njit(cache=True, nogil=True)
@@ -288,11 +279,20 @@ def advance_implicit_frictional(
     pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na, prm,
     strain_goal, max_steps, out, state_a, state_m, gamma, contact_lub=-1.0,
 ):  # fmt: skip
-    """:func:`_advance_implicit_impl` with Cundall–Strack friction."""
-    _advance_implicit_impl(
-        forces.pair_forces_frictional, forces.spring_rates_frictional, True,
+    """ROS2 steps (:func:`~granflow.particles.step_loop.run_steps`) with Cundall–Strack
+    friction; arguments as the lubricated Heun kernel's, with two solve states for the same
+    pair list (``state_a``: the stage-1 matrix ``R + g h K``, ``state_m``: the plain ``R`` of
+    stage 2; each keeps its own factorisation) and the squeeze function in contact
+    ``contact_lub`` of both stages (at this call's ``k_n``; negative: the lubrication frozen at
+    zero gap)."""
+    ws = _work(pos.shape[0], pairs.shape[0], state_a[12].shape[0], out, prm[P_DTC])
+    kappa_eff = wall_drag(prm[P_KAPPA] * prm[P_WIDTH], c_t, n_mobile)
+    run_steps(
+        first_stage, second_stage, third_stage,
+        forces.pair_forces_frictional, forces.spring_rates_frictional,
         pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na,
-        prm, strain_goal, max_steps, out, state_a, state_m, gamma, contact_lub,
+        prm, strain_goal, max_steps, out,
+        Implicit(state_a, state_m, gamma, kappa_eff, contact_lub, True, ws),
     )  # fmt: skip
 
 
@@ -301,9 +301,13 @@ def advance_implicit_frictionless(
     pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na, prm,
     strain_goal, max_steps, out, state_a, state_m, gamma, contact_lub=-1.0,
 ):  # fmt: skip
-    """:func:`_advance_implicit_impl` with normal springs only."""
-    _advance_implicit_impl(
-        forces.pair_forces_frictionless, forces.spring_rates_none, False,
+    """:func:`advance_implicit_frictional` with normal springs only."""
+    ws = _work(pos.shape[0], pairs.shape[0], state_a[12].shape[0], out, prm[P_DTC])
+    kappa_eff = wall_drag(prm[P_KAPPA] * prm[P_WIDTH], c_t, n_mobile)
+    run_steps(
+        first_stage, second_stage, third_stage,
+        forces.pair_forces_frictionless, forces.spring_rates_none,
         pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na,
-        prm, strain_goal, max_steps, out, state_a, state_m, gamma, contact_lub,
+        prm, strain_goal, max_steps, out,
+        Implicit(state_a, state_m, gamma, kappa_eff, contact_lub, False, ws),
     )  # fmt: skip

@@ -32,8 +32,8 @@ import numpy as np
 from numba import njit
 
 from granflow.errors import SceneError, SolverError
-from granflow.particles import forces
-from granflow.particles import stepper as st
+from granflow.particles import forces, stepper_implicit
+from granflow.particles import step_loop as st
 from granflow.particles.lubrication import (
     DELTA,
     FROZEN_CONTACT,
@@ -42,11 +42,19 @@ from granflow.particles.lubrication import (
     pair_resistance,
 )
 from granflow.particles.resistance import LubricatedSystem, solve_lubricated
-
-#: ``out[O_STATUS]`` when the lubricated solve failed (matrix not SPD, residual too large)
-STATUS_SOLVE_FAILED = 4
-#: relative size of the drag given to a top wall that has none (``kappa = 0``, no neighbour)
-FREE_WALL_DRAG = 1e-12
+from granflow.particles.step_loop import (  # noqa: F401  (FREE_WALL_DRAG: the engine's name)
+    FREE_WALL_DRAG,
+    O_CAPPED,
+    O_FW,
+    O_G,
+    O_KW,
+    O_VY,
+    STATUS_SOLVE_FAILED,
+    no_correction,
+    run_steps,
+    top_wall_force,
+    wall_drag,
+)
 
 
 def contact_relaxation_rate(
@@ -116,188 +124,65 @@ def contact_relaxation_rate(
     return best
 
 
-@njit(cache=True)
-def _top_wall_force(fpair, top_pairs):
-    fw = 0.0
-    for q in range(top_pairs.shape[0]):
-        fw += fpair[top_pairs[q], 1]
-    return fw
-
-
-@njit
-def _stage(
-    pair_forces,
-    pos,
-    radii,
-    c_t,
-    c_r,
-    n_mobile,
-    top_start,
-    pairs,
-    top_pairs,
-    xi,
-    width,
-    k_n,
-    k_t,
-    mu,
-    shear,
-    H,
-    P_lx,
-    kappa_eff,
-    lub_state,
-    force,
-    torque,
-    fpair,
-    vel,
-    om,
-    contact_lub,
-):
+@njit(inline="always")
+def _stage(pair_forces, s, pos, xi, H, vel, om, aux):
     """Contact forces and the lubricated solve at one state: ``(overlap, vmax, vy, Fw, ok)``."""
-    ov = pair_forces(pos, radii, pairs, xi, width, k_n, k_t, mu, force, torque, fpair)
-    fw = _top_wall_force(fpair, top_pairs)
+    state, contact_lub, kappa_eff = aux
+    p = s.par
+    ov = pair_forces(pos, s.radii, s.pairs, xi, p.width, p.k_n, p.k_t, p.mu, s.force, s.torque,
+                     s.fpair)  # fmt: skip
+    fw = top_wall_force(s.fpair, s.top_pairs)
     vmax, vy, status = solve_lubricated(
-        force,
-        torque,
-        pos,
-        radii,
-        pairs,
-        width,
-        c_t,
-        c_r,
-        n_mobile,
-        top_start,
-        shear,
-        shear * H,
-        fw - P_lx,
-        kappa_eff,
-        lub_state,
-        vel,
-        om,
-        contact_lub,
-    )
+        s.force, s.torque, pos, s.radii, s.pairs, p.width, s.c_t, s.c_r, s.n_mobile,
+        s.top_start, p.shear, p.shear * H, fw - p.P_lx, kappa_eff, state, vel, om, contact_lub,
+    )  # fmt: skip
     return ov, vmax, vy, fw, status == 0
 
 
-@njit(nogil=True)
-def _advance_lubricated_impl(
-    pair_forces,
-    spring_rates,
-    pos,
-    radii,
-    c_t,
-    c_r,
-    n_mobile,
-    top_start,
-    top_base_x,
-    wall,
-    pairs,
-    top_pairs,
-    xi,
-    na,
-    prm,
-    strain_goal,
-    max_steps,
-    out,
-    lub_state,
-    contact_lub,
-):
-    """Lubricated Heun steps; arguments and returns as the drag-only kernel, plus
-    ``lub_state`` (:meth:`LubricatedSystem.numba_state` of ``pairs``) and ``contact_lub``, the
-    squeeze function in contact at this call's ``k_n`` (negative: the lubrication frozen at
-    zero gap; :func:`granflow.particles.lubrication.gap_functions`). A failed solve stops
-    the loop with ``out[O_STATUS] = STATUS_SOLVE_FAILED`` (the state is left at the last
-    completed step). Not cached itself: called by one cached kernel per contact law (numba's
-    cache cannot key kernels that take other kernels as arguments across processes)."""
-    n = pos.shape[0]
-    m = pairs.shape[0]
-    width, k_n, k_t, mu, P_lx, kappa_lx, dmax, dt_c, shear, skin, reach, abort = st.parameters(prm)
-    kappa_eff = kappa_lx
-    if kappa_eff <= 0.0:
-        kappa_eff = FREE_WALL_DRAG * np.sum(c_t[:n_mobile])
-    force = np.zeros((n, 2))
-    torque = np.zeros(n)
-    fpair = np.zeros((m, 2))
-    vel0 = np.zeros((n, 2))
-    om0 = np.zeros(n)
-    vel1 = np.zeros((n, 2))
-    om1 = np.zeros(n)
-    rate0 = np.zeros((m, 2))
-    rate1 = np.zeros((m, 2))
-    pos1 = pos.copy()
-    xi1 = xi.copy()
-    worst = out[st.O_OVERLAP]
-    steps = 0
-    out[st.O_STATUS] = st.STATUS_MAX_STEPS
-    while steps < max_steps:
-        remaining = strain_goal - out[st.O_STRAIN]
-        if remaining <= 0.0:
-            out[st.O_STATUS] = st.STATUS_GOAL
-            break
-        H0 = wall[st.W_H]
-        off0 = wall[st.W_OFFSET]
-        st.set_top_wall(pos, top_start, top_base_x, off0, H0, width)
-        ov, vmax, vy0, Fw, ok = _stage(
-            pair_forces, pos, radii, c_t, c_r, n_mobile, top_start, pairs, top_pairs, xi,
-            width, k_n, k_t, mu, shear, H0, P_lx, kappa_eff, lub_state, force, torque, fpair,
-            vel0, om0, contact_lub,
-        )  # fmt: skip
-        if not ok:
-            out[st.O_STATUS] = STATUS_SOLVE_FAILED
-            break
-        worst = max(worst, ov)
-        dt = dt_c
-        if vmax * dt > dmax:
-            dt = dmax / vmax
-        capped = False
-        if abs(vy0) * dt > dmax:
-            if kappa_lx > 0.0:
-                dt = 0.999 * dmax / abs(vy0)
-            else:
-                vy0 = math.copysign(dmax / dt, vy0)
-                capped = True
-        last = dt >= remaining
-        if last:
-            dt = remaining
-        if capped:
-            out[st.O_CAPPED] += 1
-        out[st.O_FW] = Fw
-        out[st.O_KW] = 0.0
-        out[st.O_G] = 0.0
-        out[st.O_VY] = vy0
-        st.set_wall_velocity(vel0, top_start, shear * H0, vy0)
-        spring_rates(pos, radii, pairs, vel0, om0, width, rate0)
-        st.predictor(pos, xi, vel0, rate0, dt, n_mobile, pos1, xi1)
-        H1 = H0 + dt * vy0
-        off1 = off0 + dt * shear * H0
-        st.set_top_wall(pos1, top_start, top_base_x, off1, H1, width)
-        ov, _, vy1, _, ok = _stage(
-            pair_forces, pos1, radii, c_t, c_r, n_mobile, top_start, pairs, top_pairs, xi1,
-            width, k_n, k_t, mu, shear, H1, P_lx, kappa_eff, lub_state, force, torque, fpair,
-            vel1, om1, contact_lub,
-        )  # fmt: skip
-        if not ok:
-            out[st.O_STATUS] = STATUS_SOLVE_FAILED
-            break
-        worst = max(worst, ov)
-        if abs(vy1) * dt > dmax and kappa_lx <= 0.0:
-            vy1 = math.copysign(dmax / dt, vy1)
-        st.set_wall_velocity(vel1, top_start, shear * H1, vy1)
-        spring_rates(pos1, radii, pairs, vel1, om1, width, rate1)
-        st.corrector(pos, pos1, xi, na, wall, vel0, vel1, rate0, rate1, vy0, vy1, H0, H1, off0,
-                     Fw, dt, shear, width, n_mobile)  # fmt: skip
-        out[st.O_STRAIN] = strain_goal if last else out[st.O_STRAIN] + dt
-        if not last:  # the last full step (not one cut short to land on the goal)
-            out[st.O_DT] = dt
-        steps += 1
-        if st.needs_rebuild(na, n_mobile, wall, reach, skin):
-            out[st.O_STATUS] = st.STATUS_REBUILD
-            break
-        if worst > abort:
-            out[st.O_STATUS] = st.STATUS_OVERLAP
-            break
-    st.set_top_wall(pos, top_start, top_base_x, wall[st.W_OFFSET], wall[st.W_H], width)
-    out[st.O_STEPS] += steps
-    out[st.O_OVERLAP] = worst
+@njit(inline="always")
+def first_stage(pair_forces, s, aux, H0, remaining, worst, out):
+    """``first`` of the lubricated Heun step: the solve at the state, the step from its
+    velocities (a resisted top wall faster than the displacement limit shortens it, a free one
+    is capped). ``aux = (state, contact_lub, wall drag)``: the solve state, the squeeze
+    function in contact, :func:`~granflow.particles.step_loop.wall_drag`."""
+    p = s.par
+    ov, vmax, vy0, Fw, ok = _stage(pair_forces, s, s.pos, s.xi, H0, s.vel0, s.om0, aux)
+    if not ok:
+        return False, 0.0, False, 0.0, Fw, worst
+    worst = max(worst, ov)
+    dmax = p.dmax
+    dt = p.dt_c
+    if vmax * dt > dmax:
+        dt = dmax / vmax
+    capped = False
+    if abs(vy0) * dt > dmax:
+        if p.kappa_lx > 0.0:
+            dt = 0.999 * dmax / abs(vy0)
+        else:
+            vy0 = math.copysign(dmax / dt, vy0)
+            capped = True
+    last = dt >= remaining
+    if last:
+        dt = remaining
+    if capped:
+        out[O_CAPPED] += 1
+    out[O_FW] = Fw
+    out[O_KW] = 0.0
+    out[O_G] = 0.0
+    out[O_VY] = vy0
+    return True, dt, last, vy0, Fw, worst
+
+
+@njit(inline="always")
+def second_stage(pair_forces, s, aux, H1, dt, worst):
+    """``second`` of the lubricated Heun step: the solve at the predicted state."""
+    ov, _, vy1, _, ok = _stage(pair_forces, s, s.pos1, s.xi1, H1, s.vel1, s.om1, aux)
+    if not ok:
+        return False, 0.0, worst
+    worst = max(worst, ov)
+    if abs(vy1) * dt > s.par.dmax and s.par.kappa_lx <= 0.0:
+        vy1 = math.copysign(s.par.dmax / dt, vy1)
+    return True, vy1, worst
 
 
 @njit(cache=True, nogil=True)
@@ -305,11 +190,18 @@ def advance_lubricated_frictional(
     pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na, prm,
     strain_goal, max_steps, out, lub_state, contact_lub=-1.0,
 ):  # fmt: skip
-    """:func:`_advance_lubricated_impl` with Cundall–Strack friction."""
-    _advance_lubricated_impl(
+    """Lubricated Heun steps (:func:`~granflow.particles.step_loop.run_steps`) with
+    Cundall–Strack friction; arguments as the drag-only kernel's, plus ``lub_state``
+    (:meth:`LubricatedSystem.numba_state` of ``pairs``) and ``contact_lub``, the squeeze
+    function in contact at this call's ``k_n`` (negative: the lubrication frozen at zero gap;
+    :func:`granflow.particles.lubrication.gap_functions`). A failed solve stops the loop with
+    ``out[O_STATUS] = STATUS_SOLVE_FAILED``."""
+    run_steps(
+        first_stage, second_stage, no_correction,
         forces.pair_forces_frictional, forces.spring_rates_frictional,
         pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na,
-        prm, strain_goal, max_steps, out, lub_state, contact_lub,
+        prm, strain_goal, max_steps, out,
+        (lub_state, contact_lub, wall_drag(prm[st.P_KAPPA] * prm[st.P_WIDTH], c_t, n_mobile)),
     )  # fmt: skip
 
 
@@ -318,11 +210,13 @@ def advance_lubricated_frictionless(
     pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na, prm,
     strain_goal, max_steps, out, lub_state, contact_lub=-1.0,
 ):  # fmt: skip
-    """:func:`_advance_lubricated_impl` with normal springs only."""
-    _advance_lubricated_impl(
+    """:func:`advance_lubricated_frictional` with normal springs only."""
+    run_steps(
+        first_stage, second_stage, no_correction,
         forces.pair_forces_frictionless, forces.spring_rates_none,
         pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na,
-        prm, strain_goal, max_steps, out, lub_state, contact_lub,
+        prm, strain_goal, max_steps, out,
+        (lub_state, contact_lub, wall_drag(prm[st.P_KAPPA] * prm[st.P_WIDTH], c_t, n_mobile)),
     )  # fmt: skip
 
 
@@ -354,8 +248,6 @@ class LubricatedStepper:
         contact_relaxation_time: float | None = None,
         **options,
     ):
-        from granflow.particles import stepper_implicit  # (it imports this module)
-
         self._implicit_kernels = (
             stepper_implicit.advance_implicit_frictional,
             stepper_implicit.advance_implicit_frictionless,
