@@ -146,12 +146,10 @@ def _kept(src: Path, n: int, spacing: float, offset: int = 0) -> list[float]:
 
 
 def k_ref(src: Path, strains) -> float:
-    """The median auto stiffness of the source at its kept states (``prm[P_KN]``)."""
-    from granflow import states
-    from granflow.particles import stepper
+    """The median auto stiffness of the source at its kept states."""
+    from granflow.study.collapse import k_ref as median_stiffness
 
-    ks = [float(states.read_state(f"{src}:{s}")[0]["prm"][stepper.P_KN]) for s in strains]
-    return float(np.median(ks))
+    return median_stiffness([f"{src}:{s:g}" for s in strains])
 
 
 def _stiffness(args, f: float, k0: float) -> list[str]:
