@@ -97,7 +97,7 @@ def _count_factorisations(sim):
     states are rebuilt at every pair-list rebuild: counted per state object, each held so that
     its id is not reused). Returns a function giving the totals ``(stage-1 or explicit state,
     implicit plain state)``."""
-    from granflow.particles.resistance import L_FACTORISATIONS
+    from granflow.particles.lubricated_solve import L_FACTORISATIONS
 
     lub = sim._lubricated
     held = {}  # id -> (slot, state, count at the start)

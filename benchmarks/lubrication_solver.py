@@ -45,15 +45,14 @@ sys.path.insert(0, str(ROOT / "tests" / "particles"))
 
 from lubrication_packings import dense_packing, pair_list, set_extreme_gaps  # noqa: E402
 
-from granflow.particles.resistance import (  # noqa: E402
+from granflow.particles.assembly import build_pattern  # noqa: E402
+from granflow.particles.direct_solvers import _DirectSolver, cholmod_available  # noqa: E402
+from granflow.particles.lubricated_solve import (  # noqa: E402
     L_FACTORISATIONS,
     L_ITERATIONS,
-    LubricatedSystem,
-    _DirectSolver,
-    build_pattern,
-    cholmod_available,
     solve_lubricated,
 )
+from granflow.particles.resistance import LubricatedSystem  # noqa: E402
 
 K_N = 1.0e4  # contact stiffness (engine units): overlaps ~1e-2 at pressures ~1e2
 P_EXT = 1.0e2  # J_ext = 1e-2

@@ -29,7 +29,7 @@ import math
 import numpy as np
 from numba import njit
 
-from granflow.particles.resistance import _local_dofs
+from granflow.particles.assembly import _local_dofs
 
 #: per-pair contact kinds written by :func:`add_contact_stiffness`
 APART, NORMAL_ONLY, STICKING = 0, 1, 2
@@ -81,7 +81,7 @@ def add_contact_stiffness(
 ):
     """Add ``h K`` to the assembled ``data`` and ``-h (K_n U_aff + K_t (U_aff + V_w))`` to ``rhs``.
 
-    ``data, rhs`` are those of :func:`granflow.particles.resistance.assemble_system` (unknowns:
+    ``data, rhs`` are those of :func:`granflow.particles.assembly.assemble_system` (unknowns:
     non-affine velocities), ``slots`` its scatter map. ``U_aff`` is the affine velocity of the
     unknowns (``(shear y_i, 0, -shear/2)`` for a mobile disk, 0 for the wall's ``v_y``): with
     it the solution of the modified system is still a non-affine velocity. ``V_w`` are the

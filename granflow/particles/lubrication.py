@@ -471,7 +471,7 @@ def lubrication_stresslets(
     vel (n, 3): every disk's ``(U'_x, U'_y, Omega'_z)`` relative to the imposed flow at its
     centre (for wall disks, their imposed motion minus the flow).
     n_mobile: disks ``>= n_mobile`` are wall disks; wall-wall pairs carry nothing (as the
-    forces, :func:`granflow.particles.resistance.lubrication_pair_forces`).
+    forces, :func:`granflow.particles.assembly.lubrication_pair_forces`).
     exx, exy, eyy: the imposed rate of strain (simple shear ``u = (gammadot y, 0)``:
     ``exy = gammadot / 2``).
     delta, gap_cutoff, continuous, contact_lub: as the forces (:func:`gap_functions`).

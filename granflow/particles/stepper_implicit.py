@@ -61,7 +61,7 @@ from numba import njit
 
 from granflow.particles import forces
 from granflow.particles.contact_stiffness import add_contact_stiffness, apply_contact_stiffness
-from granflow.particles.resistance import (
+from granflow.particles.lubricated_solve import (
     assemble_state,
     solve_again,
     solve_state,

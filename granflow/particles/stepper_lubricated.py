@@ -2,7 +2,7 @@
 
 The same stages and arrays as the drag-only kernel (contact forces, velocity solve, top wall,
 tangential-spring rates; Euler predictor, trapezoidal corrector), with the velocity solve
-replaced by :func:`granflow.particles.resistance.solve_lubricated`: Stokes drag plus the
+replaced by :func:`granflow.particles.lubricated_solve.solve_lubricated`: Stokes drag plus the
 regularised pair lubrication (dashpots in contact) in one sparse SPD system whose last unknown
 is the top wall's vertical velocity (paper appendix A), so the wall is coupled to the bulk by
 lubrication and force-free at every stage by construction. Contact springs stay explicit (as in
@@ -34,6 +34,7 @@ from numba import njit
 from granflow.errors import SceneError, SolverError
 from granflow.particles import forces, stepper_implicit
 from granflow.particles import step_loop as st
+from granflow.particles.lubricated_solve import solve_lubricated
 from granflow.particles.lubrication import (
     DELTA,
     FROZEN_CONTACT,
@@ -41,7 +42,7 @@ from granflow.particles.lubrication import (
     contact_squeeze_function,
     pair_resistance,
 )
-from granflow.particles.resistance import LubricatedSystem, solve_lubricated
+from granflow.particles.resistance import LubricatedSystem
 from granflow.particles.step_loop import (  # noqa: F401  (FREE_WALL_DRAG: the engine's name)
     FREE_WALL_DRAG,
     O_CAPPED,
@@ -266,7 +267,7 @@ class LubricatedStepper:
         """Use these gap functions from the next :meth:`advance` on (class docstring): the
         solve states held are updated in place (their ``L_CONTINUOUS`` slot), so that a stepper
         built without them (a restored checkpoint's) runs the scene's model."""
-        from granflow.particles.resistance import L_CONTINUOUS
+        from granflow.particles.lubricated_solve import L_CONTINUOUS
 
         if contact_relaxation_time is not None and not float(contact_relaxation_time) > 0.0:
             raise ValueError(f"contact_relaxation_time must be > 0, got {contact_relaxation_time}")

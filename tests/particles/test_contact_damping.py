@@ -22,6 +22,7 @@ import pytest
 import granflow
 from granflow.errors import SceneError
 from granflow.particles import cells, forces, measure, stepper
+from granflow.particles.lubricated_solve import L_CONTINUOUS
 from granflow.particles.lubrication import (
     DELTA,
     FROZEN_CONTACT,
@@ -34,7 +35,7 @@ from granflow.particles.lubrication import (
     pair_strain_force,
     pair_stresslet,
 )
-from granflow.particles.resistance import L_CONTINUOUS, LubricatedSystem
+from granflow.particles.resistance import LubricatedSystem
 from granflow.particles.solver import PHASE_PRESHEAR, Simulation
 from granflow.particles.stepper_lubricated import LubricatedStepper, contact_relaxation_rate
 

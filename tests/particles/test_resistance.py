@@ -15,6 +15,9 @@ from numba import njit
 from scipy.integrate import solve_ivp
 
 from granflow.errors import SolverError
+from granflow.particles.assembly import _local_dofs, build_pattern
+from granflow.particles.direct_solvers import cholmod_available, make_direct_solver
+from granflow.particles.lubricated_solve import L_FACTORISATIONS, L_ITERATIONS, solve_lubricated
 from granflow.particles.lubrication import (
     DELTA,
     GAP_CUTOFF,
@@ -22,17 +25,7 @@ from granflow.particles.lubrication import (
     pair_resistance,
     pair_strain_force,
 )
-from granflow.particles.resistance import (
-    L_FACTORISATIONS,
-    L_ITERATIONS,
-    LubricatedSystem,
-    _local_dofs,
-    build_pattern,
-    cholmod_available,
-    make_direct_solver,
-    solve_drag_only,
-    solve_lubricated,
-)
+from granflow.particles.resistance import LubricatedSystem, solve_drag_only
 
 sys.path.insert(0, str(Path(__file__).parent))
 from lubrication_packings import dense_packing, pair_list, set_extreme_gaps

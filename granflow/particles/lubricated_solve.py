@@ -1,0 +1,223 @@
+"""The lubricated velocity solve of the time loop, all in numba: a solve *state* per pair list.
+
+A state (:meth:`granflow.particles.resistance.LubricatedSystem.numba_state`) is the tuple
+``(indptr, indices, slots, diag_slots, perm, iperm, lp, parent, li, lx, d, data, rhs, x, prm)``:
+the pattern and scatter map of :func:`granflow.particles.assembly.build_pattern`, the ordering
+and the ``L D L^T`` arrays of :mod:`granflow.particles.sparse_linalg`, the assembled matrix and
+right-hand side, the last solution (the warm start) and a parameter array (``L_*`` slots).
+:func:`solve_lubricated` does one solve (assembly, then :func:`solve_state`: a CG
+preconditioned by the last factorisation, warm-started, and a fresh factorisation when that
+needs more than ``refactor_iterations``); :func:`solve_again` solves the same matrix for
+another right-hand side (ROS2's third stage).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from granflow.particles.assembly import assemble_system
+from granflow.particles.sparse_linalg import csr_matvec, ldl_numeric, ldl_solve, pcg_ldl
+
+#: slots of the parameter array of a numba solve state (:meth:`LubricatedSystem.numba_state`)
+(
+    L_DELTA,
+    L_CUTOFF,
+    L_CONTINUOUS,
+    L_REUSE,
+    L_REUSE_TOL,
+    L_REFACTOR_IT,
+    L_WALL_SLOT,
+    L_CHECK_TOL,
+    L_FACTORED,
+    L_ITERATIONS,
+    L_FACTORISATIONS,
+    L_RESIDUAL,
+    L_CURRENT,
+) = range(13)
+LUB_PARAM_SIZE = 13
+
+
+@njit(cache=True)
+def solve_state(state):
+    """Solve the system assembled in ``state`` (its ``data`` and ``rhs``) into its ``x``.
+
+    With factor reuse on and a factorisation held, first a CG preconditioned by it, warm-started
+    from ``x``; else (or when that needs more than ``refactor_iterations``) a fresh numba
+    ``L D L^T`` factorisation. Returns 0 (solved), 1 (matrix not positive definite) or 2
+    (residual above ``check_tol``); ``prm[L_CURRENT]`` says whether the held factorisation is
+    that of the present ``data``.
+    """
+    (indptr, indices, _, _, perm, _, lp, _, li, lx, d, data, rhs, x, prm) = state
+    n = rhs.shape[0]
+    done = False
+    if prm[L_REUSE] != 0.0 and prm[L_FACTORED] != 0.0:
+        xs = x.copy()
+        status, it, res = pcg_ldl(
+            indptr,
+            indices,
+            data,
+            rhs,
+            xs,
+            lp,
+            li,
+            lx,
+            d,
+            perm,
+            prm[L_REUSE_TOL],
+            np.int64(prm[L_REFACTOR_IT]),
+        )
+        if status == 0:
+            x[:] = xs
+            prm[L_CURRENT] = 0.0
+            prm[L_ITERATIONS] = it
+            prm[L_RESIDUAL] = res
+            done = True
+    if not done:
+        if not _factor(state):
+            return 1
+        prm[L_ITERATIONS] = 0.0
+        xs = np.empty(n)
+        res = _direct_solve(state, rhs, xs)
+        if not res <= prm[L_CHECK_TOL]:
+            return 2
+        prm[L_RESIDUAL] = res
+        x[:] = xs
+    return 0
+
+
+@njit(cache=True)
+def _factor(state):
+    """Factorise ``state``'s matrix afresh; False if it is not positive definite."""
+    (indptr, indices, _, _, perm, iperm, lp, parent, li, lx, d, data, _, _, prm) = state
+    n = state[12].shape[0]
+    prm[L_FACTORED] = 0.0
+    prm[L_CURRENT] = 0.0
+    if ldl_numeric(n, indptr, indices, data, perm, iperm, lp, parent, li, lx, d) < n:
+        return False
+    prm[L_FACTORED] = 1.0
+    prm[L_CURRENT] = 1.0
+    prm[L_FACTORISATIONS] += 1.0
+    return True
+
+
+@njit(cache=True)
+def _direct_solve(state, b, x):
+    """``x`` from the held factorisation for ``b``; returns the relative residual with the
+    present matrix."""
+    (indptr, indices, _, _, perm, _, lp, _, li, lx, d, data, _, _, _) = state
+    n = b.shape[0]
+    work = np.empty(n)
+    ldl_solve(n, lp, li, lx, d, perm, b, x, work)
+    q = np.empty(n)
+    csr_matvec(indptr, indices, data, x, q)
+    rr = 0.0
+    bb = 0.0
+    for k in range(n):
+        rr += (b[k] - q[k]) ** 2
+        bb += b[k] * b[k]
+    return math.sqrt(rr / bb) if bb > 0.0 else math.sqrt(rr)
+
+
+@njit(cache=True)
+def solve_again(state, b, x):
+    """Solve the matrix already in ``state`` for another right-hand side ``b`` into ``x``.
+
+    The held factorisation is used directly when it is that of the present ``data``
+    (``prm[L_CURRENT]``), else as the preconditioner of a CG started from ``x``; if that does
+    not converge within ``refactor_iterations`` the matrix is factorised afresh. Returns the
+    status of :func:`solve_state`.
+    """
+    (indptr, indices, _, _, perm, _, lp, _, li, lx, d, data, _, _, prm) = state
+    if prm[L_FACTORED] != 0.0 and prm[L_CURRENT] == 0.0:
+        status, it, _ = pcg_ldl(
+            indptr, indices, data, b, x, lp, li, lx, d, perm, prm[L_REUSE_TOL],
+            np.int64(prm[L_REFACTOR_IT]),
+        )  # fmt: skip
+        prm[L_ITERATIONS] += it
+        if status == 0:
+            return 0
+    if prm[L_CURRENT] == 0.0 and not _factor(state):
+        return 1
+    if not _direct_solve(state, b, x) <= prm[L_CHECK_TOL]:
+        return 2
+    return 0
+
+
+@njit(cache=True)
+def write_velocities(x, pos, n_mobile, top_start, shear, vel, omega):
+    """Full velocities ``vel, omega`` of the mobile disks from the non-affine unknowns ``x``;
+    returns ``(vmax, v_y)``: the largest non-affine speed and the top wall's velocity."""
+    n = x.shape[0]
+    vmax = 0.0
+    for i in range(n_mobile):
+        ux = x[3 * i]
+        uy = x[3 * i + 1]
+        vel[i, 0] = shear * pos[i, 1] + ux
+        vel[i, 1] = uy
+        omega[i] = x[3 * i + 2] - 0.5 * shear
+        sp_ = math.sqrt(ux * ux + uy * uy)
+        if sp_ > vmax:
+            vmax = sp_
+    vy = x[n - 1] if top_start < pos.shape[0] else 0.0
+    return vmax, vy
+
+
+@njit(cache=True)
+def assemble_state(state, pos, radii, pairs, width, c_t, c_r, n_mobile, top_start, shear, u_top,
+                   force, torque, wall_force_y, kappa_lx, contact_lub=-1.0):  # fmt: skip
+    """:func:`assemble_system` into the ``data`` and ``rhs`` of a numba solve ``state``, with
+    its lubrication parameters and scatter map; ``contact_lub`` the squeeze function in contact
+    (it depends on ``k_n``, so the caller passes it: negative, the default, for the lubrication
+    frozen at zero gap)."""
+    prm = state[14]
+    assemble_system(
+        pos, radii, pairs, width, n_mobile, top_start, shear, u_top, c_t, c_r, force, torque,
+        wall_force_y, kappa_lx, prm[L_DELTA], prm[L_CUTOFF], prm[L_CONTINUOUS] != 0.0,
+        state[2], state[3], np.int64(prm[L_WALL_SLOT]), state[11], state[12], contact_lub,
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def solve_lubricated(
+    force,
+    torque,
+    pos,
+    radii,
+    pairs,
+    width,
+    c_t,
+    c_r,
+    n_mobile,
+    top_start,
+    shear,
+    u_top,
+    wall_force_y,
+    kappa_lx,
+    state,
+    vel,
+    omega,
+    contact_lub=-1.0,
+):
+    """Lubricated velocity solve callable from a numba time loop (the drop-in for
+    :func:`solve_drag_only`, plus the top wall).
+
+    ``state`` is :meth:`LubricatedSystem.numba_state` for the current pair list (its numba LDL
+    factorisation is reused as a CG preconditioner while that converges within
+    ``refactor_iterations``). Writes the full velocities ``vel (>=N, 2)`` and ``omega (>=N,)``
+    of the mobile disks. Returns ``(vmax, v_y, status)``: the largest non-affine speed, the top
+    wall's vertical velocity, and 0 (solved), 1 (matrix not positive definite) or 2 (residual
+    above ``check_tol``): on a non-zero status nothing is written and the caller must stop.
+    ``contact_lub``: the squeeze function in contact (:func:`assemble_state`).
+    """
+    assemble_state(
+        state, pos, radii, pairs, width, c_t, c_r, n_mobile, top_start, shear, u_top, force,
+        torque, wall_force_y, kappa_lx, contact_lub,
+    )  # fmt: skip
+    status = solve_state(state)
+    if status != 0:
+        return 0.0, 0.0, status
+    vmax, vy = write_velocities(state[13], pos, n_mobile, top_start, shear, vel, omega)
+    return vmax, vy, 0
