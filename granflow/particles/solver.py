@@ -717,6 +717,7 @@ class Simulation:
         ``(m, 6)`` (:func:`measure.pair_lubrication_stresslets`). A record and a profile at the
         same state share one solve.
         """
+        from granflow.particles.lubricated_solve import solve_lubricated
         from granflow.particles.resistance import LubricatedSystem
         from granflow.particles.step_loop import wall_drag
 
@@ -740,14 +741,24 @@ class Simulation:
             lay.n_mobile, lay.top_start, n, continuous=self._lubrication_shift(),
             contact_lub=self._contact_lub(),
         )  # fmt: skip
-        lub.assemble(
-            self.pos, self.radii, self.pairs, lay.width, shear=1.0, u_top=self.H,
-            drag_t=self.c_t[: lay.n_mobile], drag_r=self.c_r[: lay.n_mobile],
-            force=force[: lay.n_mobile], torque=torque[: lay.n_mobile],
-            wall_force_y=float(fpair[self.top_pairs, 1].sum()) - lay.width / J_ext,
-            kappa_lx=kappa_lx,
+        # the time loop's solve (its assembly and numba LDL), on a fresh state: a first-stage
+        # solve of a step from a cold start, so the loop's warm state is left alone
+        state = lub.numba_state(self.pairs)
+        vel, om = np.zeros((n, 2)), np.zeros(n)
+        _, _, status = solve_lubricated(
+            force, torque, self.pos, self.radii, self.pairs, lay.width, self.c_t, self.c_r,
+            lay.n_mobile, lay.top_start, 1.0, self.H,
+            float(fpair[self.top_pairs, 1].sum()) - lay.width / J_ext, kappa_lx, state, vel, om,
+            lub.contact_lub,
         )  # fmt: skip
-        u_na, v_y = lub.solve()
+        if status != 0:
+            raise SolverError(
+                "lubricated velocity solve of the measurement failed (resistance matrix not "
+                f"positive definite or residual too large) at strain {self.strain:.6g}"
+            )
+        x = state[13]
+        u_na = x[: 3 * lay.n_mobile].reshape(lay.n_mobile, 3).copy()
+        v_y = float(x[-1]) if lub.has_wall else 0.0
         self.last_lubricated_solve = (u_na, v_y)
         fl, _ = lub.pair_forces(self.pos, self.radii, lay.width, u_na, v_y, shear=1.0, u_top=self.H)
         st = measure.pair_lubrication_stresslets(
