@@ -476,7 +476,9 @@ def figure(result: Mapping[str, Any], path, *, strain: float = 0.01) -> Path:
     a7.plot(xx, analytic.linear_rescaled_bottom_pressure(xx), "k:", lw=1,
             label="linear theory, kappa = 0")  # fmt: skip
     a7.axhline(1.0, color="0.6", ls="--", label="steady state at strain 0+")
-    a7.set(xscale="log", xlabel="H_i / ell", ylim=(-0.05, 1.1),
+    tops = [r[key]["DeltaP_particles"][0] + (r[key]["DeltaP_particles"][1] or 0.0) for r in rows]
+    top = max([1.1, *(t + 0.05 for t in tops if math.isfinite(t))])
+    a7.set(xscale="log", xlabel="H_i / ell", ylim=(-0.05, top),
            ylabel=f"DeltaP = (P_p(0)/P_ext - 1)/(J_f/J_i - 1) at {strain:g}",
            title="Fig. 7: collapse on H_i/ell (lines: Darcy-Reynolds)")  # fmt: skip
     a5.legend(fontsize=7)
