@@ -104,7 +104,7 @@ def _count_factorisations(sim):
 
     def note(st, slot, start):
         if st is not None and id(st) not in held:
-            held[id(st)] = (slot, st, float(st[14][L_FACTORISATIONS]) if start else 0.0)
+            held[id(st)] = (slot, st, float(st.prm[L_FACTORISATIONS]) if start else 0.0)
 
     note(lub.state, 0, True)
     note(lub.state_m, 1, True)
@@ -123,7 +123,7 @@ def _count_factorisations(sim):
         lub.advance = original
         out = [0.0, 0.0]
         for slot, st, start in held.values():
-            out[slot] += float(st[14][L_FACTORISATIONS]) - start
+            out[slot] += float(st.prm[L_FACTORISATIONS]) - start
         return out
 
     return totals

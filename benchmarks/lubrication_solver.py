@@ -184,7 +184,7 @@ class NumbaPath:
             kw["wall_force_y"], kw["kappa_lx"], self.state, vel, omega,
         )  # fmt: skip
         assert status == 0
-        prm = self.state[-1]
+        prm = self.state.prm
         self.info.iterations = int(prm[L_ITERATIONS])
         self.info.stats["factorisations"] = int(prm[L_FACTORISATIONS])
         u = np.column_stack(

@@ -1,10 +1,10 @@
 """The lubricated velocity solve of the time loop, all in numba: a solve *state* per pair list.
 
-A state (:meth:`granflow.particles.resistance.LubricatedSystem.numba_state`) is the tuple
-``(indptr, indices, slots, diag_slots, perm, iperm, lp, parent, li, lx, d, data, rhs, x, prm)``:
-the pattern and scatter map of :func:`granflow.particles.assembly.build_pattern`, the ordering
-and the ``L D L^T`` arrays of :mod:`granflow.particles.sparse_linalg`, the assembled matrix and
-right-hand side, the last solution (the warm start) and a parameter array (``L_*`` slots).
+A state (:meth:`granflow.particles.resistance.LubricatedSystem.numba_state`) is a
+:class:`SolveState`: the pattern and scatter map of
+:func:`granflow.particles.assembly.build_pattern`, the ordering and the ``L D L^T`` arrays of
+:mod:`granflow.particles.sparse_linalg`, the assembled matrix and right-hand side, the last
+solution (the warm start) and a parameter array (``L_*`` slots).
 :func:`solve_lubricated` does one solve (assembly, then :func:`solve_state`: a CG
 preconditioned by the last factorisation, warm-started, and a fresh factorisation when that
 needs more than ``refactor_iterations``); :func:`solve_again` solves the same matrix for
@@ -14,12 +14,34 @@ another right-hand side (ROS2's third stage).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 from granflow.particles.assembly import assemble_system
 from granflow.particles.sparse_linalg import csr_matvec, ldl_numeric, ldl_solve, pcg_ldl
+
+
+class SolveState(NamedTuple):
+    """A numba solve state (module docstring); a checkpoint keeps its fields by position."""
+
+    indptr: np.ndarray  #: CSR pattern of the system
+    indices: np.ndarray
+    slots: np.ndarray  #: scatter map of the pair blocks into ``data``
+    diag_slots: np.ndarray  #: the 3x3 diagonal blocks in ``data``
+    perm: np.ndarray  #: fill-reducing ordering and its inverse
+    iperm: np.ndarray
+    lp: np.ndarray  #: ``L D L^T``: column pointers, elimination tree, rows, values, ``D``
+    parent: np.ndarray
+    li: np.ndarray
+    lx: np.ndarray
+    d: np.ndarray
+    data: np.ndarray  #: the assembled matrix
+    rhs: np.ndarray  #: the assembled right-hand side
+    x: np.ndarray  #: the last solution (the warm start)
+    prm: np.ndarray  #: parameters and counters (``L_*`` slots)
+
 
 #: slots of the parameter array of a numba solve state (:meth:`LubricatedSystem.numba_state`)
 (
@@ -92,7 +114,7 @@ def solve_state(state):
 def _factor(state):
     """Factorise ``state``'s matrix afresh; False if it is not positive definite."""
     (indptr, indices, _, _, perm, iperm, lp, parent, li, lx, d, data, _, _, prm) = state
-    n = state[12].shape[0]
+    n = state.rhs.shape[0]
     prm[L_FACTORED] = 0.0
     prm[L_CURRENT] = 0.0
     if ldl_numeric(n, indptr, indices, data, perm, iperm, lp, parent, li, lx, d) < n:
@@ -172,11 +194,12 @@ def assemble_state(state, pos, radii, pairs, width, c_t, c_r, n_mobile, top_star
     its lubrication parameters and scatter map; ``contact_lub`` the squeeze function in contact
     (it depends on ``k_n``, so the caller passes it: negative, the default, for the lubrication
     frozen at zero gap)."""
-    prm = state[14]
+    prm = state.prm
     assemble_system(
         pos, radii, pairs, width, n_mobile, top_start, shear, u_top, c_t, c_r, force, torque,
         wall_force_y, kappa_lx, prm[L_DELTA], prm[L_CUTOFF], prm[L_CONTINUOUS] != 0.0,
-        state[2], state[3], np.int64(prm[L_WALL_SLOT]), state[11], state[12], contact_lub,
+        state.slots, state.diag_slots, np.int64(prm[L_WALL_SLOT]), state.data, state.rhs,
+        contact_lub,
     )  # fmt: skip
 
 
@@ -219,5 +242,5 @@ def solve_lubricated(
     status = solve_state(state)
     if status != 0:
         return 0.0, 0.0, status
-    vmax, vy = write_velocities(state[13], pos, n_mobile, top_start, shear, vel, omega)
+    vmax, vy = write_velocities(state.x, pos, n_mobile, top_start, shear, vel, omega)
     return vmax, vy, 0

@@ -58,6 +58,7 @@ from granflow.particles.lubricated_solve import (
     L_REUSE_TOL,
     L_WALL_SLOT,
     LUB_PARAM_SIZE,
+    SolveState,
 )
 from granflow.particles.lubrication import DELTA, FROZEN_CONTACT, GAP_CUTOFF
 from granflow.particles.sparse_linalg import block_jacobi, csr_matvec, pcg, pcg_ldl
@@ -284,12 +285,12 @@ class LubricatedSystem:
         )
         return fpair, tpair
 
-    def numba_state(self, pairs=None) -> tuple:
+    def numba_state(self, pairs=None) -> SolveState:
         """The arrays :func:`solve_lubricated` needs, for ``pairs`` (or the current pair list).
 
         Build it again after every pair-list rebuild (cost: the pattern, SuperLU's ordering of
         a surrogate SPD matrix with the same pattern, and the elimination tree: a few ms at
-        N = 600). The last element is the parameter array (``L_*`` slots), where
+        N = 600). Its ``prm`` is the parameter array (``L_*`` slots), where
         ``solve_lubricated`` also counts iterations and factorisations.
         """
         if pairs is not None:
@@ -310,7 +311,7 @@ class LubricatedSystem:
         prm[L_REFACTOR_IT] = self.refactor_iterations
         prm[L_WALL_SLOT] = self.wall_slot
         prm[L_CHECK_TOL] = self.check_tol
-        return (
+        return SolveState(
             self.indptr,
             self.indices,
             self.slots,

@@ -361,6 +361,7 @@ class Simulation:
     def _restore_warm(self, st) -> None:
         if "lub_" + str(WARM_SLOTS[0]) not in st:
             return
+        from granflow.particles.lubricated_solve import SolveState
         from granflow.particles.stepper_lubricated import LubricatedStepper
 
         lay = self.layout
@@ -375,9 +376,9 @@ class Simulation:
                     return  # not this pair list's: start cold
                 fresh[i][...] = saved
             if tag == "lub":
-                lub.state = tuple(fresh)
+                lub.state = SolveState(*fresh)
             else:
-                lub.state_m = tuple(fresh)
+                lub.state_m = SolveState(*fresh)
         lub._pairs = self.pairs
         self._lubricated = lub
 
@@ -756,7 +757,7 @@ class Simulation:
                 "lubricated velocity solve of the measurement failed (resistance matrix not "
                 f"positive definite or residual too large) at strain {self.strain:.6g}"
             )
-        x = state[13]
+        x = state.x
         u_na = x[: 3 * lay.n_mobile].reshape(lay.n_mobile, 3).copy()
         v_y = float(x[-1]) if lub.has_wall else 0.0
         self.last_lubricated_solve = (u_na, v_y)

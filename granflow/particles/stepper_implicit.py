@@ -62,6 +62,7 @@ from numba import njit
 from granflow.particles import forces
 from granflow.particles.contact_stiffness import add_contact_stiffness, apply_contact_stiffness
 from granflow.particles.lubricated_solve import (
+    SolveState,
     assemble_state,
     solve_again,
     solve_state,
@@ -125,12 +126,12 @@ def first_stage(pair_forces, s, aux, H0, remaining, worst, out):
                        kappa_eff, contact_lub)  # fmt: skip
         add_contact_stiffness(
             s.pos, s.radii, s.pairs, s.xi, p.width, s.n_mobile, s.top_start, p.k_n, p.k_t, p.mu,
-            aux.with_friction, gamma * dt, p.shear, p.shear * H0, state_a[2], state_a[11],
-            state_a[12], ws.kind,
+            aux.with_friction, gamma * dt, p.shear, p.shear * H0, state_a.slots,
+            state_a.data, state_a.rhs, ws.kind,
         )  # fmt: skip
         if solve_state(state_a) != 0:
             return False, dt, False, vy0, Fw, worst
-        vmax, vy0 = write_velocities(state_a[13], s.pos, s.n_mobile, s.top_start, p.shear,
+        vmax, vy0 = write_velocities(state_a.x, s.pos, s.n_mobile, s.top_start, p.shear,
                                      s.vel0, s.om0)  # fmt: skip
         shorter = dt
         if vmax * dt > DT_SLACK * dmax:
@@ -177,7 +178,7 @@ def second_stage(pair_forces, s, aux, H1, dt, worst):
                    kappa_eff, contact_lub)  # fmt: skip
     if solve_state(state_m) != 0:
         return False, 0.0, worst
-    _, vy1 = write_velocities(state_m[13], s.pos1, s.n_mobile, s.top_start, p.shear, s.vel1,
+    _, vy1 = write_velocities(state_m.x, s.pos1, s.n_mobile, s.top_start, p.shear, s.vel1,
                               s.om1)  # fmt: skip
     if p.kappa_lx <= 0.0 and abs(vy1) * dt > p.dmax:
         vy1 = math.copysign(p.dmax / dt, vy1)
@@ -252,8 +253,8 @@ class Work(NamedTuple):
 class Implicit(NamedTuple):
     """The ROS2 scheme's data (``aux`` of :func:`~granflow.particles.step_loop.run_steps`)."""
 
-    state_a: tuple  #: solve state of the stage-1 matrix R + g h K
-    state_m: tuple  #: solve state of the plain R of stage 2
+    state_a: SolveState  #: solve state of the stage-1 matrix R + g h K
+    state_m: SolveState  #: solve state of the plain R of stage 2
     gamma: float  #: ROS2's gamma
     kappa_eff: float  #: the top wall's drag (:func:`~granflow.particles.step_loop.wall_drag`)
     contact_lub: float  #: the squeeze function in contact
@@ -285,7 +286,7 @@ def advance_implicit_frictional(
     stage 2; each keeps its own factorisation) and the squeeze function in contact
     ``contact_lub`` of both stages (at this call's ``k_n``; negative: the lubrication frozen at
     zero gap)."""
-    ws = _work(pos.shape[0], pairs.shape[0], state_a[12].shape[0], out, prm[P_DTC])
+    ws = _work(pos.shape[0], pairs.shape[0], state_a.rhs.shape[0], out, prm[P_DTC])
     kappa_eff = wall_drag(prm[P_KAPPA] * prm[P_WIDTH], c_t, n_mobile)
     run_steps(
         first_stage, second_stage, third_stage,
@@ -302,7 +303,7 @@ def advance_implicit_frictionless(
     strain_goal, max_steps, out, state_a, state_m, gamma, contact_lub=-1.0,
 ):  # fmt: skip
     """:func:`advance_implicit_frictional` with normal springs only."""
-    ws = _work(pos.shape[0], pairs.shape[0], state_a[12].shape[0], out, prm[P_DTC])
+    ws = _work(pos.shape[0], pairs.shape[0], state_a.rhs.shape[0], out, prm[P_DTC])
     kappa_eff = wall_drag(prm[P_KAPPA] * prm[P_WIDTH], c_t, n_mobile)
     run_steps(
         first_stage, second_stage, third_stage,

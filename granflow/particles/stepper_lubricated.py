@@ -278,7 +278,7 @@ class LubricatedStepper:
         flag = 1.0 if self.system.continuous else 0.0
         for state in (self.state, self.state_m):
             if state is not None:
-                state[14][L_CONTINUOUS] = flag
+                state.prm[L_CONTINUOUS] = flag
 
     def contact_lub(self, k_n: float) -> float:
         """The squeeze function in contact at the stiffness ``k_n``

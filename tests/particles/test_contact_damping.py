@@ -422,7 +422,7 @@ def test_the_engine_runs_the_scene_contact_model_in_the_solve_and_the_measuremen
     sim.compress()
     sim.advance_to(0.005, 1e-2)
     lub = sim._lubricated
-    assert lub.system.continuous is False and lub.state[14][L_CONTINUOUS] == 0.0
+    assert lub.system.continuous is False and lub.state.prm[L_CONTINUOUS] == 0.0
     assert lub.contact_relaxation_time == 2e-3
     sim.lubrication_forces(1e-2)
     lay = sim.layout

@@ -9,6 +9,7 @@ import pytest
 
 from granflow.errors import SceneError, SolverError
 from granflow.particles import cells, forces, stepper
+from granflow.particles.lubricated_solve import L_RESIDUAL
 from granflow.particles.solver import Simulation
 from granflow.particles.stepper_lubricated import LubricatedStepper
 
@@ -91,7 +92,7 @@ def test_lubricated_shear_keeps_overlaps_bounded_and_the_wall_balanced(prepared)
     assert sim.out[stepper.O_OVERLAP] < 0.02
     assert np.all(np.isfinite(sim.pos)) and sim.H > 0
     # the wall velocity of the last stage balances load, contacts and lubrication exactly
-    assert lub.state[-1][-1] < 1e-8  # L_RESIDUAL of the last solve
+    assert lub.state.prm[L_RESIDUAL] < 1e-8  # of the last solve
 
 
 def test_lubrication_slows_the_compaction_of_a_loaded_layer(prepared):
