@@ -76,9 +76,7 @@ from granflow.particles.step_loop import (
     O_KW,
     O_RETRIES,
     O_VY,
-    P_DTC,
-    P_KAPPA,
-    P_WIDTH,
+    parameters,
     run_steps,
     top_wall_force,
     wall_drag,
@@ -286,8 +284,9 @@ def advance_implicit_frictional(
     stage 2; each keeps its own factorisation) and the squeeze function in contact
     ``contact_lub`` of both stages (at this call's ``k_n``; negative: the lubrication frozen at
     zero gap)."""
-    ws = _work(pos.shape[0], pairs.shape[0], state_a.rhs.shape[0], out, prm[P_DTC])
-    kappa_eff = wall_drag(prm[P_KAPPA] * prm[P_WIDTH], c_t, n_mobile)
+    par = parameters(prm)
+    ws = _work(pos.shape[0], pairs.shape[0], state_a.rhs.shape[0], out, par.dt_c)
+    kappa_eff = wall_drag(par.kappa_lx, c_t, n_mobile)
     run_steps(
         first_stage, second_stage, third_stage,
         forces.pair_forces_frictional, forces.spring_rates_frictional,
@@ -303,8 +302,9 @@ def advance_implicit_frictionless(
     strain_goal, max_steps, out, state_a, state_m, gamma, contact_lub=-1.0,
 ):  # fmt: skip
     """:func:`advance_implicit_frictional` with normal springs only."""
-    ws = _work(pos.shape[0], pairs.shape[0], state_a.rhs.shape[0], out, prm[P_DTC])
-    kappa_eff = wall_drag(prm[P_KAPPA] * prm[P_WIDTH], c_t, n_mobile)
+    par = parameters(prm)
+    ws = _work(pos.shape[0], pairs.shape[0], state_a.rhs.shape[0], out, par.dt_c)
+    kappa_eff = wall_drag(par.kappa_lx, c_t, n_mobile)
     run_steps(
         first_stage, second_stage, third_stage,
         forces.pair_forces_frictionless, forces.spring_rates_none,

@@ -52,6 +52,7 @@ from granflow.particles.step_loop import (  # noqa: F401  (FREE_WALL_DRAG: the e
     O_VY,
     STATUS_SOLVE_FAILED,
     no_correction,
+    parameters,
     run_steps,
     top_wall_force,
     wall_drag,
@@ -202,7 +203,7 @@ def advance_lubricated_frictional(
         forces.pair_forces_frictional, forces.spring_rates_frictional,
         pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na,
         prm, strain_goal, max_steps, out,
-        (lub_state, contact_lub, wall_drag(prm[st.P_KAPPA] * prm[st.P_WIDTH], c_t, n_mobile)),
+        (lub_state, contact_lub, wall_drag(parameters(prm).kappa_lx, c_t, n_mobile)),
     )  # fmt: skip
 
 
@@ -217,7 +218,7 @@ def advance_lubricated_frictionless(
         forces.pair_forces_frictionless, forces.spring_rates_none,
         pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na,
         prm, strain_goal, max_steps, out,
-        (lub_state, contact_lub, wall_drag(prm[st.P_KAPPA] * prm[st.P_WIDTH], c_t, n_mobile)),
+        (lub_state, contact_lub, wall_drag(parameters(prm).kappa_lx, c_t, n_mobile)),
     )  # fmt: skip
 
 
