@@ -247,16 +247,6 @@ def _groups(d: Path) -> list[list[Path]]:
     return list(groups.values())
 
 
-def _flat(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[prefix + k] = v
-    return out
-
-
 class _Pooled:
     """The members of one or several stores of one stiffness and ingredient as one ensemble:
     ``members``, the scene of the first, and the series' mean and standard error over all
@@ -270,9 +260,11 @@ class _Pooled:
         # later: its finished members count now, the rest when they finish)
         self.all_members = [m for r in self.runs for m in r.members]
         self.members = [m for m in self.all_members if m.status == "complete"]
-        ref = _flat(self.scene)
+        from granflow.study.compare import flatten
+
+        ref = flatten(self.scene)
         for r in self.runs[1:]:  # keys of an older store's scene missing: their defaults
-            other = _flat(r.scene)
+            other = flatten(r.scene)
             diff = [k for k in set(ref) & set(other) if ref[k] != other[k]]
             diff = [k for k in diff if k not in ("particles.start_from", "particles.realizations")]
             if diff:

@@ -45,11 +45,12 @@ class Comparison:
     twin_source: str
 
 
-def _flat(d, prefix: str = "") -> dict[str, Any]:
+def flatten(d, prefix: str = "") -> dict[str, Any]:
+    """``{"a": {"b": 1}}`` -> ``{"a.b": 1}`` (a scene table by its dotted keys)."""
     out: dict[str, Any] = {}
     for k, v in dict(d).items():
         if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
+            out.update(flatten(v, f"{prefix}{k}."))
         else:
             out[prefix + k] = v
     return out
@@ -77,7 +78,7 @@ def _same_scene(stored: dict, scene) -> bool:
     from granflow.runs.store import _json
 
     def norm(d):
-        flat = _flat({k: v for k, v in dict(d).items() if k != "derived"})
+        flat = flatten({k: v for k, v in dict(d).items() if k != "derived"})
         if flat.get("particles.start_from"):  # the same kept states, however the paths read
             flat["particles.start_from"] = _resolved_specs(flat["particles.start_from"])
         return {k: json.dumps(v, sort_keys=True, default=str) for k, v in flat.items()}
