@@ -50,17 +50,24 @@ def write_state(group, strain: float, state: dict[str, Any], meta: dict[str, Any
     the same name is replaced (a resumed run keeps its states again at the same strains).
     """
     name = state_name(strain)
-    try:
-        sg = group.require_group(STATES)
-    except Exception:  # created by another writer in between
-        sg = group[STATES]
-    if name in sg:
-        del sg[name]
-    g = sg.create_group(name)
+    g = fresh_group(group, STATES, name)
     scalars = write_arrays(g, state)
     attrs = {"strain": float(strain), "scalars": scalars, **dict(meta or {}), "complete": True}
     g.update_attributes(json.loads(json.dumps(attrs, default=_plain)))
     return name
+
+
+def fresh_group(group, parent: str, name: str):
+    """An empty ``group/parent/name`` (``parent`` created if missing, even by another writer in
+    between; an existing ``name`` replaced): where a kept state or a snapshot is written, its
+    ``complete`` attribute last."""
+    try:
+        pg = group.require_group(parent)
+    except Exception:  # created by another writer in between
+        pg = group[parent]
+    if name in pg:
+        del pg[name]
+    return pg.create_group(name)
 
 
 def write_arrays(group, state, error=StateError, what: str = "state") -> dict[str, Any]:

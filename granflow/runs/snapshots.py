@@ -55,15 +55,10 @@ def write_snapshot(group, strain: float, data: dict[str, np.ndarray], meta: dict
     ``group/snapshots/<snapshot_name(strain)>``, the attribute ``complete`` last. Returns the
     snapshot's name."""
     from granflow.runs.store import array_attrs
+    from granflow.states import fresh_group
 
     name = snapshot_name(strain)
-    try:
-        sg = group.require_group(SNAPSHOTS)
-    except Exception:  # created by another writer in between
-        sg = group[SNAPSHOTS]
-    if name in sg:
-        del sg[name]
-    g = sg.create_group(name)
+    g = fresh_group(group, SNAPSHOTS, name)
     for key, value in data.items():
         a = np.array(value, order="C")
         dims, units = SNAPSHOT_FIELDS.get(key, (tuple(f"{key}_{i}" for i in range(a.ndim)), ""))
