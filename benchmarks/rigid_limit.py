@@ -413,40 +413,55 @@ def analyse(args) -> dict:
 GRANFLOW_RHEOLOGY = {"phi_c": 0.7934, "K": 0.583, "beta": 0.453}
 
 
+def pre_step_state(src: Path, strains, scene_name: str) -> tuple[float, float, float]:
+    """``(H_i/a, kappa, phi)`` of the source's kept states at ``strains``, averaged."""
+    from granflow import states
+    from granflow.particles.measure import state_summary
+
+    part_scene = granflow.load_scene(scene_name)
+    summ = [state_summary(states.read_state(f"{src}:{s}")[0], part_scene) for s in strains]
+    return tuple(float(np.mean([d[k] for d in summ])) for k in ("H_over_a", "kappa", "phi"))
+
+
+def paper_gamma0(J_i: float, J_f: float) -> float:
+    """The paper's gamma0: 0.48 for a dilation, 0.28 for a compaction."""
+    return 0.48 if J_f > J_i else 0.28
+
+
+def continuum_run(law, J_i, J_f, H_i, kappa, strain, rheology=None, extra=()):
+    """One continuum run of the closure ``law`` on a particle layer's pre-step state (its
+    ``H_i`` and the top wall's ``kappa``), the paper's gamma0 for Darcy–Reynolds, the scene's
+    rheology updated by ``rheology``; records profiles at the table's strains up to
+    ``strain``."""
+    base = granflow.load_scene("dilation" if J_f > J_i else "compaction")
+    over = [
+        f"closure.law={law}",
+        f"protocol.J_initial={J_i}",
+        f"protocol.J_final={J_f}",
+        f"layer.height_over_a={H_i}",
+        f"walls.top.kappa={kappa}",
+        f"protocol.strain={strain}",
+        f"protocol.record_profiles_at={list(STRAINS_UPTO(strain))}",
+    ]
+    over += [f"rheology.{k}={v}" for k, v in (rheology or {}).items()]
+    if law == "darcy-reynolds":
+        over.append(f"closure.gamma0={paper_gamma0(J_i, J_f)}")
+    return granflow.run(base.with_overrides([*over, *extra]), progress=False)
+
+
 def continuum_reference(args, src: Path, strains) -> dict:
     """Both continuum closures on the source's own pre-step state (H_i and the top wall's
     kappa of the kept states, averaged), with the scene's rheology (the paper's K, beta) and
     with granflow's own particle rheology, the paper's gamma0: P_p(0)/P_ext and the series
     at the table's strains."""
-    from granflow import states
-    from granflow.particles.measure import state_summary
-
     c = CASES[args.case]
-    part_scene = granflow.load_scene(c["scene"])
-    summ = [state_summary(states.read_state(f"{src}:{s}")[0], part_scene) for s in strains]
-    H_i = float(np.mean([d["H_over_a"] for d in summ]))
-    kappa = float(np.mean([d["kappa"] for d in summ]))
-    phi_i = float(np.mean([d["phi"] for d in summ]))
-    dilation = c["J_f"] > c["J_i"]
-    gamma0 = 0.48 if dilation else 0.28
-    base = granflow.load_scene("dilation" if dilation else "compaction")
+    H_i, kappa, phi_i = pre_step_state(src, strains, c["scene"])
+    gamma0 = paper_gamma0(c["J_i"], c["J_f"])
     out = {"H_i": H_i, "phi_i_particles": phi_i, "kappa": kappa, "gamma0": gamma0}
     rheologies = {"paper": {}, "granflow": GRANFLOW_RHEOLOGY}
     for rname, rh in rheologies.items():
         for law in ("darcy-reynolds", "steady-state"):
-            over = [
-                f"closure.law={law}",
-                f"protocol.J_initial={c['J_i']}",
-                f"protocol.J_final={c['J_f']}",
-                f"layer.height_over_a={H_i}",
-                f"walls.top.kappa={kappa}",
-                f"protocol.strain={max(args.strain, 1.0)}",
-                f"protocol.record_profiles_at={list(STRAINS_UPTO(max(args.strain, 1.0)))}",
-            ]
-            over += [f"rheology.{k}={v}" for k, v in rh.items()]
-            if law == "darcy-reynolds":
-                over.append(f"closure.gamma0={gamma0}")
-            run = granflow.run(base.with_overrides(over), progress=False)
+            run = continuum_run(law, c["J_i"], c["J_f"], H_i, kappa, max(args.strain, 1.0), rh)
             key = f"{law}/{rname}"
             out[key] = {f"{s:g}": run.at_strain("Pp_bottom_over_Pext", s) for s in (0.0, *STRAINS)}
             out[key + "/series"] = {
