@@ -1,0 +1,85 @@
+"""Darcy–Reynolds with a load-driven relaxation: the packing rearranges under the shear and
+under its own pressure.
+
+The paper's closure ties every change of phi to the shear, ``gamma0 Dphi/Dgamma = -(phi -
+phi_SS(J))``: at rate ``gammadot/gamma0``. A loose packing under a pressure much larger than
+its viscous stress also compacts without shear, on the viscous time of the load ``eta/P``
+(``benchmarks/compaction_cause.py``: after a compaction step granflow's particles compact on
+``t P_f/eta``, whatever the shear rate). With both,
+
+    Dphi/Dt = -(gammadot + alpha P/eta) (phi - phi_SS(J)) / gamma0,
+
+which per unit strain (engine units, ``J = 1/P``) reads ``F = g(P) phidot + phi - phi_SS(1/P)``
+with ``g(P) = gamma0 / (1 + alpha P)``. ``alpha = 0`` is the ``darcy-reynolds`` closure; the
+load term matters where ``alpha/J`` is not small: after large compaction steps (``J_f`` below
+about ``alpha``), not in the paper's dilations.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import attrs
+import numpy as np
+from numba import njit
+
+from granflow.laws.base import non_negative, positive
+from granflow.laws.closures import DarcyReynolds
+
+
+class LoadDrivenParameters(NamedTuple):
+    gamma0: float
+    alpha: float
+
+
+@njit(cache=True, error_model="numpy")
+def load_driven_kernel(p, c):
+    """``F = gamma0/(1 + alpha P) phidot + phi - phi_SS(1/P)`` and its partials per cell."""
+    for i in range(c.phi.size):
+        g = p.gamma0 / (1.0 + p.alpha * c.P[i])
+        c.F[i] = c.phi[i] - c.phi_ss[i] + g * c.phidot[i]
+        c.F_phi[i] = 1.0
+        c.F_phidot[i] = g
+        c.F_P[i] = -(p.alpha * g * g / p.gamma0) * c.phidot[i] - c.dphi_ss_dlogP[i] / c.P[i]
+
+
+@attrs.frozen
+class LoadDrivenDarcyReynolds(DarcyReynolds):
+    """Darcy–Reynolds whose relaxation runs at ``(gammadot + alpha P/eta)/gamma0``.
+
+    Parameters
+    ----------
+    gamma0 : float
+        Relaxation strain of the shear-driven part (> 0), as in ``darcy-reynolds``.
+    alpha : float
+        Weight of the load-driven part (>= 0, dimensionless): the packing relaxes by one
+        ``gamma0`` in the time ``gamma0 eta/(alpha P)`` without shear. 0 is ``darcy-reynolds``.
+    """
+
+    name = "darcy-reynolds-load"
+    kernel = load_driven_kernel
+    Parameters = LoadDrivenParameters
+
+    gamma0: float = attrs.field(default=0.28, validator=positive)
+    alpha: float = attrs.field(default=0.0, validator=non_negative)
+
+    def relaxation(self, P):
+        """``g(P) = gamma0 / (1 + alpha P)``, the relaxation strain at pressure ``P``."""
+        return self.gamma0 / (1.0 + self.alpha * np.asarray(P, dtype=float))
+
+    def residual(self, phi, phidot, P, rheology):
+        return self.relaxation(P) * phidot + phi - rheology.phi_ss_of_P(P)
+
+    def partials(self, phi, phidot, P, rheology):
+        P = np.asarray(P, dtype=float)
+        g = self.relaxation(P)
+        shape = np.broadcast(phi, phidot, P).shape
+        return (
+            np.ones(shape),
+            np.broadcast_to(g, shape),
+            -(self.alpha * g * g / self.gamma0) * np.asarray(phidot, dtype=float)
+            - rheology.dphi_ss_dlogP(P) / P,
+        )
+
+
+__all__ = ["LoadDrivenDarcyReynolds"]
