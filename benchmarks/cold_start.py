@@ -63,7 +63,7 @@ def cpu():
     r = resource.getrusage(resource.RUSAGE_SELF)
     return r.ru_utime + r.ru_stime
 import granflow
-from granflow.runs.hooks import MemoryHook
+from granflow.hooks import MemoryHook
 kind, over = sys.argv[1], json.loads(sys.argv[2])
 if kind == "continuum":
     from granflow.continuum.solver import ContinuumEngine

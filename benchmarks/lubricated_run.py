@@ -38,9 +38,9 @@ import attrs
 import numpy as np
 
 import granflow
+from granflow.hooks import Hook
 from granflow.particles import stepper
 from granflow.particles.solver import Simulation
-from granflow.runs.hooks import Hook
 
 RESULTS = Path(__file__).parent / "results"
 

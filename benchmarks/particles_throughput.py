@@ -71,8 +71,8 @@ def full_run():
     """The built-in particles-dilation scene on the drag-only path (N = 600, pre-shear 20,
     strain 50) through ``ParticleSolver.run``: wall and CPU time and the headline
     observables."""
+    from granflow.hooks import MemoryHook
     from granflow.particles.solver import ParticleSolver
-    from granflow.runs.hooks import MemoryHook
 
     scene = granflow.load_scene("particles-dilation", ["particles.lubrication=false"])
     hook = MemoryHook()

@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 
 import granflow
+from granflow.hooks import MemoryHook
 from granflow.particles.solver import ParticleSolver, Simulation
-from granflow.runs.hooks import MemoryHook
 
 RESULTS = Path(__file__).parent / "results"
 

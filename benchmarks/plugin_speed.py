@@ -99,7 +99,7 @@ def worker(names):
     import numpy as np
 
     from granflow.continuum.solver import ContinuumEngine
-    from granflow.runs.hooks import MemoryHook
+    from granflow.hooks import MemoryHook
 
     scenes = {}
     for name in names:
@@ -175,7 +175,7 @@ COLD_CHILD = """
 import sys, time, resource
 import granflow
 from granflow.continuum.solver import ContinuumEngine
-from granflow.runs.hooks import MemoryHook
+from granflow.hooks import MemoryHook
 sc = granflow.load_scene({scene!r}, {over!r})
 c0, t0 = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
 ContinuumEngine(sc).run(MemoryHook())

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from granflow import load_scene
-from granflow.runs.hooks import ProfileRecord, RunInfo
+from granflow.hooks import ProfileRecord, RunInfo
 from granflow.runs.run import run
 from granflow.runs.store import StoreWriter
 

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING, ClassVar
 
 if TYPE_CHECKING:
-    from granflow.runs.hooks import Hook
+    from granflow.hooks import Hook
     from granflow.scene import Scene
 
 
@@ -15,7 +15,7 @@ class Solver(abc.ABC):
     """An engine: ``run(scene, hooks)`` advances the state and calls the hooks at record points.
 
     A solver knows nothing of zarr, files or progress bars: the run-store writer, the
-    checkpoint writer and the progress bar are hooks (:mod:`granflow.runs.hooks`).
+    checkpoint writer and the progress bar are hooks (:mod:`granflow.hooks`).
     """
 
     name: ClassVar[str] = ""

@@ -251,8 +251,8 @@ def _running_member_with_a_checkpoint(out: Path):
 
 
 def test_a_worker_process_killed_mid_member_is_replaced_and_the_member_continues(tmp_path):
+    from granflow.hooks import MemoryHook
     from granflow.particles.solver import ParticleSolver
-    from granflow.runs.hooks import MemoryHook
 
     scene = particle_scene()
     out = tmp_path / "kill.zarr"

@@ -116,8 +116,8 @@ def test_on_a_cluster_a_member_that_raises_fails_alone_with_its_error(cluster, t
 def test_a_worker_killed_mid_member_has_its_member_rerun_elsewhere_from_its_checkpoint(
     cluster, tmp_path
 ):
+    from granflow.hooks import MemoryHook
     from granflow.particles.solver import ParticleSolver
-    from granflow.runs.hooks import MemoryHook
 
     _, client = cluster
     scene = particle_scene()

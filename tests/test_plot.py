@@ -175,7 +175,7 @@ def test_the_title_states_the_resolved_scene_not_its_stale_title(monkeypatch, tm
 
 def _particle_store(path, scene, values):
     """A particle run's store written by hand (what the particle engine writes, without it)."""
-    from granflow.runs.hooks import RunInfo
+    from granflow.hooks import RunInfo
 
     w = StoreWriter(path)
     w.start(RunInfo(solver="particles", scene=scene.to_dict(), profile_length=4))

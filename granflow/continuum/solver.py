@@ -100,11 +100,11 @@ from granflow.continuum import kernels, stepper
 from granflow.continuum.grid import LagrangianGrid
 from granflow.continuum.options import ContinuumOptions
 from granflow.errors import GranflowError, SceneError, SolverError
+from granflow.hooks import SERIES, Hook, Hooks, ProfileRecord, RunInfo
 from granflow.laws import kernels as law_kernels
-from granflow.runs.hooks import SERIES, Hook, Hooks, ProfileRecord, RunInfo
 from granflow.solvers import Solver
 
-#: engine-specific series written beside :data:`granflow.runs.hooks.SERIES`
+#: engine-specific series written beside :data:`granflow.hooks.SERIES`
 EXTRA_SERIES = (
     "step",
     "steps",
@@ -727,7 +727,7 @@ class ContinuumEngine:
 
     # ------------------------------------------------------------------ observables
     def observables(self, strain, v, q, J_ext):
-        """The :data:`~granflow.runs.hooks.SERIES` record of a state."""
+        """The :data:`~granflow.hooks.SERIES` record of a state."""
         P = np.exp(q)
         H = self.grid.height(v)
         mu = self._friction(P)

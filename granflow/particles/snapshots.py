@@ -18,7 +18,7 @@ In the overdamped dynamics every mobile disk is then force-free: contact + lubri
 ``-c_i (U_i - U_inf(y_i)) = 0`` (to the solver's tolerance).
 
 Engine units: length ``a``, time ``1/gammadot``, force per unit depth ``eta_f gammadot a``
-(:data:`granflow.runs.hooks.SNAPSHOT_FIELDS`). ``pressure_over_Pext`` is each disk's pressure
+(:data:`granflow.hooks.SNAPSHOT_FIELDS`). ``pressure_over_Pext`` is each disk's pressure
 (:func:`granflow.particles.measure.particle_pressures`) over the imposed ``P_ext = 1/J_ext``.
 """
 
@@ -31,7 +31,7 @@ import numpy as np
 from granflow.particles import measure, stepper
 from granflow.particles.resistance import solve_drag_only
 
-#: ``species`` codes (:data:`granflow.runs.hooks.SPECIES`)
+#: ``species`` codes (:data:`granflow.hooks.SPECIES`)
 SMALL, LARGE, BOTTOM_WALL, TOP_WALL = 0, 1, 2, 3
 
 
@@ -51,7 +51,7 @@ def species_codes(radii: np.ndarray, layout, radii_pair) -> np.ndarray:
 def particle_snapshot(sim, J_ext: float) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """``(data, meta)`` of the simulation's present state at ``J_ext`` (``P_ext = 1/J_ext``).
 
-    ``data``: the per-particle arrays of :data:`granflow.runs.hooks.SNAPSHOT_FIELDS`
+    ``data``: the per-particle arrays of :data:`granflow.hooks.SNAPSHOT_FIELDS`
     (``lubrication_force`` only for a lubricated scene); ``meta``: ``strain`` (the phase's),
     ``J_ext``, ``H_over_a``, ``width_over_a``, ``n_mobile``, ``n_bottom``, ``n_top``,
     ``stiffness``, ``lubrication``, ``member``.

@@ -21,14 +21,14 @@ from collections.abc import Sequence
 import numpy as np
 
 from granflow.errors import SceneError, SolverError
+from granflow.hooks import SERIES, Hooks, ProfileRecord, RunInfo
 from granflow.particles import cells, forces, measure, stepper, wall_stress
 from granflow.particles.config import LUBRICATED_CONTACT_FRACTION, ParticleOptions, ParticleSection
 from granflow.particles.packing import Layout, initial_state
 from granflow.particles.snapshots import particle_snapshot
-from granflow.runs.hooks import SERIES, Hooks, ProfileRecord, RunInfo
 from granflow.solvers import Solver
 
-#: extra series of the particle engine (beside :data:`granflow.runs.hooks.SERIES`)
+#: extra series of the particle engine (beside :data:`granflow.hooks.SERIES`)
 EXTRA_SERIES = (
     "max_overlap",
     "dt",
@@ -51,7 +51,7 @@ EXTRA_UNITS = {
 }
 
 PHASE_COMPRESS, PHASE_PRESHEAR, PHASE_RUN = 0, 1, 2
-#: the phases' names for the progress hooks (:attr:`granflow.runs.hooks.RunInfo.phases`)
+#: the phases' names for the progress hooks (:attr:`granflow.hooks.RunInfo.phases`)
 PHASE_NAMES = {PHASE_COMPRESS: "prepare", PHASE_PRESHEAR: "pre-shear", PHASE_RUN: "run"}
 #: records of the pre-shear (``preshear/``): about this many over its strain, each at the first
 #: kernel return past its strain (between kernel calls: the trajectory is not changed)
@@ -1260,14 +1260,14 @@ def _member_job(scene, member_hooks_list, k, state, stop=None):
 
 def run_members(scene, hooks=(), resume: dict | None = None):
     """Realisations ``0 .. n-1`` with seeds ``particles.seed + k``, each on its own member
-    hooks (:func:`granflow.runs.hooks.member_hooks`; the run store averages them), through the
-    ensemble path (:func:`granflow.runs.ensemble.run_members_threads`): in up to
+    hooks (:func:`granflow.hooks.member_hooks`; the run store averages them), through the
+    ensemble path (:func:`granflow.executors.run_members_threads`): in up to
     ``engine.workers`` threads (the time-step kernel runs without the GIL). A failed member
     does not stop the others (its error is raised once they have ended); Ctrl-C stops every
     running member at its next kernel call. With ``resume``, members marked complete are
     skipped and the others continue from their checkpoints."""
-    from granflow.runs.ensemble import run_members_threads
-    from granflow.runs.hooks import member_hooks
+    from granflow.executors import run_members_threads
+    from granflow.hooks import member_hooks
 
     hk = hooks if isinstance(hooks, Hooks) else Hooks(hooks)
     hk.start(_run_info(scene))

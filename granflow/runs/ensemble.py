@@ -94,8 +94,9 @@ import attrs
 import numpy as np
 
 from granflow.errors import GranflowError
+from granflow.executors import STOP_GRACE_SECONDS, InlineExecutor, Task, died, drive
+from granflow.hooks import Hook, Hooks, MemoryHook
 from granflow.runs import lock as _lock
-from granflow.runs.hooks import Hook, Hooks, MemoryHook
 from granflow.runs.store import (
     PROFILE_FIELDS,
     Run,
@@ -120,8 +121,6 @@ LEASE_BEAT_SECONDS = 10.0
 LEASE_STALE_SECONDS = 60.0
 #: how long a member waits for a live lease holder to let go (seconds)
 LEASE_WAIT_SECONDS = LEASE_STALE_SECONDS + 2 * LEASE_BEAT_SECONDS
-#: after Ctrl-C, how long the driver waits for running members to stop (seconds)
-STOP_GRACE_SECONDS = 30.0
 MANIFEST_STATUSES = ("pending", "complete", "failed", "interrupted")
 
 
@@ -603,103 +602,6 @@ def run_sweep_member(spec: Mapping[str, Any], stop=None) -> dict[str, Any]:
 # ============================================================================ executors
 
 
-@attrs.frozen
-class Task:
-    """A member to run: ``fn(arg, stop) -> outcome dict``, named by ``key``."""
-
-    key: tuple
-    fn: Callable[..., dict[str, Any]]
-    arg: Any
-
-
-def _died(key, why: str, status: str = "failed") -> dict[str, Any]:
-    return {"status": status, "message": why, "finished": _now(), "seconds": 0.0}
-
-
-class InlineExecutor:
-    """Members one after the other in this process (Ctrl-C reaches the member itself)."""
-
-    name = "inline"
-
-    def __init__(self):
-        self.stop_flag = threading.Event()
-        self.queue: collections.deque[Task] = collections.deque()
-
-    def start(self, tasks: Sequence[Task]) -> None:
-        self.queue.extend(tasks)
-
-    def outcomes(self, deadline: float | None = None) -> Iterator[tuple[tuple, dict]]:
-        while self.queue and not self.stop_flag.is_set():
-            task = self.queue.popleft()
-            out = task.fn(task.arg, self.stop_flag)
-            out.setdefault("worker", "inline")
-            yield task.key, out
-
-    def stop(self) -> None:
-        self.stop_flag.set()
-        self.queue.clear()
-
-    def cancel(self) -> None:
-        self.queue.clear()
-
-    def close(self) -> None:
-        pass
-
-
-class ThreadExecutor:
-    """Members in ``workers`` threads of this process (they share nothing; the particle
-    kernels release the GIL)."""
-
-    name = "threads"
-
-    def __init__(self, workers: int):
-        from concurrent.futures import ThreadPoolExecutor
-
-        self.stop_flag = threading.Event()
-        self.pool = ThreadPoolExecutor(max_workers=max(1, int(workers)))
-        self.futures: dict = {}
-
-    def _call(self, task: Task):
-        if self.stop_flag.is_set():
-            return _died(task.key, "stopped before it started", "interrupted")
-        try:
-            out = task.fn(task.arg, self.stop_flag)
-        except BaseException as exc:  # (a member of a run raises its own error)
-            out = {"status": "failed", "message": str(exc), "error": exc}
-        out.setdefault("worker", threading.current_thread().name)
-        return out
-
-    def start(self, tasks: Sequence[Task]) -> None:
-        for t in tasks:
-            self.futures[self.pool.submit(self._call, t)] = t.key
-
-    def outcomes(self, deadline: float | None = None) -> Iterator[tuple[tuple, dict]]:
-        from concurrent.futures import FIRST_COMPLETED, wait
-
-        while self.futures:
-            timeout = 0.2 if deadline is None else max(0.0, min(0.2, deadline - time.monotonic()))
-            done, _ = wait(list(self.futures), timeout=timeout, return_when=FIRST_COMPLETED)
-            for f in done:
-                key = self.futures.pop(f)
-                if f.cancelled():
-                    continue
-                yield key, f.result()
-            if deadline is not None and time.monotonic() >= deadline:
-                return
-
-    def stop(self) -> None:
-        self.stop_flag.set()
-        self.cancel()
-
-    def cancel(self) -> None:
-        for f in list(self.futures):
-            if f.cancel():
-                self.futures.pop(f)
-
-    def close(self) -> None:
-        self.pool.shutdown(wait=True, cancel_futures=True)
-
-
 class _ProcessStop:
     """A local worker's stop flag: set by the driver's ``stop`` message, or when the driver
     is gone (its end of the connection closed)."""
@@ -887,15 +789,13 @@ class ProcessExecutor:
                 self._bury(w)
                 self.deaths.setdefault(task.key, []).append(why)
                 if self.stopping:
-                    yield task.key, _died(task.key, f"{why} while stopping", "interrupted")
+                    yield task.key, died(f"{why} while stopping", "interrupted")
                 elif self.attempts[task.key] < self.max_attempts:
                     self.queue.appendleft(task)  # run again (from its checkpoint)
                 else:
                     yield (
                         task.key,
-                        _died(
-                            task.key, f"{why}: the worker running it died {self.max_attempts} times"
-                        ),
+                        died(f"{why}: the worker running it died {self.max_attempts} times"),
                     )
             if deadline is not None and time.monotonic() >= deadline:
                 return
@@ -1028,7 +928,7 @@ class DaskExecutor:
             for f in [f for f in self.futures if f.done()]:
                 key = self.futures.pop(f)
                 if f.status == "cancelled":
-                    yield key, _died(key, "cancelled before it ran", "interrupted")
+                    yield key, died("cancelled before it ran", "interrupted")
                     continue
                 try:
                     out = f.result()
@@ -1040,7 +940,7 @@ class DaskExecutor:
                             "the workers running it died too often (dask's allowed-failures; "
                             f"out of memory?): {text}"
                         )
-                    out = _died(key, f"{name}: {text}")
+                    out = died(f"{name}: {text}")
                 yield key, out
             if deadline is not None and time.monotonic() >= deadline:
                 return
@@ -1078,72 +978,6 @@ def make_executor(client=None, workers: int | None = None):
 
 
 # ============================================================================ the driver
-
-
-def drive(
-    executor,
-    tasks: Sequence[Task],
-    on_outcome: Callable[[tuple, dict], None],
-    *,
-    progress=None,
-    grace: float = STOP_GRACE_SECONDS,
-) -> None:
-    """Run ``tasks`` on ``executor``, calling ``on_outcome(key, outcome)`` as each ends.
-
-    On Ctrl-C (KeyboardInterrupt, SIGTERM turned into it): members not started are dropped,
-    running ones are asked to stop and their outcomes (``interrupted``, with what they
-    wrote) are taken for up to ``grace`` seconds (a second Ctrl-C stops waiting); then the
-    KeyboardInterrupt goes on."""
-    try:
-        executor.start(tasks)
-        for key, out in executor.outcomes():
-            on_outcome(key, out)
-            if progress is not None:
-                progress(out)
-    except KeyboardInterrupt:
-        executor.stop()
-        with contextlib.suppress(KeyboardInterrupt):
-            for key, out in executor.outcomes(deadline=time.monotonic() + grace):
-                on_outcome(key, out)
-                if progress is not None:
-                    progress(out)
-        raise
-    finally:
-        executor.cancel()
-        executor.close()
-
-
-def run_members_threads(run_one: Callable[[int, Any], Any], members: Sequence[int], workers: int):
-    """The realisations of one run (``particles.realizations``) through the ensemble path:
-    ``run_one(k, stop)`` for every member, inline (``workers == 1``) or in threads. A failed
-    member does not stop the others; the first failure is raised once all have ended (the
-    run is then ``failed``), Ctrl-C stops them all (``interrupted``)."""
-
-    def job(k, stop):
-        try:
-            run_one(k, stop)
-        except KeyboardInterrupt:
-            raise
-        except BaseException as exc:
-            return {"status": "failed", "message": str(exc), "error": exc}
-        return {"status": "complete"}
-
-    tasks = [Task((k,), job, k) for k in members]
-    workers = min(int(workers), max(1, len(tasks)))
-    errors: list[BaseException] = []
-
-    def note(key, out):
-        if out.get("error") is not None:
-            errors.append(out["error"])
-
-    if workers <= 1:
-        # in this process: Ctrl-C reaches the member itself (it ends interrupted and raises)
-        for t in tasks:
-            note(t.key, t.fn(t.arg, None))
-    else:
-        drive(ThreadExecutor(workers), tasks, note)
-    if errors:
-        raise errors[0]
 
 
 # ============================================================================ sweep store
@@ -2034,7 +1868,6 @@ __all__ = [
     "Sweep",
     "SweepPoint",
     "align_series",
-    "drive",
     "make_executor",
     "mean_stderr",
     "member_statistics",

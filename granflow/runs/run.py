@@ -28,7 +28,8 @@ from typing import Any
 
 from granflow import registry
 from granflow.errors import GranflowError, SolverError
-from granflow.runs.hooks import Hook, Hooks, MemoryHook, ProgressHook
+from granflow.hooks import Hook, Hooks, MemoryHook
+from granflow.runs.progress import ProgressHook
 from granflow.runs.store import Run, check_intact, open_run, resume_point
 from granflow.runs.writer import StoreWriter
 
@@ -165,7 +166,7 @@ def run(
         store with realisations the dict also holds ``members`` and ``member_status``, dicts
         by member index of each stored member's checkpoint (None if it has none) and status
         (a member not in them never started); the member writers from
-        :func:`~granflow.runs.hooks.member_hooks` then resume their members.
+        :func:`~granflow.hooks.member_hooks` then resume their members.
     quick : bool
         Passed to the solver as ``quick=True`` (a reduced size, for tests and demos).
     **options

@@ -6,7 +6,7 @@ Layout (a particle run's store, or each realisation's ``members/<k>/``)::
                                (:func:`snapshot_name`: ``"0"``, ``"0.01"``, ``"50"``)
       position [particle, xy], radius [particle], species [particle] (int8), velocity,
       angular_velocity, contact_force, lubrication_force (lubricated scenes), pressure_over_Pext
-                               (:data:`granflow.runs.hooks.SNAPSHOT_FIELDS`: dimension names and
+                               (:data:`granflow.hooks.SNAPSHOT_FIELDS`: dimension names and
                                ``units`` on every array); attributes ``strain``, ``J_ext``,
                                ``H_over_a``, ``width_over_a``, ``n_mobile``, ``n_bottom``,
                                ``n_top``, ``stiffness``, ``wall_velocity``, ``lubrication``,
@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from granflow.runs.hooks import SNAPSHOT_FIELDS, SPECIES
+from granflow.hooks import SNAPSHOT_FIELDS, SPECIES
 
 SNAPSHOTS = "snapshots"
 

@@ -86,8 +86,8 @@ from typing import Any
 
 import numpy as np
 
+from granflow.hooks import SERIES, SERIES_UNITS, Hook, ProfileRecord, RunInfo
 from granflow.runs import lock as _lock
-from granflow.runs.hooks import SERIES, SERIES_UNITS, Hook, ProfileRecord, RunInfo
 from granflow.runs.store import (
     PROFILE_DIMS,
     PROFILE_FIELDS,

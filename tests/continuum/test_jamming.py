@@ -21,7 +21,7 @@ import granflow
 import granflow.continuum.solver as solver_module
 from granflow.continuum.solver import ContinuumEngine
 from granflow.errors import SolverError
-from granflow.runs.hooks import MemoryHook
+from granflow.hooks import MemoryHook
 
 PHI_C = 0.80
 J_VALUES = [1e-14, 1e-12, 1e-10, 1e-8, 1e-6, 1e-4, 1e-2, 1.0]

@@ -11,8 +11,8 @@ import scipy.linalg
 import granflow
 from granflow.continuum import kernels
 from granflow.continuum.solver import ContinuumEngine
+from granflow.hooks import MemoryHook
 from granflow.laws.drags import Drag
-from granflow.runs.hooks import MemoryHook
 
 
 @attrs.frozen

@@ -12,10 +12,10 @@ import pytest
 import granflow
 from granflow.continuum.solver import ContinuumEngine, initial_state
 from granflow.errors import SceneError, SolverError
+from granflow.hooks import MemoryHook
 from granflow.laws.closures import Closure, DarcyReynolds
 from granflow.laws.drags import Drag
 from granflow.laws.rheology import PowerLaw
-from granflow.runs.hooks import MemoryHook
 
 # ----------------------------------------------------------------------------- plugin laws
 

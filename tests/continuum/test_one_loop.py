@@ -14,8 +14,8 @@ import pytest
 import granflow
 from granflow.continuum import stepper
 from granflow.continuum.solver import ContinuumEngine
+from granflow.hooks import MemoryHook
 from granflow.laws.closures import DarcyReynolds
-from granflow.runs.hooks import MemoryHook
 
 LAWS = [
     [],
@@ -90,7 +90,7 @@ import granflow
 from granflow.continuum import kernels, stepper
 from granflow.continuum.solver import ContinuumEngine
 from granflow.laws import compiled
-from granflow.runs.hooks import MemoryHook
+from granflow.hooks import MemoryHook
 from numba.core.registry import CPUDispatcher
 sc = granflow.load_scene("dilation", {short!r})
 ContinuumEngine(sc).run(MemoryHook())

@@ -16,8 +16,8 @@ from granflow.continuum.solver import (
     initial_state,
 )
 from granflow.errors import SolverError
+from granflow.hooks import SERIES, MemoryHook
 from granflow.laws.closures import Closure
-from granflow.runs.hooks import SERIES, MemoryHook
 
 CLOSURES = ["darcy-reynolds", "steady-state"]
 

@@ -20,7 +20,7 @@ import pytest
 
 import granflow
 from granflow.continuum.solver import FIRST_BUDGET, ContinuumEngine
-from granflow.runs.hooks import MemoryHook
+from granflow.hooks import MemoryHook
 
 SCHEDULE = (
     "protocol.schedule=[{strain=0, J=0.1}, {strain=1, J=0.01}, "
@@ -117,7 +117,7 @@ CHILD = textwrap.dedent(
     signal.signal(signal.SIGINT, signal.default_int_handler)
     import granflow
     from granflow.continuum.solver import ContinuumEngine
-    from granflow.runs.hooks import Hook
+    from granflow.hooks import Hook
 
     class Tick(Hook):
         def tick(self):

@@ -89,7 +89,7 @@ def test_a_top_wall_without_a_hydraulic_resistance_is_named_not_an_attribute_err
 
 def test_a_plugin_top_wall_with_the_contract_runs_the_continuum_engine():
     from granflow.continuum.solver import ContinuumEngine
-    from granflow.runs.hooks import MemoryHook
+    from granflow.hooks import MemoryHook
 
     @attrs.frozen
     class FixedKappa(Wall):

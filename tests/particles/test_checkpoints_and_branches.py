@@ -8,10 +8,10 @@ import pytest
 import granflow
 from granflow import states
 from granflow.errors import SceneError
+from granflow.hooks import MemoryHook
 from granflow.particles import stepper
 from granflow.particles.measure import shared_contact_fraction
 from granflow.particles.solver import ParticleSolver, run_member
-from granflow.runs.hooks import MemoryHook
 
 from .conftest import small_scene
 

@@ -10,10 +10,10 @@ import pytest
 import granflow
 from granflow import states
 from granflow.errors import SceneError
+from granflow.hooks import SNAPSHOT_FIELDS, MemoryHook
 from granflow.particles import solver as psolver
 from granflow.particles import stepper
 from granflow.runs import snapshots as rsnap
-from granflow.runs.hooks import SNAPSHOT_FIELDS, MemoryHook
 from granflow.runs.store import StoreError
 
 from .conftest import small_scene

@@ -7,8 +7,8 @@ import pytest
 
 import granflow
 from granflow.errors import SceneError
+from granflow.hooks import SERIES, Hook, MemoryHook
 from granflow.particles.solver import EXTRA_SERIES, ParticleSolver, Simulation, quick_scene
-from granflow.runs.hooks import SERIES, Hook, MemoryHook
 
 from .conftest import small_scene
 

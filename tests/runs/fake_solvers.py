@@ -31,7 +31,7 @@ import numpy as np
 from granflow import registry
 from granflow.continuum.options import ContinuumOptions
 from granflow.errors import SolverError
-from granflow.runs.hooks import Hooks, ProfileRecord, RunInfo
+from granflow.hooks import Hooks, ProfileRecord, RunInfo
 from granflow.solvers import Solver
 
 
@@ -207,7 +207,7 @@ class EnsembleSolver(FakeSolver):
     factors = (0.97, 1.0, 1.04)
 
     def run(self, scene, hooks=()):
-        from granflow.runs.hooks import member_hooks
+        from granflow.hooks import member_hooks
 
         hooks = Hooks(hooks)
         hooks.start(self.info(scene))
@@ -237,7 +237,7 @@ class ResumableEnsemble(FakeSolver):
     stop_at = 25
 
     def run(self, scene, hooks=(), resume=None):
-        from granflow.runs.hooks import member_hooks
+        from granflow.hooks import member_hooks
 
         hooks = Hooks(hooks)
         hooks.start(self.info(scene))

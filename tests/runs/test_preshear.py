@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import granflow
+from granflow.hooks import MemoryHook
 from granflow.particles import solver as psolver
-from granflow.runs.hooks import MemoryHook
 
 SMALL = {
     "particles.lubrication": False,

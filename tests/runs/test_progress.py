@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from granflow.runs.hooks import ProgressClock, ProgressHook, RunInfo
+from granflow.hooks import RunInfo
+from granflow.runs.progress import ProgressClock, ProgressHook
 
 
 def _particle_like_clock():

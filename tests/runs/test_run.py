@@ -126,7 +126,7 @@ def test_resume_after_an_interrupt_gives_the_uninterrupted_records_exactly(
 
 
 def test_solver_seconds_exclude_the_time_spent_in_hooks(fake_scene, fakes, tmp_path):
-    from granflow.runs.hooks import Hook
+    from granflow.hooks import Hook
 
     class SlowHook(Hook):
         def record(self, rec):

@@ -10,7 +10,7 @@ import pytest
 import zarr
 
 from granflow.errors import GranflowError
-from granflow.runs.hooks import SERIES, MemoryHook
+from granflow.hooks import SERIES, MemoryHook
 from granflow.runs.run import run
 from granflow.runs.store import (
     SCHEMA,

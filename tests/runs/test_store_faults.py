@@ -40,7 +40,7 @@ sys.path.insert(0, str(HERE))
 import fake_solvers  # noqa: E402
 
 from granflow.errors import GranflowError  # noqa: E402
-from granflow.runs.hooks import Hook  # noqa: E402
+from granflow.hooks import Hook  # noqa: E402
 
 KINDS = ("traceback", "hang", "silent-wrong", "lost-records")
 WAIT = 90.0  # the longest any process is waited for (a hang, not a wait)

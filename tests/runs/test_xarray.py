@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import zarr
 
-from granflow.runs.hooks import RunInfo
+from granflow.hooks import RunInfo
 from granflow.runs.run import run
 from granflow.runs.store import StoreWriter, open_run, write_member_mean
 

@@ -40,7 +40,7 @@ def particle_store(tmp_path):
     ``members``: a list of ``(series, profiles, state)``, one realisation each, the root
     holding their mean and standard error as the engine's stores do.
     """
-    from granflow.runs.hooks import ProfileRecord, RunInfo
+    from granflow.hooks import ProfileRecord, RunInfo
     from granflow.runs.writer import StoreWriter, write_member_mean
 
     def write(writer, scene, series, profiles, state):

@@ -8,7 +8,7 @@ import pytest
 from study_helpers import particle_scene_dict
 
 import granflow
-from granflow.runs.hooks import SERIES
+from granflow.hooks import SERIES
 from granflow.runs.store import Run
 from granflow.study.calibrate import (
     DEFAULT_HEIGHT,

@@ -9,7 +9,7 @@ import pytest
 
 import granflow
 from granflow import registry
-from granflow.runs.hooks import MemoryHook
+from granflow.hooks import MemoryHook
 from granflow.testing import check_drag
 from granflow_hindered_drag import HinderedDrag
 
