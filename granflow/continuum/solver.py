@@ -1237,6 +1237,8 @@ class ContinuumSolver(Solver):
     name = "continuum"
     Options = ContinuumOptions
     sections = ("layer",)
+    #: it does not checkpoint, and a continuum scene has one realisation
+    takes = frozenset({"quick"})
 
     @classmethod
     def check_scene(cls, scene):
@@ -1259,12 +1261,27 @@ class ContinuumSolver(Solver):
                     f"too small to advance: it would need {final / fixed:.3g} steps",
                 )
 
-    def run(self, scene, hooks: Sequence[Hook] | Hook = (), quick: bool = False):
+    def run(
+        self,
+        scene,
+        hooks: Sequence[Hook] | Hook = (),
+        *,
+        resume: dict | None = None,
+        quick: bool = False,
+        member: int | None = None,
+    ):
         """Run ``scene`` to ``protocol.strain`` (see :meth:`ContinuumEngine.run`).
 
         ``quick=True`` (tests, demos) caps the grid at 50 cells. The continuum engine does not
-        checkpoint (a run of the default scene takes milliseconds), so it takes no ``resume``.
+        checkpoint (a run of the default scene takes milliseconds), so it honours no
+        ``resume``; it is deterministic, with one realisation (``member`` None or 0).
         """
+        if resume is not None:
+            raise SolverError("solver 'continuum' does not support resume (--resume)")
+        if member not in (None, 0):
+            raise SolverError(
+                f"solver 'continuum' runs one realisation (member 0), got member={member!r}"
+            )
         hk = hooks if isinstance(hooks, Hook) else Hooks(hooks)
         cells = min(scene.engine.options.cells, 50) if quick else None
         ContinuumEngine(scene, cells=cells).run(hk)

@@ -77,7 +77,6 @@ from __future__ import annotations
 
 import collections
 import contextlib
-import inspect
 import json
 import math
 import os
@@ -478,11 +477,6 @@ class _MemberWriter(StoreWriter):
             raise self.error
 
 
-def _takes(solver, name: str) -> bool:
-    params = inspect.signature(solver.run).parameters
-    return name in params or any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
-
-
 def _failure(exc: BaseException) -> tuple[str, str]:
     """``(message, traceback)`` of an exception that is not a granflow error."""
     tb = traceback.extract_tb(exc.__traceback__)
@@ -549,7 +543,7 @@ def run_sweep_member(spec: Mapping[str, Any], stop=None) -> dict[str, Any]:
                 if g.attrs.get("status") == "complete":
                     out.update(status="complete", message="already complete", skipped=True)
                     return out
-                if _takes(solver, "resume"):
+                if solver.accepts("resume"):
                     try:
                         ck = read_checkpoint(g)
                     except StoreError:
@@ -1508,7 +1502,7 @@ def sweep(
             from granflow import registry
 
             probe = registry.get("solver", scene.engine.solver)()
-        if any(s > 1 for s in sizes) and not _takes(probe, "member"):
+        if any(s > 1 for s in sizes) and not probe.accepts("member"):
             raise GranflowError(
                 f"--realizations: the solver {scene.engine.solver!r} cannot run one "
                 "realisation at a time (its run() takes no member=); expected 1 realisation"

@@ -20,7 +20,6 @@ the solver starts.
 
 from __future__ import annotations
 
-import inspect
 import time
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -116,16 +115,12 @@ class _TimedHooks(Hooks):
 
 
 def _solver_options(solver, options: dict[str, Any]) -> dict[str, Any]:
-    """The options (``resume``, ``quick`` ...) to pass to ``solver.run``; a clear error when
-    the solver does not take one of them."""
+    """The options (``resume``, ``quick`` ...) to pass to ``solver.run``: those set; a clear
+    error when the solver does not honour one of them (:meth:`granflow.Solver.accepts`)."""
     given = {k: v for k, v in options.items() if v not in (None, False)}
-    if not given:
-        return {}
-    params = inspect.signature(solver.run).parameters
-    takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
     name = getattr(solver, "name", "") or type(solver).__name__
     for key in given:
-        if not takes_any and key not in params:
+        if not solver.accepts(key):
             flag = "--" + key.replace("_", "-")
             raise GranflowError(f"solver {name!r} does not support {key} ({flag})")
     return given
