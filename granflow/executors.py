@@ -17,8 +17,10 @@ import collections
 import contextlib
 import threading
 import time
+import traceback
 from collections.abc import Callable, Iterator, Sequence
 from datetime import UTC, datetime
+from pathlib import Path
 from typing import Any, Protocol
 
 import attrs
@@ -63,6 +65,15 @@ class Executor(Protocol):
 
     def close(self) -> None:
         """Release what the executor holds (threads, processes, a client)."""
+
+
+def failure(exc: BaseException) -> tuple[str, str]:
+    """``(message, traceback)`` of an exception a task raised that is not a granflow error: its
+    type, its text on one line and where it was raised; the traceback's last 4000 characters."""
+    tb = traceback.extract_tb(exc.__traceback__)
+    where = f" (at {Path(tb[-1].filename).name}:{tb[-1].lineno})" if tb else ""
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}{where}", "".join(traceback.format_exception(exc))[-4000:]
 
 
 class InlineExecutor:

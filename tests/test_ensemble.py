@@ -21,14 +21,10 @@ import zarr
 
 import granflow
 from granflow.errors import GranflowError
-from granflow.runs.ensemble import (
-    grid_axes,
-    mean_stderr,
-    member_statistics,
-    open_sweep,
-    sweep,
-)
+from granflow.runs.ensemble import sweep
+from granflow.runs.statistics import mean_stderr, member_statistics
 from granflow.runs.sweep import parse_vary, product
+from granflow.runs.sweep_store import grid_axes, open_sweep
 
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from granflow.cli import main
-from granflow.runs.ensemble import open_sweep
+from granflow.runs.sweep_store import open_sweep
 
 sys.path.insert(0, str(Path(__file__).parent))
 

@@ -15,8 +15,10 @@ realisations, on local processes or a dask.distributed cluster, into one sweep s
     granflow.sweep("particles-dilation", points, "p.zarr", realizations=10,
                    client="tcp://scheduler:8786")          # on a dask cluster
 
-The machinery (executors, the member task, the store, the manifest, resuming) is
-:mod:`granflow.runs.ensemble`; this module keeps the user's side: :func:`product`,
+The machinery is :mod:`granflow.runs.ensemble` (the driver, resuming), with the member task
+(:mod:`granflow.runs.members`), the executors (:mod:`granflow.executors`,
+:mod:`granflow.runs.workers`) and the store and its manifest
+(:mod:`granflow.runs.sweep_store`); this module keeps the user's side: :func:`product`,
 :func:`parse_vary` (``--vary KEY=V1,V2,...``) and :func:`sweep`. Scenes travel to workers as
 their resolved dicts (plain values), so any scene, including one using plugin laws, can be
 swept. A point that fails (bad override, solver failure, any exception) is reported in its
@@ -30,7 +32,8 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from granflow.errors import GranflowError
-from granflow.runs.ensemble import Sweep, SweepPoint, grid_axes, open_sweep, sweep
+from granflow.runs.ensemble import sweep
+from granflow.runs.sweep_store import Sweep, SweepPoint, grid_axes, open_sweep
 
 
 def product(axes: Mapping[str, Sequence[Any]]) -> list[dict[str, Any]]:

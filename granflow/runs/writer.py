@@ -88,6 +88,7 @@ import numpy as np
 
 from granflow.hooks import SERIES, SERIES_UNITS, Hook, ProfileRecord, RunInfo
 from granflow.runs import lock as _lock
+from granflow.runs.statistics import align_series, mean_stderr, profile_statistics
 from granflow.runs.store import (
     PROFILE_DIMS,
     PROFILE_FIELDS,
@@ -1342,8 +1343,6 @@ def write_member_mean(path) -> int:
     runs = [r for r in runs if r.series]
     if not runs:
         return 0
-    from granflow.runs.ensemble import align_series, mean_stderr
-
     names = [n for n in runs[0].series if n != "strain"]
     units = runs[0].units
     aligned = align_series([r.series for r in runs], names)
@@ -1389,14 +1388,12 @@ def write_member_mean(path) -> int:
 
 def _write_profile_mean(g, runs: list[Run]) -> None:
     """``profiles/`` and ``profiles_stderr/`` of the members' profiles
-    (:func:`granflow.runs.ensemble._profile_statistics`: at the strains every member has,
+    (:func:`granflow.runs.statistics.profile_statistics`: at the strains every member has,
     interpolated onto the first member's ``y_over_a``)."""
-    from granflow.runs.ensemble import _profile_statistics
-
     for name in ("profiles", "profiles_stderr"):
         if name in g:
             del g[name]
-    stats = _profile_statistics([r.profiles for r in runs])
+    stats = profile_statistics([r.profiles for r in runs])
     if stats is None:
         return
     strain, y, means, errs = stats

@@ -192,7 +192,7 @@ def test_a_realisations_store_has_no_stale_root_view_while_members_write(
 def test_the_member_mean_is_the_ensemble_s_statistics_number_for_number(
     fake_scene, fakes, tmp_path
 ):
-    from granflow.runs.ensemble import member_statistics
+    from granflow.runs.statistics import member_statistics
 
     out = tmp_path / "m.zarr"
     root = StoreWriter(out)
