@@ -56,7 +56,6 @@ from granflow.runs.store import (
     Run,
     _json,
     _now,
-    external_pressure,
     scene_digest,
 )
 from granflow.runs.sweep_store import (
@@ -103,6 +102,8 @@ def _memory_run(payload: Mapping[str, Any], status: str, message: str) -> Run:
         keys = list(rows[0])
         series = {k: np.array([r.get(k, np.nan) for r in rows]) for k in keys}
     if "J_ext" in series and info is not None:
+        from granflow.units import external_pressure
+
         series["P_ext"] = external_pressure(info.scene, series["J_ext"])
     profiles = {}
     profs = payload["profiles"]

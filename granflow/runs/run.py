@@ -263,7 +263,7 @@ def run(
     }
     series = memory.series
     if "J_ext" in series:
-        from granflow.runs.store import external_pressure
+        from granflow.units import external_pressure
 
         series["P_ext"] = external_pressure(attrs["scene"], series["J_ext"])
     profiles = {}

@@ -56,7 +56,6 @@ Writing is :class:`~granflow.runs.writer.StoreWriter` (importable from here too)
 from __future__ import annotations
 
 import datetime as _dt
-import functools
 import hashlib
 import json
 import math
@@ -217,56 +216,6 @@ def _json(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return str(value)  # JSON has no inf/nan
     return value
-
-
-# ----------------------------------------------------------------------------- P_ext
-
-
-def pressure_units(dimension: int) -> str:
-    """Units of ``P_ext`` in a store: force per length in 2D, pressure in 3D."""
-    return "N/m" if int(dimension) == 2 else "Pa"
-
-
-@functools.lru_cache(maxsize=64)
-def _stress_unit(radius: str, viscosity: str, shear_rate: str, dimension: int) -> float:
-    """``eta_f gammadot a`` in N/m (2D) or ``eta_f gammadot`` in Pa (3D)."""
-    from granflow import units
-
-    scales = units.Scales(
-        length=units.Q_(radius),
-        viscosity=units.Q_(viscosity),
-        shear_rate=units.Q_(shear_rate),
-        dimension=dimension,
-    )
-    return float(scales.stress.to(pressure_units(dimension)).magnitude)
-
-
-def external_pressure(scene: Mapping[str, Any], J_ext: np.ndarray) -> np.ndarray:
-    """The imposed pressure ``P_ext`` (N/m in 2D, Pa in 3D) at each record.
-
-    ``P_ext = eta_f * gammadot * a / J_ext`` in 2D (without ``a`` in 3D). When the steps are
-    made by the shear rate (``protocol.step_by = "shear_rate"``) the pressure stays at its
-    initial value ``eta_f gammadot_i a / J_i`` and ``gammadot`` follows ``J_ext``; otherwise
-    ``gammadot`` stays at ``protocol.shear_rate`` and the pressure changes.
-    """
-    J = np.asarray(J_ext, dtype=float)
-    try:
-        sus = scene["suspension"]
-        prot = scene["protocol"]
-        stress = _stress_unit(
-            str(sus["mean_radius"]),
-            str(sus["fluid_viscosity"]),
-            str(prot["shear_rate"]),
-            int(scene.get("dimension", 2)),
-        )
-    except (KeyError, TypeError, ValueError, AttributeError):
-        return np.full(J.shape, np.nan)
-    # the resolved J_i (the protocol may give the step as pressures or shear rates)
-    J_i = float((scene.get("derived") or prot).get("J_initial", 0.0) or 0.0)
-    if prot.get("step_by", "pressure") == "shear_rate" and J_i > 0:
-        return np.full(J.shape, stress / J_i)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(J > 0, stress / np.where(J > 0, J, 1.0), np.nan)
 
 
 # ----------------------------------------------------------------------------- writing

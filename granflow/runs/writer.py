@@ -107,9 +107,7 @@ from granflow.runs.store import (
     _require_group,
     _version,
     array_attrs,
-    external_pressure,
     is_store,
-    pressure_units,
     scene_digest,
 )
 
@@ -747,6 +745,8 @@ class StoreWriter(Hook):
         units = {**SERIES_UNITS, **dict(info.extra_units)}
         for name in (*SERIES, *info.extra_series):
             self._series[name] = _create_series(sg, name, units.get(name, "dimensionless"))
+        from granflow.units import pressure_units  # (pint only once a store is written)
+
         dim = int(info.scene.get("dimension", 2)) if isinstance(info.scene, Mapping) else 2
         self._series["P_ext"] = _create_series(sg, "P_ext", pressure_units(dim))
         pg = g.create_group("profiles")
@@ -1176,6 +1176,8 @@ class StoreWriter(Hook):
             if name != "P_ext"
         }
         if "P_ext" in arrays:
+            from granflow.units import external_pressure
+
             cols["P_ext"] = external_pressure(self.info.scene, cols.get("J_ext", np.nan))
         return cols
 

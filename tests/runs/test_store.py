@@ -15,11 +15,11 @@ from granflow.runs.run import run
 from granflow.runs.store import (
     SCHEMA,
     StoreWriter,
-    external_pressure,
     open_run,
     read_checkpoint,
     write_member_mean,
 )
+from granflow.units import external_pressure
 
 
 def test_store_holds_every_record_and_profile_the_solver_emitted(fake_scene, tmp_path):
