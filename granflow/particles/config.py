@@ -48,16 +48,34 @@ def _count(inst, attribute, value):
         )
 
 
-def _stiffness(inst, attribute, value):
-    if value == "auto":
-        return
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, (int, float))
-        or not math.isfinite(value)
-        or not value > 0
-    ):
-        raise ValueError(f'a finite spring constant > 0 (units eta_f gammadot) or "auto"|{value!r}')
+def auto_or(check, expected: str):
+    """attrs validator: ``"auto"``, or a value the validator ``check`` accepts. Any other value
+    is refused naming ``expected`` (what the key takes beside ``"auto"``) and the value given:
+    ``auto_or(positive, "a fraction in (0, 1]")``."""
+
+    def validate(inst, attribute, value):
+        if value == "auto":
+            return
+        try:
+            check(inst, attribute, value)
+        except ValueError:
+            raise ValueError(f'{expected} or "auto"|{value!r}') from None
+
+    return validate
+
+
+def _at_most(hi: float):
+    """attrs validator: a finite number in ``(0, hi]``."""
+
+    def check(inst, attribute, value):
+        positive(inst, attribute, value)
+        if value > hi:
+            raise ValueError(f"a number in (0, {hi:g}]|{value!r}")
+
+    return check
+
+
+_stiffness = auto_or(positive, "a finite spring constant > 0 (units eta_f gammadot)")
 
 
 def _spec_list(value):
@@ -263,14 +281,7 @@ def mean_square_radius(radii: tuple[float, float], large_area_share: float) -> f
     return (1 - x_l) * radii[0] ** 2 + x_l * radii[1] ** 2
 
 
-def _skin(inst, attribute, value):
-    if value == "auto":
-        return
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f'a neighbour-list skin in (0, 2] a or "auto"|{value!r}')
-    positive(inst, attribute, value)
-    if value > 2.0:
-        raise ValueError(f'a neighbour-list skin in (0, 2] a or "auto"|{value!r}')
+_skin = auto_or(_at_most(2.0), "a neighbour-list skin in (0, 2] a")
 
 
 #: "auto" skin: the margin of the pair list beyond the reach of the interactions (contacts
@@ -288,12 +299,7 @@ LUBRICATED_CONTACT_FRACTION = 0.8
 IMPLICIT_MAX_FRACTION = 20.0
 
 
-def _fraction(inst, attribute, value):
-    if value == "auto":
-        return
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f'a fraction in (0, 1] or "auto"|{value!r}')
-    positive(inst, attribute, value)
+_fraction = auto_or(positive, "a fraction in (0, 1]")
 
 
 def _wall_seconds(value) -> float:
