@@ -226,7 +226,7 @@ def _output(option: str, value: str | None, what: str) -> Path | None:
         return None
     if not value.strip():
         raise GranflowError(f"{option} {value!r}: expected a path for {what}, got an empty name")
-    from granflow.scene import file_kind
+    from granflow.scenetable import file_kind
 
     kind = file_kind(value)
     if kind and kind not in ("a directory", "a regular file"):
@@ -347,7 +347,7 @@ def cmd_plot(args) -> int:
 
 
 def cmd_scenes(args) -> int:
-    from granflow.scene import builtin_scenes, read_scene_table
+    from granflow.scenetable import builtin_scenes, read_scene_table
 
     rows = []
     for name in sorted(builtin_scenes()):

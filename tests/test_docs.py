@@ -17,7 +17,8 @@ import pytest
 import granflow
 from granflow import scenedoc
 from granflow.errors import GranflowError, SceneError
-from granflow.scene import NO_DEFAULT, SCENE_KEYS, builtin_scenes, read_scene_table
+from granflow.scene import NO_DEFAULT, SCENE_KEYS
+from granflow.scenetable import builtin_scenes, read_scene_table
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -2,7 +2,8 @@ import pytest
 
 import granflow
 from granflow.errors import GranflowError, SceneError, UnknownKeyError
-from granflow.scene import builtin_scenes, load_scene, parse_override
+from granflow.scene import load_scene
+from granflow.scenetable import builtin_scenes, parse_override
 
 
 @pytest.mark.parametrize("name", ["dilation", "compaction", "jammed"])

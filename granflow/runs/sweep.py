@@ -75,7 +75,7 @@ def parse_vary(items: Sequence[str]) -> dict[str, list[Any]]:
     """``["KEY=V1,V2,...", ...]`` -> ``{KEY: [V1, V2, ...]}`` (each value read as ``--set``
     reads one: TOML, else a string such as ``2e-3 N/m``; commas inside ``[...]`` lists and
     quotes do not split)."""
-    from granflow.scene import parse_override
+    from granflow.scenetable import parse_override
 
     axes: dict[str, list[Any]] = {}
     for item in items:

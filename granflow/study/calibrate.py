@@ -902,7 +902,7 @@ class StepData:
 
 
 def _overrides_dict(overrides) -> dict[str, Any]:
-    from granflow.scene import parse_override
+    from granflow.scenetable import parse_override
 
     if not overrides:
         return {}

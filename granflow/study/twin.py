@@ -45,7 +45,8 @@ import numpy as np
 from granflow.errors import GranflowError
 from granflow.laws.base import Law
 from granflow.runs.store import Run, open_run
-from granflow.scene import Scene, load_scene, read_scene_table
+from granflow.scene import Scene, load_scene
+from granflow.scenetable import read_scene_table
 
 #: the built-in scene whose ``[engine]`` section a particle run's twin takes
 BASE_SCENE = "dilation"
