@@ -21,14 +21,10 @@ import zarr
 
 import granflow
 from granflow.errors import GranflowError
-from granflow.runs.ensemble import (
-    grid_axes,
-    mean_stderr,
-    member_statistics,
-    open_sweep,
-    sweep,
-)
+from granflow.runs.ensemble import sweep
+from granflow.runs.statistics import mean_stderr, member_statistics
 from granflow.runs.sweep import parse_vary, product
+from granflow.runs.sweep_store import grid_axes, open_sweep
 
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
@@ -251,8 +247,8 @@ def _running_member_with_a_checkpoint(out: Path):
 
 
 def test_a_worker_process_killed_mid_member_is_replaced_and_the_member_continues(tmp_path):
+    from granflow.hooks import MemoryHook
     from granflow.particles.solver import ParticleSolver
-    from granflow.runs.hooks import MemoryHook
 
     scene = particle_scene()
     out = tmp_path / "kill.zarr"

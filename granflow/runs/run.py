@@ -20,7 +20,6 @@ the solver starts.
 
 from __future__ import annotations
 
-import inspect
 import time
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -28,7 +27,8 @@ from typing import Any
 
 from granflow import registry
 from granflow.errors import GranflowError, SolverError
-from granflow.runs.hooks import Hook, Hooks, MemoryHook, ProgressHook
+from granflow.hooks import Hook, Hooks, MemoryHook
+from granflow.runs.progress import ProgressHook
 from granflow.runs.store import Run, check_intact, open_run, resume_point
 from granflow.runs.writer import StoreWriter
 
@@ -115,16 +115,12 @@ class _TimedHooks(Hooks):
 
 
 def _solver_options(solver, options: dict[str, Any]) -> dict[str, Any]:
-    """The options (``resume``, ``quick`` ...) to pass to ``solver.run``; a clear error when
-    the solver does not take one of them."""
+    """The options (``resume``, ``quick`` ...) to pass to ``solver.run``: those set; a clear
+    error when the solver does not honour one of them (:meth:`granflow.Solver.accepts`)."""
     given = {k: v for k, v in options.items() if v not in (None, False)}
-    if not given:
-        return {}
-    params = inspect.signature(solver.run).parameters
-    takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
     name = getattr(solver, "name", "") or type(solver).__name__
     for key in given:
-        if not takes_any and key not in params:
+        if not solver.accepts(key):
             flag = "--" + key.replace("_", "-")
             raise GranflowError(f"solver {name!r} does not support {key} ({flag})")
     return given
@@ -165,7 +161,7 @@ def run(
         store with realisations the dict also holds ``members`` and ``member_status``, dicts
         by member index of each stored member's checkpoint (None if it has none) and status
         (a member not in them never started); the member writers from
-        :func:`~granflow.runs.hooks.member_hooks` then resume their members.
+        :func:`~granflow.hooks.member_hooks` then resume their members.
     quick : bool
         Passed to the solver as ``quick=True`` (a reduced size, for tests and demos).
     **options
@@ -267,7 +263,7 @@ def run(
     }
     series = memory.series
     if "J_ext" in series:
-        from granflow.runs.store import external_pressure
+        from granflow.units import external_pressure
 
         series["P_ext"] = external_pressure(attrs["scene"], series["J_ext"])
     profiles = {}

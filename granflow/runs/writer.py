@@ -86,8 +86,9 @@ from typing import Any
 
 import numpy as np
 
+from granflow.hooks import SERIES, SERIES_UNITS, Hook, ProfileRecord, RunInfo
 from granflow.runs import lock as _lock
-from granflow.runs.hooks import SERIES, SERIES_UNITS, Hook, ProfileRecord, RunInfo
+from granflow.runs.statistics import align_series, mean_stderr, profile_statistics
 from granflow.runs.store import (
     PROFILE_DIMS,
     PROFILE_FIELDS,
@@ -106,9 +107,7 @@ from granflow.runs.store import (
     _require_group,
     _version,
     array_attrs,
-    external_pressure,
     is_store,
-    pressure_units,
     scene_digest,
 )
 
@@ -746,6 +745,8 @@ class StoreWriter(Hook):
         units = {**SERIES_UNITS, **dict(info.extra_units)}
         for name in (*SERIES, *info.extra_series):
             self._series[name] = _create_series(sg, name, units.get(name, "dimensionless"))
+        from granflow.units import pressure_units  # (pint only once a store is written)
+
         dim = int(info.scene.get("dimension", 2)) if isinstance(info.scene, Mapping) else 2
         self._series["P_ext"] = _create_series(sg, "P_ext", pressure_units(dim))
         pg = g.create_group("profiles")
@@ -1175,6 +1176,8 @@ class StoreWriter(Hook):
             if name != "P_ext"
         }
         if "P_ext" in arrays:
+            from granflow.units import external_pressure
+
             cols["P_ext"] = external_pressure(self.info.scene, cols.get("J_ext", np.nan))
         return cols
 
@@ -1342,8 +1345,6 @@ def write_member_mean(path) -> int:
     runs = [r for r in runs if r.series]
     if not runs:
         return 0
-    from granflow.runs.ensemble import align_series, mean_stderr
-
     names = [n for n in runs[0].series if n != "strain"]
     units = runs[0].units
     aligned = align_series([r.series for r in runs], names)
@@ -1389,14 +1390,12 @@ def write_member_mean(path) -> int:
 
 def _write_profile_mean(g, runs: list[Run]) -> None:
     """``profiles/`` and ``profiles_stderr/`` of the members' profiles
-    (:func:`granflow.runs.ensemble._profile_statistics`: at the strains every member has,
+    (:func:`granflow.runs.statistics.profile_statistics`: at the strains every member has,
     interpolated onto the first member's ``y_over_a``)."""
-    from granflow.runs.ensemble import _profile_statistics
-
     for name in ("profiles", "profiles_stderr"):
         if name in g:
             del g[name]
-    stats = _profile_statistics([r.profiles for r in runs])
+    stats = profile_statistics([r.profiles for r in runs])
     if stats is None:
         return
     strain, y, means, errs = stats

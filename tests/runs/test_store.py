@@ -10,16 +10,16 @@ import pytest
 import zarr
 
 from granflow.errors import GranflowError
-from granflow.runs.hooks import SERIES, MemoryHook
+from granflow.hooks import SERIES, MemoryHook
 from granflow.runs.run import run
 from granflow.runs.store import (
     SCHEMA,
     StoreWriter,
-    external_pressure,
     open_run,
     read_checkpoint,
     write_member_mean,
 )
+from granflow.units import external_pressure
 
 
 def test_store_holds_every_record_and_profile_the_solver_emitted(fake_scene, tmp_path):
