@@ -22,8 +22,12 @@ Reads the N = 150 compaction branch stores of ``rigid_limit.py`` (the auto stiff
         --tag Jf1e-5 --strain 0.01 --set protocol.J_final=1e-5 --set protocol.first_record=1e-4
     python benchmarks/compaction_cause.py
 
-and runs both continuum closures (the paper's rheology and gamma0 = 0.28) on the source's own
-pre-step state (H_i, the top wall's kappa) for each ``J_f``. Prints the table and writes
+and runs both continuum closures (the paper's rheology and gamma0 = 0.28) and
+``darcy-reynolds-load`` (:mod:`granflow.laws.load_driven`, the paper's closure with a
+load-driven relaxation) on the source's own pre-step state (H_i, the top wall's kappa) for
+each ``J_f``; fits both Darcy–Reynolds closures to the compactions and the N = 600 dilation
+(8 k_ref) jointly; tabulates the same step at other stiffnesses and with one ingredient
+changed. Prints the table and writes
 ``benchmarks/results/compaction_cause.json`` and ``.png``.
 """
 
@@ -37,10 +41,22 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import rigid_limit as rl  # noqa: E402
+import rigid_limit as rl
 
 J_I = 1e-2
 STORES = {1e-3: "k1_Jf1e-3.zarr", 1e-4: "k1.zarr", 1e-5: "k1_Jf1e-5.zarr"}
+#: the same step (J_f = 1e-4) at other stiffnesses (overlap bounds) and with one ingredient
+#: changed (rigid_limit.py's ingredient runs)
+VARIANTS = {
+    "overlap bound 1 %": "k2.zarr",
+    "overlap bound 0.5 %": "k4.zarr",
+    "kappa = 0": "k1_kappa0.zarr",
+    "unshifted gap functions": "k1_unshifted.zarr",
+    "LF_DEM contact dashpot": "k1_dashpot.zarr",
+}
+#: darcy-reynolds-load's (gamma0, alpha), fitted jointly to the particle dilation and the
+#: three compactions (granflow calibrate gamma0, module docstring); --load overrides
+LOAD = (0.31, 2.1e-3)
 #: the comparison points: times t P_f/eta and strains
 TIMES = (1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1000.0)
 STRAINS = (1e-3, 3e-3, 1e-2, 3e-2, 1e-1)
@@ -73,9 +89,9 @@ def particles(store: Path) -> dict:
     return out
 
 
-def continuum(law: str, J_f: float, H_i: float, kappa: float) -> dict:
+def continuum(law: str, J_f: float, H_i: float, kappa: float, params=()) -> dict:
     """The same points from one continuum run on the layer's pre-step state."""
-    extra = (f"protocol.first_record={min(TIMES) * J_f / 2:g}",)
+    extra = (f"protocol.first_record={min(TIMES) * J_f / 2:g}", *params)
     run = rl.continuum_run(law, J_I, J_f, H_i, kappa, 0.1, extra=extra)
     H0 = run.at_strain("H_over_a", 0.0)
     out: dict = {"by_time": {}, "by_strain": {}}
@@ -89,18 +105,55 @@ def continuum(law: str, J_f: float, H_i: float, kappa: float) -> dict:
     return out
 
 
+#: the dilation of the rigid-limit study at its stiffest (N = 600, 8 k_ref), fitted with the
+#: compactions: one set of parameters for both kinds of step
+DILATION = ("dilation", "k8.zarr")
+
+
+def fits(d: Path) -> list[dict]:
+    """``darcy-reynolds`` (gamma0) and ``darcy-reynolds-load`` (gamma0, alpha) fitted
+    (``granflow calibrate gamma0``: P_p(0), H - H_i and the profiles) to the dilation and the
+    three compactions, per run, per kind and jointly, from strain 1e-3 and from 1e-2."""
+    from granflow.study.calibrate import calibrate_closure
+
+    runs = [rl.RESULTS / "rigid_limit" / DILATION[0] / DILATION[1]]
+    runs += [d / n for n in STORES.values()]
+    runs = [r for r in runs if r.exists()]
+    out = []
+    for law, fit, start in (
+        ("darcy-reynolds", ["gamma0"], {"gamma0": 0.3}),
+        ("darcy-reynolds-load", ["gamma0", "alpha"], {"gamma0": 0.3, "alpha": 3e-3}),
+    ):
+        for lo in (1e-3, 1e-2):
+            cal = calibrate_closure(runs, law=law, fit=fit, start=start, min_strain=lo,
+                                    max_strain=1.0)  # fmt: skip
+            named = [("all", cal.joint), *cal.groups.items()]
+            named += [(str(r.relative_to(rl.RESULTS)), f) for r, f in zip(runs, cal.runs)]
+            for which, f in named:
+                out.append({
+                    "law": law, "min_strain": lo, "fit": which,
+                    "parameters": {k: float(v) for k, v in f.parameters.items()},
+                    "errors": {k: float(v) for k, v in f.errors.items()},
+                    "chi2_per_dof": float(f.chi2_per_dof), "n_points": int(f.n_points),
+                    "notes": list(f.notes),
+                })  # fmt: skip
+    return out
+
+
 def _fmt(v) -> str:
     if isinstance(v, list):
         return "–" if not np.isfinite(v[0]) else f"{v[0]:.3f} ± {v[1]:.3f}"
     return "–" if not np.isfinite(v) else f"{v:.3f}"
 
 
-def main() -> dict:
+def main(load=LOAD) -> dict:
     d = rl.RESULTS / "rigid_limit" / "compaction_N150"
     src = d / "source.zarr"
     kept = rl._kept(src, 10, 2.0)
     H_i, kappa, phi_i = rl.pre_step_state(src, kept, "particles-compaction")
-    out = {"J_i": J_I, "H_i": H_i, "kappa": kappa, "phi_i": phi_i, "gamma0": 0.28, "J_f": {}}
+    out = {"J_i": J_I, "H_i": H_i, "kappa": kappa, "phi_i": phi_i, "gamma0": 0.28, "J_f": {},
+           "load": {"gamma0": load[0], "alpha": load[1]}, "variants": {}}  # fmt: skip
+    load_params = (f"closure.gamma0={load[0]}", f"closure.alpha={load[1]}")
     for jf, name in STORES.items():
         if not (d / name).exists():
             print(f"{name} missing: run its branch first (module docstring)")
@@ -110,7 +163,12 @@ def main() -> dict:
             "particles": particles(d / name),
             "darcy-reynolds": continuum("darcy-reynolds", jf, H_i, kappa),
             "steady-state": continuum("steady-state", jf, H_i, kappa),
+            "darcy-reynolds-load": continuum("darcy-reynolds-load", jf, H_i, kappa, load_params),
         }
+    for label, name in VARIANTS.items():
+        if (d / name).exists():
+            out["variants"][label] = {"store": name, "particles": particles(d / name)}
+    out["fits"] = fits(d)
     _print(out)
     path = rl.RESULTS / "compaction_cause.json"
     path.write_text(json.dumps(out, indent=1, default=float))
@@ -122,19 +180,43 @@ def main() -> dict:
 def _print(out: dict) -> None:
     print(f"N = 150, J_i = {out['J_i']:g}, H_i/a = {out['H_i']:.1f}, auto stiffness (2 %)")
     for kind, label in (("by_time", "t P_f/eta"), ("by_strain", "strain")):
-        print(f"\n| J_f | n | {label} | H_i - H particles | DR | SS "
-              f"| P_p(0)/P_ext particles | DR | SS |")  # fmt: skip
-        print("|---|---|---|---|---|---|---|---|---|")
+        print(f"\n| J_f | n | {label} | H_i - H particles | DR | SS | DR-load "
+              f"| P_p(0)/P_ext particles | DR | SS | DR-load |")  # fmt: skip
+        print("|---|---|---|---|---|---|---|---|---|---|---|")
         for jf, r in out["J_f"].items():
-            p, dr, ss = r["particles"], r["darcy-reynolds"], r["steady-state"]
+            p = r["particles"]
+            models = [r[m][kind] for m in ("darcy-reynolds", "steady-state", "darcy-reynolds-load")]
             for pt, v in p[kind].items():
                 if not np.isfinite(v["dH"][0]):
                     continue
+                dH = " | ".join(_fmt(m[pt]["dH"]) for m in models)
+                Pp = " | ".join(_fmt(m[pt]["Pp"]) for m in models)
                 print(
-                    f"| {jf} | {p['members']} | {pt} | {_fmt(v['dH'])} | {_fmt(dr[kind][pt]['dH'])}"
-                    f" | {_fmt(ss[kind][pt]['dH'])} | {_fmt(v['Pp'])} | {_fmt(dr[kind][pt]['Pp'])}"
-                    f" | {_fmt(ss[kind][pt]['Pp'])} |"
+                    f"| {jf} | {p['members']} | {pt} | {_fmt(v['dH'])} | {dH} "
+                    f"| {_fmt(v['Pp'])} | {Pp} |"
                 )
+    print("\nclosures fitted (calibrate gamma0; N = 600 dilation at 8 k_ref + the compactions)")
+    print("| closure | from strain | fit | gamma0 | alpha | chi2/dof | points |")
+    print("|---|---|---|---|---|---|---|")
+    for f in out.get("fits", []):
+        p, e = f["parameters"], f["errors"]
+        a = f"{p['alpha']:.2g} ± {e['alpha']:.1g}" if "alpha" in p else "–"
+        print(f"| {f['law']} | {f['min_strain']:g} | {f['fit']} | {p['gamma0']:.3g} ± "
+              f"{e['gamma0']:.2g} | {a} | {f['chi2_per_dof']:.1f} | {f['n_points']} |")  # fmt: skip
+    g, a = out["load"]["gamma0"], out["load"]["alpha"]
+    print(f"\n(DR: gamma0 = 0.28; DR-load: darcy-reynolds-load, gamma0 = {g:g}, alpha = {a:g})")
+    print("\nJ_f = 1e-4, one change at a time: H_i - H / P_p(0)/P_ext at t P_f/eta")
+    pts = list(TIMES)
+    print("| run | n | " + " | ".join(f"{t:g}" for t in pts) + " |")
+    print("|---|---|" + "---|" * len(pts))
+    rows = [("default (2 %)", out["J_f"].get("0.0001", {}).get("particles"))]
+    rows += [(k, v["particles"]) for k, v in out["variants"].items()]
+    for label, p in rows:
+        if p is None:
+            continue
+        cells = [p["by_time"][f"{t:g}"] for t in pts]
+        cells = [f"{c['dH'][0]:.2f} ± {c['dH'][1]:.2f} / {c['Pp'][0]:.2f}" for c in cells]
+        print(f"| {label} | {p['members']} | " + " | ".join(cells) + " |")
 
 
 def figure(out: dict, path: Path) -> None:
@@ -167,4 +249,9 @@ def figure(out: dict, path: Path) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--load", nargs=2, type=float, metavar=("GAMMA0", "ALPHA"), default=LOAD,
+                    help="darcy-reynolds-load's parameters for the comparison")  # fmt: skip
+    main(tuple(ap.parse_args().load))

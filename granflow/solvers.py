@@ -69,6 +69,9 @@ class Solver(abc.ABC):
     ) -> None:
         """Run ``scene`` to its final strain, calling ``hooks`` at every record point.
 
+        The runners pass an option only when it is set (not None or False), and only one
+        that the solver :meth:`accepts`.
+
         Parameters
         ----------
         scene : Scene
@@ -85,7 +88,4 @@ class Solver(abc.ABC):
         member : int, optional
             Run only realisation ``member`` of the scene (seed ``particles.seed + member``)
             on ``hooks``: a sweep's task. Only for a solver that ``takes`` ``"member"``.
-
-        The runners pass an option only when it is set (not None or False), and only one
-        that the solver :meth:`accepts`.
         """
