@@ -24,6 +24,22 @@ def non_negative(inst, attribute, value):
         raise ValueError(f"a number >= 0|{value!r}")
 
 
+def auto_or(check, expected: str):
+    """attrs validator: ``"auto"``, or a value the validator ``check`` accepts. Any other value
+    is refused naming ``expected`` (what the key takes beside ``"auto"``) and the value given:
+    ``auto_or(positive, "a fraction in (0, 1]")``."""
+
+    def validate(inst, attribute, value):
+        if value == "auto":
+            return
+        try:
+            check(inst, attribute, value)
+        except ValueError:
+            raise ValueError(f'{expected} or "auto"|{value!r}') from None
+
+    return validate
+
+
 def unit_interval(inst, attribute, value):
     """attrs validator: a number in the open interval (0, 1)."""
     _number(attribute, value)

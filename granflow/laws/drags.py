@@ -16,7 +16,7 @@ import attrs
 import numpy as np
 
 from granflow.errors import SceneError
-from granflow.laws.base import Law
+from granflow.laws.base import Law, auto_or, positive
 
 
 def bidisperse_radii(size_ratio: float) -> tuple[float, float]:
@@ -79,15 +79,7 @@ class Drag(Law, abc.ABC):
         return self
 
 
-def _resistance_value(inst, attribute, value):
-    if value == "auto":
-        return
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, (int, float))
-        or not (math.isfinite(value) and value > 0)
-    ):
-        raise ValueError(f'a finite number > 0 or "auto"|{value!r}')
+_resistance_value = auto_or(positive, "a finite number > 0")
 
 
 class StokesParameters(NamedTuple):

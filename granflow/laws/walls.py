@@ -17,7 +17,7 @@ from typing import ClassVar
 import attrs
 
 from granflow.errors import SceneError
-from granflow.laws.base import Law
+from granflow.laws.base import Law, auto_or, non_negative
 
 
 @attrs.frozen
@@ -91,15 +91,7 @@ class FixedBottomWall(Wall):
     position = "bottom"
 
 
-def _kappa_value(inst, attribute, value):
-    if value == "auto":
-        return
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, (int, float))
-        or not (math.isfinite(value) and value >= 0)
-    ):
-        raise ValueError(f'a number >= 0 or "auto"|{value!r}')
+_kappa_value = auto_or(non_negative, "a number >= 0")
 
 
 @attrs.frozen

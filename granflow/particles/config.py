@@ -13,7 +13,7 @@ import math
 import attrs
 
 from granflow.errors import SceneError
-from granflow.laws.base import Law, non_negative, positive, unit_interval
+from granflow.laws.base import Law, auto_or, non_negative, positive, unit_interval
 
 
 def _integer_at_least(lo: int):
@@ -46,22 +46,6 @@ def _count(inst, attribute, value):
             f"particle with its neighbour and resistance structures: {format_bytes(need)}, more "
             f"than the {format_bytes(limit)} of this machine)|{value!r}"
         )
-
-
-def auto_or(check, expected: str):
-    """attrs validator: ``"auto"``, or a value the validator ``check`` accepts. Any other value
-    is refused naming ``expected`` (what the key takes beside ``"auto"``) and the value given:
-    ``auto_or(positive, "a fraction in (0, 1]")``."""
-
-    def validate(inst, attribute, value):
-        if value == "auto":
-            return
-        try:
-            check(inst, attribute, value)
-        except ValueError:
-            raise ValueError(f'{expected} or "auto"|{value!r}') from None
-
-    return validate
 
 
 def _at_most(hi: float):
