@@ -896,11 +896,11 @@ class ContinuumEngine:
         rows = o.max_order + 1
         hv, hq = np.zeros((rows, n)), np.zeros((rows, n))
         hW, ht = np.zeros(rows), np.zeros(rows)
-        ostate = np.array([1, 0], dtype=np.int64)  # order selection: [order, steps at it]
+        ostate = stepper.order_state()  # the order selection's record
 
         def restart(v, q, W, J):
             hv[0], hq[0], hW[0] = v, q, W
-            ostate[:] = (1, 0)
+            ostate["order"], ostate["steps"] = 1, 0
             ht[:] = 0.0
             ht[0] = t
             h0 = o.fixed_step if o.fixed_step is not None else o.first_step
@@ -948,7 +948,7 @@ class ContinuumEngine:
         # PAUSED with the whole state in (t, h, nh, the history, ostate, ns) and the next one
         # resumes exactly there: the trajectory does not depend on the budget.
         self.counters = counters
-        ns = np.array([-1.0, 0.0])  # Newton convergence memory
+        ns = stepper.newton_memory()
         budget = np.zeros(1, dtype=np.int64)
         size = int(self.step_budget) if self.step_budget else FIRST_BUDGET
         tick = getattr(hooks, "tick", None)
@@ -960,7 +960,7 @@ class ContinuumEngine:
                 jj = np.flatnonzero(is_jump[k0:chunk_end])
                 if jj.size:
                     chunk_end = k0 + int(jj[0]) + 1
-                ns[:] = (-1.0, 0.0)
+                ns["K"], ns["since"] = -1.0, 0.0
             k1 = chunk_end
             m_ = k1 - k0
             out = stepper.Landed(
@@ -1118,6 +1118,8 @@ def _loop_types():
             "cells": typeof(work.cells),
             "vec": types.float64[::1],
             "ivec": types.int64[::1],
+            "order_state": typeof(stepper.order_state()),
+            "newton_memory": typeof(stepper.newton_memory()),
         }
     return _LOOP_TYPES
 
@@ -1185,7 +1187,7 @@ def compiled_loop():
         )  # fmt: skip
         sig = (
             f8, vec, vec, vec, f8, T["hist"], i8, vec, model_type, T["opts"], ivec,
-            T["landed"], T["work"], ivec, vec, ivec,
+            T["landed"], T["work"], T["order_state"], T["newton_memory"], ivec,
         )  # fmt: skip
         _LOOP = stepper.advance_targets.compile(sig)
     return _LOOP

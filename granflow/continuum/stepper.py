@@ -148,6 +148,23 @@ class Work(NamedTuple):
         return cls(*one, *blocks, *rest, *more, c)
 
 
+#: the adaptive order selection (:func:`next_step`): the order and the accepted steps at it
+ORDER_STATE = np.dtype([("order", np.int64), ("steps", np.int64)])
+#: the Newton convergence memory (:func:`newton_accepts`): ``K = |d_2| / |d_1|^2`` (negative:
+#: not measured) and the steps since it was measured
+NEWTON_MEMORY = np.dtype([("K", np.float64), ("since", np.float64)])
+
+
+def order_state():
+    """A fresh :data:`ORDER_STATE` record (order 1, no step yet): a view the loop updates."""
+    return np.array([(1, 0)], dtype=ORDER_STATE)[0]
+
+
+def newton_memory():
+    """A fresh :data:`NEWTON_MEMORY` record (nothing measured): a view the loop updates."""
+    return np.array([(-1.0, 0.0)], dtype=NEWTON_MEMORY)[0]
+
+
 #: status codes of :func:`advance`
 REACHED = 0
 NEWTON_FAILED_FIXED = 1
@@ -217,7 +234,7 @@ def newton_accepts(ns, it, nrm, prev, s, newton_tol):
 
     It stops when the update is below ``newton_tol``, or, after the first iteration, when the
     quadratic convergence measured at the last step that needed a second iteration,
-    ``K = |d_2| / |d_1|^2`` (kept in ``ns = [K, steps since measured]``), predicts the next
+    ``K = |d_2| / |d_1|^2`` (kept in the :data:`NEWTON_MEMORY` record ``ns``), predicts the next
     update ``K |d_1|^2`` below ``newton_tol``. The prediction is re-measured at least every
     :data:`NEWTON_REFRESH` steps. With the exact Jacobian this saves the second iteration of
     most steps; the local error test sees any remaining Newton error (1% of the tolerance).
@@ -225,12 +242,12 @@ def newton_accepts(ns, it, nrm, prev, s, newton_tol):
     if s != 1.0:
         return False
     if it >= 2 and prev < np.inf and prev > 0.0:
-        ns[0] = nrm / (prev * prev)
-        ns[1] = 0.0
+        ns.K = nrm / (prev * prev)
+        ns.since = 0.0
     if nrm <= newton_tol:
         return True
-    if it == 1 and ns[0] >= 0.0 and ns[1] < NEWTON_REFRESH and ns[0] * nrm * nrm <= newton_tol:
-        ns[1] += 1.0
+    if it == 1 and ns.K >= 0.0 and ns.since < NEWTON_REFRESH and ns.K * nrm * nrm <= newton_tol:
+        ns.since += 1.0
         return True
     return False
 
@@ -288,6 +305,26 @@ def law_terms(model, w):
 
 
 @njit(cache=True, error_model="numpy")
+def rates(model, w, Pext):
+    """``P = e^q``, the mobility (a phi-dependent drag) and the volume rate ``f`` with its
+    partials at the iterate ``(w.v, w.q)``. Returns ``(result, u_top)``: a ``LAW_*`` result
+    (of the drag) and the top-wall velocity."""
+    v, q = w.v, w.q
+    P = w.cells.P
+    for i in range(v.size):
+        P[i] = math.exp(q[i])
+    if not model.const_drag:
+        res = mobility_terms(model, w)
+        if res != LAW_OK:
+            return res, 0.0
+    ut = flux_divergence_p(
+        v, P, w.m, w.dm, model.dz, Pext, model.kappa, w.f, w.fvL, w.fvD, w.fvU, w.fqL, w.fqD,
+        w.fqU,
+    )  # fmt: skip
+    return LAW_OK, ut
+
+
+@njit(cache=True, error_model="numpy")
 def newton(psi, c, Pext, iwq, model, opts, w, ns):
     """Newton for ``v - psi - c f = 0, F = 0`` from the predictor in ``(w.v, w.q)``
     (overwritten); ``w.iw`` holds the error weights of ``v``.
@@ -305,18 +342,11 @@ def newton(psi, c, Pext, iwq, model, opts, w, ns):
     n = v.size
     prev = np.inf
     for it in range(1, opts.max_newton + 1):
-        for i in range(n):
-            P[i] = math.exp(q[i])
-        if not model.const_drag:
-            res = mobility_terms(model, w)
-            if res == LAW_NONFINITE:
-                return DIVERGED, it, 0.0
-            if res != LAW_OK:
-                return LAW_FAILED, it, 0.0
-        flux_divergence_p(
-            v, P, w.m, w.dm, model.dz, Pext, model.kappa, w.f, w.fvL, w.fvD, w.fvU, w.fqL, w.fqD,
-            w.fqU,
-        )  # fmt: skip
+        res, _ = rates(model, w, Pext)
+        if res == LAW_NONFINITE:
+            return DIVERGED, it, 0.0
+        if res != LAW_OK:
+            return LAW_FAILED, it, 0.0
         res = law_terms(model, w)
         if res == LAW_NONFINITE:
             return DIVERGED, it, 0.0
@@ -361,18 +391,11 @@ def newton(psi, c, Pext, iwq, model, opts, w, ns):
         if not admissible(v, q, phi_c):
             return INADMISSIBLE, it, 0.0
         if newton_accepts(ns, it, nrm, prev, s, opts.newton_tol):
-            for i in range(n):
-                P[i] = math.exp(q[i])
-            if not model.const_drag:
-                res = mobility_terms(model, w)
-                if res == LAW_NONFINITE:
-                    return DIVERGED, it, 0.0
-                if res != LAW_OK:
-                    return LAW_FAILED, it, 0.0
-            ut = flux_divergence_p(
-                v, P, w.m, w.dm, model.dz, Pext, model.kappa, w.f, w.fvL, w.fvD, w.fvU, w.fqL,
-                w.fqD, w.fqU,
-            )  # fmt: skip
+            res, ut = rates(model, w, Pext)
+            if res == LAW_NONFINITE:
+                return DIVERGED, it, 0.0
+            if res != LAW_OK:
+                return LAW_FAILED, it, 0.0
             for i in range(n):
                 v[i] = psi[i] + c * w.f[i]
             if not admissible(v, q, phi_c):
@@ -461,7 +484,7 @@ def next_step(hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, max_order, os
     """The step after an accepted adaptive step of order ``k`` and scaled error ``err`` (the
     history ``hv, hq, ht`` not yet shifted), with order selection.
 
-    ``ostate = [order, steps at this order]``. After ``k + 1`` steps at order ``k`` the local
+    ``ostate`` is the :data:`ORDER_STATE` record. After ``k + 1`` steps at order ``k`` the local
     errors the orders ``k - 1`` and ``k + 1`` would have made on this step are estimated from
     the predictors through the last ``k`` and ``k + 2`` points (the ``k``-th and
     ``(k + 2)``-th divided differences of the solution), and the order whose error allows the
@@ -469,10 +492,10 @@ def next_step(hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, max_order, os
     round-off level thus keep the order low). The step grows by at most :data:`GROWTH` of the
     new order. Returns the next step.
     """
-    ostate[1] += 1
+    ostate.steps += 1
     best = k
     fac = step_factor(err, k)
-    if ostate[1] >= k + 1:
+    if ostate.steps >= k + 1:
         if k > 1:
             e_lo = _predictor_difference(hv, hq, ht, nh, t_new, k, v, q, iw, iwq)
             f_lo = step_factor(e_lo, k - 1)
@@ -486,17 +509,17 @@ def next_step(hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, max_order, os
                 best = k + 1
                 fac = f_hi
         if best != k:
-            ostate[0] = best
-            ostate[1] = 0
+            ostate.order = best
+            ostate.steps = 0
     return h_try * min(growth(best), max(0.2, fac))
 
 
 @njit(cache=True, error_model="numpy")
 def drop_order(ostate):
     """After a Newton failure: one order lower, the count at constant order restarts."""
-    if ostate[0] > 1:
-        ostate[0] -= 1
-    ostate[1] = 0
+    if ostate.order > 1:
+        ostate.order -= 1
+    ostate.steps = 0
 
 
 @njit(cache=True, error_model="numpy")
@@ -512,9 +535,9 @@ def retry_step(hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, ostate):
         e_lo = _predictor_difference(hv, hq, ht, nh, t_new, k, v, q, iw, iwq)
         f_lo = step_factor(e_lo, k - 1)
         if f_lo > fac:
-            ostate[0] = k - 1
+            ostate.order = k - 1
             fac = f_lo
-    ostate[1] = 0
+    ostate.steps = 0
     return h_try * min(1.0, max(0.1, fac))
 
 
@@ -593,11 +616,11 @@ def advance(t, target, h, hist, nh, f_n, logJ_a, logJ_b, model, opts, counters, 
         accepted step.
     w : Work
         Work arrays.
-    ostate : (2,) int64 array
-        ``[order, accepted steps at that order]`` of the adaptive order selection
-        (:func:`next_step`; ``[1, 0]`` after a restart). Fixed steps take the order
+    ostate : ORDER_STATE record
+        The order and the accepted steps at that order of the adaptive order selection
+        (:func:`next_step`; order 1, no step after a restart). Fixed steps take the order
         ``min(max_order, nh)``.
-    ns : (2,) array
+    ns : NEWTON_MEMORY record
         The Newton convergence memory (:func:`newton_accepts`).
     budget : (1,) int64 array
         Step attempts (accepted or rejected) left in this call, decremented. At 0 the call
@@ -639,7 +662,7 @@ def advance(t, target, h, hist, nh, f_n, logJ_a, logJ_b, model, opts, counters, 
             h_try = h
             t_new = t + h
         Pext = math.exp(-(logJ_a + logJ_b * t_new))
-        k, c, mp, e = bdf_setup(ht, nh, t_new, ostate[0] if adaptive else max_order, cpsi, cpred)
+        k, c, mp, e = bdf_setup(ht, nh, t_new, ostate.order if adaptive else max_order, cpsi, cpred)
         psiW = 0.0
         for j in range(k):
             psiW += cpsi[j] * hW[j]
@@ -711,7 +734,7 @@ def advance(t, target, h, hist, nh, f_n, logJ_a, logJ_b, model, opts, counters, 
                     hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, max_order, ostate
                 )
             else:
-                ostate[1] += 1
+                ostate.steps += 1
                 fac = step_factor(err, p)
                 h = h_try * min(growth(k), max(0.2, fac))
         else:
