@@ -32,7 +32,7 @@ class ContinuumOptions(Law):
     first_step : float
         First strain step after the step in ``J_ext`` (and after every later jump).
     max_step : float or None
-        Largest strain step (default: no bound beyond the record points).
+        Largest strain step (default: no bound).
     fixed_step : float or None
         Constant strain steps without error control (convergence studies).
     max_newton : int
@@ -47,6 +47,13 @@ class ContinuumOptions(Law):
         (:func:`granflow.continuum.stepper.next_step`): low after a jump, up to
         ``max_order`` on smooth relaxation. 5 (the default) is the fastest at tolerances
         1e-4 and tighter (benchmarks/README.md); 1 or 2 give an A-stable integrator.
+    dense_output : bool
+        Fill the series and profile records from the interpolating polynomial of the BDF
+        step that crosses them (as scipy's BDF dense output), the pressure solved from the
+        closure's constraint at the interpolated state, so that the records do not bound the
+        steps; the steps still land exactly on every jump and kink of ``J_ext`` and on the
+        final strain. ``False`` lands on every record strain (the records then bound the
+        steps). With ``fixed_step`` the steps always land on the records.
     jit : bool
         Run the scene's laws on their compiled kernels (:mod:`granflow.laws.kernels`; the
         step loop itself is always compiled); ``False`` calls every law's Python methods
@@ -65,6 +72,7 @@ class ContinuumOptions(Law):
     max_newton: int = attrs.field(default=8)
     newton_tol: float = attrs.field(default=1e-2, validator=positive)
     max_order: int = attrs.field(default=5)
+    dense_output: bool = attrs.field(default=True, validator=attrs.validators.instance_of(bool))
     jit: bool = attrs.field(default=True, validator=attrs.validators.instance_of(bool))
 
     def validate(self):

@@ -41,6 +41,20 @@ formula (constant steps, ``k = 2``: ``2/9 (y - y_pred)``, the classical BDF2 con
 norm with ``rtol`` and ``atol``. With ``engine.fixed_step`` the backward-Euler start step
 limits the global order to 2 whatever ``max_order`` (convergence studies: ``max_order = 2``).
 
+Records (``engine.dense_output``, the default): the steps land exactly on the strains where
+the model is not smooth, every jump of ``J_ext`` (the method restarts there), every kink of a
+ramp and the final strain; every other series and profile record is filled from the
+interpolating polynomial of the accepted step that crosses it (the BDF polynomial of that
+step's order through its newest points, as scipy's BDF dense output), so the records do not
+bound the steps and do not change them (:func:`granflow.continuum.stepper.dense_record`). At a
+record ``v`` (and the wall position, so that ``H`` stays the integrated wall velocity) is
+interpolated and ``q`` solved from the constraint ``G(v, q) = 0`` at that ``v``, so that the
+pressure and everything derived from it (profiles, series) belong to the interpolated state as
+at a step. The records then carry the integrator's own error (the error control sees the steps,
+not the records). ``engine.dense_output = false``, and fixed steps, land on every record.
+Steps that keep being cut near the smallest step (say a cell held at ``phi_c``) fail the run
+after :data:`granflow.continuum.stepper.STALL_CUTS` cuts instead of creeping on.
+
 Newton: exact Jacobian from the kernels' analytic flux derivatives and the closure's
 ``partials``, 2x2 block tridiagonal (interleaved ``(v_i, q_i)``; a banded matrix with bandwidth
 3), solved by a numba block-Thomas algorithm (falling back to LAPACK's pivoting
@@ -128,6 +142,9 @@ EXTRA_UNITS = {
 #: every CHUNK landing strains and at every jump (as when these were the calls of the numba
 #: loop: the trajectories are unchanged, and independent of where the calls stop)
 CHUNK = 64
+#: with dense output the memory restarts at every landing strain and every DENSE_CHUNK records
+#: (a call holds at most that many records; the last record of a call is landed on)
+DENSE_CHUNK = 4096
 
 #: wall time aimed at per call of the step loop: the records reached are handed to the hooks
 #: after every call and Ctrl-C acts between calls. Numba code cannot read the clock, so a call
@@ -900,7 +917,7 @@ class ContinuumEngine:
 
         def restart(v, q, W, J):
             hv[0], hq[0], hW[0] = v, q, W
-            ostate["order"], ostate["steps"] = 1, 0
+            ostate["order"], ostate["steps"], ostate["stalls"] = 1, 0, 0
             ht[:] = 0.0
             ht[0] = t
             h0 = o.fixed_step if o.fixed_step is not None else o.first_step
@@ -933,6 +950,14 @@ class ContinuumEngine:
         lo = np.concatenate([[0.0], targets[:-1]])
         la, lb = _log_J_coefficients(sched, lo, targets)
         is_jump = np.array([s in jumps for s in targets], dtype=bool)
+        # landed on exactly: every record (step-on-records), or with dense output the jumps,
+        # the kinks of J_ext and the final strain (the others are filled from the BDF
+        # polynomial of the step that crosses them)
+        dense = bool(o.dense_output) and o.fixed_step is None
+        land = np.ones(targets.size, dtype=bool)
+        if dense:
+            landings = jumps | {final} | {float(s) for s in sched.kinks()}
+            land = np.array([s in landings for s in targets.tolist()], dtype=bool)
         opts = stepper.StepOptions(
             float(o.rtol),
             float(o.atol),
@@ -955,9 +980,15 @@ class ContinuumEngine:
         k0 = chunk_end = 0
         while k0 < targets.size:
             if k0 >= chunk_end:
-                # a chunk ends at a jump (re-initialised in Python) or after CHUNK targets
-                chunk_end = min(k0 + CHUNK, targets.size)
-                jj = np.flatnonzero(is_jump[k0:chunk_end])
+                # a chunk ends at a jump (re-initialised in Python) or after CHUNK targets;
+                # with dense output at the next landing or after DENSE_CHUNK records (its last
+                # record is landed on)
+                if dense:
+                    chunk_end = min(k0 + DENSE_CHUNK, targets.size)
+                    jj = np.flatnonzero(land[k0:chunk_end])
+                else:
+                    chunk_end = min(k0 + CHUNK, targets.size)
+                    jj = np.flatnonzero(is_jump[k0:chunk_end])
                 if jj.size:
                     chunk_end = k0 + int(jj[0]) + 1
                 ns["K"], ns["since"] = -1.0, 0.0
@@ -974,9 +1005,10 @@ class ContinuumEngine:
             budget[0] = size
             tried, t_call = int(counters[0] + counters[1]), time.perf_counter()
             self._law_error = None
+            calls = stepper.Records(targets[k0:k1], land[k0:k1], la[k0:k1], lb[k0:k1])
             status, done, t, h, nh = advance_targets(
-                float(t), targets[k0:k1], la[k0:k1], lb[k0:k1], float(h), hist, int(nh), f_n,
-                model, opts, counters, out, work, ostate, ns, budget,
+                float(t), calls, float(h), hist, int(nh), f_n, model, opts, counters, out, work,
+                ostate, ns, budget,
             )  # fmt: skip
             if self._law_error is not None:
                 err, self._law_error = self._law_error, None
@@ -1109,11 +1141,13 @@ def _loop_types():
             np.zeros((1, n)), np.zeros((1, n)), np.zeros(1), np.zeros(1), np.zeros((1, 4), np.int64)
         )
         opts = stepper.StepOptions(1.0, 1.0, 1.0, 1, 0.0, 0.0, 1)
+        records = stepper.Records(np.zeros(1), np.zeros(1, dtype=bool), np.zeros(1), np.zeros(1))
         work = stepper.Work.empty(n, 1.0)
         _LOOP_TYPES = {
             "hist": typeof(hist),
             "landed": typeof(landed),
             "opts": typeof(opts),
+            "records": typeof(records),
             "work": typeof(work),
             "cells": typeof(work.cells),
             "vec": types.float64[::1],
@@ -1186,8 +1220,8 @@ def compiled_loop():
             stepper.Model,
         )  # fmt: skip
         sig = (
-            f8, vec, vec, vec, f8, T["hist"], i8, vec, model_type, T["opts"], ivec,
-            T["landed"], T["work"], T["order_state"], T["newton_memory"], ivec,
+            f8, T["records"], f8, T["hist"], i8, vec, model_type, T["opts"], ivec, T["landed"],
+            T["work"], T["order_state"], T["newton_memory"], ivec,
         )  # fmt: skip
         _LOOP = stepper.advance_targets.compile(sig)
     return _LOOP

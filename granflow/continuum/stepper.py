@@ -1,7 +1,9 @@
 """The variable-step BDF loop of the continuum engine, in numba, for any laws.
 
 :func:`advance_targets` runs the whole step loop (predictor, Newton, error estimate, step and
-order control, landing rule) from one landing strain to the next without leaving numba. The
+order control, landing rule, dense output) from one landing strain to the next without leaving
+numba; the records between landings are filled from the BDF interpolating polynomial of the
+step that crosses them (:func:`dense_record`). The
 laws enter through their compiled kernels (:mod:`granflow.laws.kernels`): the
 :class:`Model` holds them as first-class function pointers of one type with their parameters
 as float arrays, and :func:`law_terms` calls each once per Newton iteration over all cells.
@@ -108,6 +110,15 @@ class Landed(NamedTuple):
     counters: np.ndarray  # (targets, 4) int64: the counters at the landing
 
 
+class Records(NamedTuple):
+    """The record strains of one call of :func:`advance_targets` (increasing)."""
+
+    t: np.ndarray  # (m,) strains
+    land: np.ndarray  # (m,) bool: landed on exactly (else filled by dense output)
+    logJ_a: np.ndarray  # (m,) ln J_ext(s) = logJ_a + logJ_b s on the interval ending there
+    logJ_b: np.ndarray
+
+
 class Work(NamedTuple):
     """Work arrays of the step loop (allocated by the engine, so that the Python fallback
     sees the iterate ``v, q`` and the rate ``f``, and writes ``m, dm`` or ``cells``)."""
@@ -148,8 +159,9 @@ class Work(NamedTuple):
         return cls(*one, *blocks, *rest, *more, c)
 
 
-#: the adaptive order selection (:func:`next_step`): the order and the accepted steps at it
-ORDER_STATE = np.dtype([("order", np.int64), ("steps", np.int64)])
+#: the adaptive order selection (:func:`next_step`): the order and the accepted steps at it;
+#: ``stalls``: the steps cut near the smallest step since a step last passed well above it
+ORDER_STATE = np.dtype([("order", np.int64), ("steps", np.int64), ("stalls", np.int64)])
 #: the Newton convergence memory (:func:`newton_accepts`): ``K = |d_2| / |d_1|^2`` (negative:
 #: not measured) and the steps since it was measured
 NEWTON_MEMORY = np.dtype([("K", np.float64), ("since", np.float64)])
@@ -157,7 +169,7 @@ NEWTON_MEMORY = np.dtype([("K", np.float64), ("since", np.float64)])
 
 def order_state():
     """A fresh :data:`ORDER_STATE` record (order 1, no step yet): a view the loop updates."""
-    return np.array([(1, 0)], dtype=ORDER_STATE)[0]
+    return np.array([(1, 0, 0)], dtype=ORDER_STATE)[0]
 
 
 def newton_memory():
@@ -191,6 +203,13 @@ LAW_FAILED = 3
 #: about two digits of ``h``); at strain 0 (the start) down to ``H_MIN * H_FLOOR``
 H_MIN = 1e-14
 H_FLOOR = 1e-16
+
+
+#: a step cut to below STALL_STEP times the smallest step is a stall; STALL_CUTS stalls
+#: without an accepted step above STALL_STEP times the smallest step fail the run (steps
+#: cycling just above the smallest step, say at a cell held at ``phi_c``, would not advance)
+STALL_STEP = 1e3
+STALL_CUTS = 100
 
 
 @njit(cache=True, error_model="numpy")
@@ -592,9 +611,9 @@ def bdf_setup(ht, nh, t_new, max_order, cpsi, cpred):
 
 @njit(cache=True, error_model="numpy")
 def advance(t, target, h, hist, nh, f_n, logJ_a, logJ_b, model, opts, counters, w, ostate, ns,
-            budget):  # fmt: skip
+            budget, records, done, out):  # fmt: skip
     """Advance the BDF history from ``t`` to ``target`` (landed on exactly), or until the
-    step budget is spent.
+    step budget is spent, filling the dense-output records on the way.
 
     Parameters
     ----------
@@ -612,8 +631,8 @@ def advance(t, target, h, hist, nh, f_n, logJ_a, logJ_b, model, opts, counters, 
         The grid, the wall and the laws' kernels.
     opts : StepOptions
     counters : (4,) int64 array
-        Accepted steps, rejected steps, Newton iterations (incremented); the order of the last
-        accepted step.
+        Accepted steps, rejected steps, Newton iterations of the steps (incremented; not those
+        of the records' constraint solves); the order of the last accepted step.
     w : Work
         Work arrays.
     ostate : ORDER_STATE record
@@ -628,10 +647,17 @@ def advance(t, target, h, hist, nh, f_n, logJ_a, logJ_b, model, opts, counters, 
         its arguments and results (``t, h, nh``, the history, ``ostate``, ``ns``): calling
         again with them continues exactly as if it had not stopped, so the trajectory does
         not depend on the budget.
+    records : Records
+        The record strains of the call with their ``ln J_ext`` coefficients; those from index
+        ``done`` up to (not including) the one of ``target`` lie in ``(t, target)`` and are
+        filled in ``out`` (a :class:`Landed`) by :func:`dense_record` as the steps, which they
+        do not bound, cross them.
+    done : int
+        The records of the call filled so far.
 
     Returns
     -------
-    (status, t, h, nh, last_h)
+    (status, t, h, nh, last_h, done)
     """
     hv, hq, hW, ht = hist
     n = hv.shape[1]
@@ -647,7 +673,7 @@ def advance(t, target, h, hist, nh, f_n, logJ_a, logJ_b, model, opts, counters, 
     last_h = 0.0
     while t < target:
         if budget[0] <= 0:
-            return PAUSED, t, h, nh, last_h
+            return PAUSED, t, h, nh, last_h, done
         budget[0] -= 1
         rem = target - t
         if max_step > 0.0 and h > max_step:
@@ -691,19 +717,21 @@ def advance(t, target, h, hist, nh, f_n, logJ_a, logJ_b, model, opts, counters, 
         res, its, ut = newton(psi, c, Pext, iwq, model, opts, w, ns)
         counters[2] += its
         if res == LAW_FAILED:
-            return LAWS_FAILED, t, h_try, nh, last_h
+            return LAWS_FAILED, t, h_try, nh, last_h, done
         if res != CONVERGED:
             counters[1] += 1
             if not adaptive:
                 if res == INADMISSIBLE:
-                    return JAMMED_FIXED, t, h_try, nh, last_h
-                return NEWTON_FAILED_FIXED, t, h_try, nh, last_h
+                    return JAMMED_FIXED, t, h_try, nh, last_h, done
+                return NEWTON_FAILED_FIXED, t, h_try, nh, last_h, done
             drop_order(ostate)
             h = 0.25 * h_try
-            if h < smallest_step(t):
+            if h < STALL_STEP * smallest_step(t):
+                ostate.stalls += 1
+            if h < smallest_step(t) or ostate.stalls >= STALL_CUTS:
                 if res == INADMISSIBLE:
-                    return STEP_TOO_SMALL_JAMMED, t, h, nh, last_h
-                return STEP_TOO_SMALL_NEWTON, t, h, nh, last_h
+                    return STEP_TOO_SMALL_JAMMED, t, h, nh, last_h, done
+                return STEP_TOO_SMALL_NEWTON, t, h, nh, last_h, done
             continue
         err = 0.0
         p = k
@@ -725,7 +753,7 @@ def advance(t, target, h, hist, nh, f_n, logJ_a, logJ_b, model, opts, counters, 
                 counters[1] += 1
                 h = retry_step(hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, ostate)
                 if h < smallest_step(t):
-                    return STEP_TOO_SMALL_ERROR, t, h, nh, last_h
+                    return STEP_TOO_SMALL_ERROR, t, h, nh, last_h, done
                 continue
         # accept: the next step (order selection on the unshifted history), shift the history
         if adaptive:
@@ -741,6 +769,8 @@ def advance(t, target, h, hist, nh, f_n, logJ_a, logJ_b, model, opts, counters, 
             h = fixed
         counters[0] += 1
         counters[3] = k
+        if h_try >= STALL_STEP * smallest_step(t):
+            ostate.stalls = 0
         t = t_new
         last_h = h_try
         rows = hv.shape[0]
@@ -757,34 +787,117 @@ def advance(t, target, h, hist, nh, f_n, logJ_a, logJ_b, model, opts, counters, 
         hW[0] = psiW + c * ut
         if nh < rows:
             nh += 1
-    return REACHED, t, h, nh, last_h
+        # the records this step crossed, from its interpolating polynomial (order k)
+        while records.t[done] <= t_new and records.t[done] < target:
+            if dense_record(done, records, hist, k + 1, model, opts, w, ns, out) < 0:
+                return LAWS_FAILED, t, h, nh, last_h, done
+            out.h[done] = h_try
+            out.counters[done] = counters
+            done += 1
+    return REACHED, t, h, nh, last_h, done
 
 
 @njit(cache=True, error_model="numpy")
-def advance_targets(t, targets, logJ_a, logJ_b, h, hist, nh, f_n, model, opts, counters, out,
-                    w, ostate, ns, budget):  # fmt: skip
-    """:func:`advance` through the landing strains ``targets`` in turn (no jump inside: a
+def interpolate(hist, npts, s, wts, v, q):
+    """The history's polynomial through its newest ``npts`` points at strain ``s``: ``v, q``
+    written, ``W`` returned."""
+    hv, hq, hW, ht = hist
+    lagrange_weights(ht, npts, s, wts)
+    W = 0.0
+    for j in range(npts):
+        W += wts[j] * hW[j]
+    for i in range(v.size):
+        a1 = 0.0
+        a2 = 0.0
+        for j in range(npts):
+            a1 += wts[j] * hv[j, i]
+            a2 += wts[j] * hq[j, i]
+        v[i] = a1
+        q[i] = a2
+    return W
+
+
+@njit(cache=True, error_model="numpy")
+def dense_record(k, records, hist, npts, model, opts, w, ns, out):
+    """Fill record ``k`` of ``out`` at a strain inside the last accepted step, from the BDF
+    interpolating polynomial of that step (its order ``npts - 1``, through the newest
+    ``npts`` history points), as scipy's ``BdfDenseOutput`` does.
+
+    ``v = 1/phi`` and the wall position ``W`` are interpolated (linear in the history, so
+    ``H = sum v dz`` equals ``W`` to round-off, as at the steps); ``q = ln P`` is then solved
+    from the constraint ``G(v, q) = 0`` at the interpolated ``v`` (:func:`newton` with
+    ``c = 0``, from the interpolated ``q``), so that the pressure is consistent with the state
+    as at a step. A record on the newest history point is that state. If the interpolated
+    ``v`` is not admissible (an overshoot near ``phi_c``), the linear interpolation between
+    the step's ends (admissible, as both ends are) is taken; if the constraint solve fails,
+    the interpolated ``q`` is kept. The Newton memory ``ns`` is left as it was, so the records
+    never change the steps. Returns the Newton iterations, or -1 if a law failed.
+    """
+    s = records.t[k]
+    hv, hq, hW, ht = hist
+    if s == ht[0]:
+        out.v[k] = hv[0]
+        out.q[k] = hq[0]
+        out.W[k] = hW[0]
+        return 0
+    psi, qi, v, q = w.psi, w.qp, w.v, w.q
+    wts = np.empty(npts)
+    W = interpolate(hist, npts, s, wts, psi, qi)
+    if not admissible(psi, qi, model.phi_c):
+        W = interpolate(hist, 2, s, wts, psi, qi)
+    for i in range(v.size):
+        v[i] = psi[i]
+        q[i] = qi[i]
+    inverse_weights(psi, opts.rtol, opts.atol, w.iw)
+    iwq = 1.0 / (opts.atol + opts.rtol)
+    Pext = math.exp(-(records.logJ_a[k] + records.logJ_b[k] * s))
+    K, since = ns.K, ns.since
+    ns.K = -1.0
+    ns.since = 0.0
+    res, its, _ = newton(psi, 0.0, Pext, iwq, model, opts, w, ns)
+    ns.K = K
+    ns.since = since
+    if res == LAW_FAILED:
+        return -1
+    out.v[k] = psi
+    out.q[k] = q if res == CONVERGED else qi
+    out.W[k] = W
+    return its
+
+
+@njit(cache=True, error_model="numpy")
+def advance_targets(t, records, h, hist, nh, f_n, model, opts, counters, out, w, ostate, ns,
+                    budget):  # fmt: skip
+    """:func:`advance` through the record strains ``records.t`` in turn (no jump inside: a
     jump may only be the last one), storing the state at each in ``out`` (a :class:`Landed`).
 
-    Returns ``(status, done, t, h, nh)``: ``done`` targets were reached; with :data:`PAUSED`
-    the state is on the way to target ``done`` (call again from there).
+    A record with ``records.land`` set is landed on (the steps end there); the others are
+    filled from the BDF polynomial of the step that crosses them (:func:`dense_record`). The
+    last record of a call is landed on.
+
+    Returns ``(status, done, t, h, nh)``: ``done`` records were filled; with :data:`PAUSED`
+    the state is on the way to record ``done`` (call again from there).
     """
     done = 0
     last_h = 0.0
-    for k in range(targets.size):
-        status, t, h, nh, lh = advance(
-            t, targets[k], h, hist, nh, f_n, logJ_a[k], logJ_b[k], model, opts, counters, w,
-            ostate, ns, budget,
+    m = records.t.size
+    while done < m:
+        e = done
+        while e < m - 1 and not records.land[e]:
+            e += 1
+        status, t, h, nh, lh, done = advance(
+            t, records.t[e], h, hist, nh, f_n, records.logJ_a[e], records.logJ_b[e], model, opts,
+            counters, w, ostate, ns, budget, records, done, out,
         )  # fmt: skip
-        if status != REACHED:
-            return status, done, t, h, nh
-        t = targets[k]
         if lh > 0.0:
             last_h = lh
-        out.v[k] = hist.v[0]
-        out.q[k] = hist.q[0]
-        out.W[k] = hist.W[0]
-        out.h[k] = last_h
-        out.counters[k] = counters
-        done += 1
+        if status != REACHED:
+            return status, done, t, h, nh
+        t = records.t[e]
+        out.v[e] = hist.v[0]
+        out.q[e] = hist.q[0]
+        out.W[e] = hist.W[0]
+        out.h[e] = last_h
+        out.counters[e] = counters
+        done = e + 1
     return REACHED, done, t, h, nh

@@ -73,11 +73,13 @@ def test_every_step_over_1e_14_to_1_stays_below_phi_c_or_fails_naming_the_keys(c
     if error is None and closure == "darcy-reynolds" and max(J_i, J_f) <= 1e-6:
         # the layer is far thinner than the non-local length (H/ell < 3e-3): the exact
         # solution is the uniform relaxation phi_SS(J_f) + (phi_i - phi_SS(J_f)) e^(-s/gamma0)
+        # (to 1% of the change, plus the time integration's tolerance: rtol 1e-5 on 1/phi)
         rh = granflow.load_scene("dilation").rheology
         phi_i, phi_f = rh.phi_ss(J_i), rh.phi_ss(J_f)
+        tol = 2e-5 * PHI_C
         for prof in hook.profiles:
             ref = phi_f + (phi_i - phi_f) * math.exp(-prof.strain / 0.48)
-            assert np.max(np.abs(prof.phi - ref)) <= 1e-2 * abs(phi_i - phi_f), prof.strain
+            assert np.max(np.abs(prof.phi - ref)) <= 1e-2 * abs(phi_i - phi_f) + tol, prof.strain
 
 
 @pytest.mark.parametrize(("J_i", "J_f"), [(1e-12, 1e-11), (1e-11, 1e-12)])
