@@ -50,10 +50,13 @@ class ContinuumOptions(Law):
     dense_output : bool
         Fill the series and profile records from the interpolating polynomial of the BDF
         step that crosses them (as scipy's BDF dense output), the pressure solved from the
-        closure's constraint at the interpolated state, so that the records do not bound the
-        steps; the steps still land exactly on every jump and kink of ``J_ext`` and on the
-        final strain. ``False`` lands on every record strain (the records then bound the
-        steps). With ``fixed_step`` the steps always land on the records.
+        closure's constraint at the interpolated state: the records then neither bound nor
+        change the steps (many records cost little), and carry the error of the steps the
+        error control takes; the steps still land exactly on every jump and kink of
+        ``J_ext`` and on the final strain. ``False`` (the default) lands on every record
+        strain: the records bound the steps, which makes them more accurate at a given
+        ``rtol`` (benchmarks/README.md). With ``fixed_step`` the steps always land on the
+        records.
     jit : bool
         Run the scene's laws on their compiled kernels (:mod:`granflow.laws.kernels`; the
         step loop itself is always compiled); ``False`` calls every law's Python methods
@@ -72,7 +75,7 @@ class ContinuumOptions(Law):
     max_newton: int = attrs.field(default=8)
     newton_tol: float = attrs.field(default=1e-2, validator=positive)
     max_order: int = attrs.field(default=5)
-    dense_output: bool = attrs.field(default=True, validator=attrs.validators.instance_of(bool))
+    dense_output: bool = attrs.field(default=False, validator=attrs.validators.instance_of(bool))
     jit: bool = attrs.field(default=True, validator=attrs.validators.instance_of(bool))
 
     def validate(self):

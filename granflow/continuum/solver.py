@@ -41,7 +41,8 @@ formula (constant steps, ``k = 2``: ``2/9 (y - y_pred)``, the classical BDF2 con
 norm with ``rtol`` and ``atol``. With ``engine.fixed_step`` the backward-Euler start step
 limits the global order to 2 whatever ``max_order`` (convergence studies: ``max_order = 2``).
 
-Records (``engine.dense_output``, the default): the steps land exactly on the strains where
+Records: by default the steps land on every record strain (series and profiles), so the
+records bound the steps. With ``engine.dense_output`` the steps land exactly on the strains where
 the model is not smooth, every jump of ``J_ext`` (the method restarts there), every kink of a
 ramp and the final strain; every other series and profile record is filled from the
 interpolating polynomial of the accepted step that crosses it (the BDF polynomial of that
@@ -51,7 +52,7 @@ record ``v`` (and the wall position, so that ``H`` stays the integrated wall vel
 interpolated and ``q`` solved from the constraint ``G(v, q) = 0`` at that ``v``, so that the
 pressure and everything derived from it (profiles, series) belong to the interpolated state as
 at a step. The records then carry the integrator's own error (the error control sees the steps,
-not the records). ``engine.dense_output = false``, and fixed steps, land on every record.
+not the records). Fixed steps always land on every record.
 Steps that keep being cut near the smallest step (say a cell held at ``phi_c``) fail the run
 after :data:`granflow.continuum.stepper.STALL_CUTS` cuts instead of creeping on.
 
@@ -318,6 +319,9 @@ class ContinuumEngine:
         self.banded_fallbacks = 0
         #: step attempts per call of the step loop; None: sized from the measured step time
         self.step_budget: int | None = None
+        #: dense-output records solve the pressure from the constraint at the interpolated
+        #: state (False: the interpolated pressure, as DAE codes' dense output; benchmarks)
+        self.record_constraint = True
         #: accepted, rejected, Newton iterations, order: live during :meth:`run`
         self.counters = np.zeros(4, dtype=np.int64)
 
@@ -966,6 +970,7 @@ class ContinuumEngine:
             float(o.fixed_step or 0.0),
             float(o.max_step or 0.0),
             int(o.max_order),
+            bool(self.record_constraint),
         )
         # Calls of the step loop are bounded by a budget of step attempts (about CALL_SECONDS
         # of work): after each call the records reached go to the hooks, then ``hooks.tick()``
@@ -1042,7 +1047,8 @@ class ContinuumEngine:
 
     def _emit(self, hooks, t_wall, ts, vs, qs, Ws, Js, hs, cs, records, profiles):
         """Series records and profiles for the landed strains ``ts`` (states ``vs, qs``)."""
-        keep = [k for k, t in enumerate(ts) if t in records or t == 0.0 or t in profiles]
+        tl = np.asarray(ts, dtype=float).tolist()
+        keep = [k for k, t in enumerate(tl) if t in records or t == 0.0 or t in profiles]
         if not keep:
             return
         vs = np.asarray(vs)[keep]
@@ -1058,7 +1064,7 @@ class ContinuumEngine:
         c = np.asarray(cs, dtype=float)[keep]
         seconds = time.perf_counter() - t_wall
         columns = zip(
-            np.asarray(ts, dtype=float)[keep].tolist(),
+            [tl[k] for k in keep],
             J.tolist(),
             H.tolist(),
             (self.grid.Z / H).tolist(),
@@ -1073,13 +1079,11 @@ class ContinuumEngine:
             np.asarray(Ws, dtype=float)[keep].tolist(),
             strict=True,
         )
-        names = (*SERIES, *EXTRA_SERIES[:-1])
+        names = (*SERIES, *EXTRA_SERIES)
         for j, row in enumerate(columns):
             t = row[0]
             if t in records or t == 0.0:
-                rec = dict(zip(names, row, strict=True))
-                rec["solver_seconds"] = seconds
-                hooks.record(rec)
+                hooks.record(dict(zip(names, (*row, seconds), strict=True)))
             if t in profiles:
                 J = row[1]
                 hooks.profile(ProfileRecord(t, self.grid.y_centres(vs[j]), 1.0 / vs[j], P[j] * J))
@@ -1140,7 +1144,7 @@ def _loop_types():
         landed = stepper.Landed(
             np.zeros((1, n)), np.zeros((1, n)), np.zeros(1), np.zeros(1), np.zeros((1, 4), np.int64)
         )
-        opts = stepper.StepOptions(1.0, 1.0, 1.0, 1, 0.0, 0.0, 1)
+        opts = stepper.StepOptions(1.0, 1.0, 1.0, 1, 0.0, 0.0, 1, True)
         records = stepper.Records(np.zeros(1), np.zeros(1, dtype=bool), np.zeros(1), np.zeros(1))
         work = stepper.Work.empty(n, 1.0)
         _LOOP_TYPES = {

@@ -80,7 +80,8 @@ class Model(NamedTuple):
 
 class StepOptions(NamedTuple):
     """The numerical options of the step loop (``fixed_step`` 0: adaptive; ``max_step`` 0:
-    no bound)."""
+    no bound; ``record_constraint``: dense-output records solve ``q`` from the constraint at
+    the interpolated ``v``, else take the interpolated ``q``)."""
 
     rtol: float
     atol: float
@@ -89,6 +90,7 @@ class StepOptions(NamedTuple):
     fixed_step: float
     max_step: float
     max_order: int
+    record_constraint: bool
 
 
 class History(NamedTuple):
@@ -789,7 +791,7 @@ def advance(t, target, h, hist, nh, f_n, logJ_a, logJ_b, model, opts, counters, 
             nh += 1
         # the records this step crossed, from its interpolating polynomial (order k)
         while records.t[done] <= t_new and records.t[done] < target:
-            if dense_record(done, records, hist, k + 1, model, opts, w, ns, out) < 0:
+            if dense_record(done, records, hist, k + 1, model, opts, w, out) < 0:
                 return LAWS_FAILED, t, h, nh, last_h, done
             out.h[done] = h_try
             out.counters[done] = counters
@@ -818,20 +820,75 @@ def interpolate(hist, npts, s, wts, v, q):
 
 
 @njit(cache=True, error_model="numpy")
-def dense_record(k, records, hist, npts, model, opts, w, ns, out):
+def constraint_correction(Pext, model, w):
+    """One Newton iteration on the constraint ``G(v, q) = 0`` for ``q`` at fixed ``v``, from
+    ``(w.v, w.q)`` (``w.q`` updated; the update damped to ``|dq| <= 2``).
+
+    At fixed ``v`` the step system of :func:`newton` with ``c = 0`` leaves ``dv = 0`` and the
+    tridiagonal ``G_q dq = G`` (the ``q`` rows of :func:`assemble_step_p`), solved here by the
+    Thomas algorithm. Returns a ``LAW_*`` result, :data:`LAW_NONFINITE` also for a singular
+    system or an inadmissible update (``w.q`` is then left unspecified).
+    """
+    res, _ = rates(model, w, Pext)
+    if res != LAW_OK:
+        return res
+    res = law_terms(model, w)
+    if res != LAW_OK:
+        return res
+    v, q, cl = w.v, w.q, w.cells
+    assemble_step_p(
+        v, cl.P, v, 0.0, w.f, w.fvL, w.fvD, w.fvU, w.fqL, w.fqD, w.fqU, cl.F, cl.F_phi,
+        cl.F_phidot, cl.F_P, w.A, w.B, w.C, w.r,
+    )  # fmt: skip
+    A, B, C, r = w.A, w.B, w.C, w.r
+    cp, dp, x = w.dp[:, 0], w.dp[:, 1], w.x[:, 1]
+    n = v.size
+    m = B[0, 1, 1]
+    if not (m != 0.0 and math.isfinite(m)):
+        return LAW_NONFINITE
+    cp[0] = C[0, 1, 1] / m
+    dp[0] = r[0, 1] / m
+    for i in range(1, n):
+        m = B[i, 1, 1] - A[i, 1, 1] * cp[i - 1]
+        if not (m != 0.0 and math.isfinite(m)):
+            return LAW_NONFINITE
+        cp[i] = C[i, 1, 1] / m
+        dp[i] = (r[i, 1] - A[i, 1, 1] * dp[i - 1]) / m
+    x[n - 1] = dp[n - 1]
+    for i in range(n - 2, -1, -1):
+        x[i] = dp[i] - cp[i] * x[i + 1]
+    big = 0.0
+    for i in range(n):
+        big = max(big, abs(x[i]))
+    if not math.isfinite(big):
+        return LAW_NONFINITE
+    s = 1.0 if big <= 2.0 else 2.0 / big
+    for i in range(n):
+        q[i] -= s * x[i]
+    if not admissible(v, q, model.phi_c):
+        return LAW_NONFINITE
+    return LAW_OK
+
+
+@njit(cache=True, error_model="numpy")
+def dense_record(k, records, hist, npts, model, opts, w, out):
     """Fill record ``k`` of ``out`` at a strain inside the last accepted step, from the BDF
     interpolating polynomial of that step (its order ``npts - 1``, through the newest
     ``npts`` history points), as scipy's ``BdfDenseOutput`` does.
 
     ``v = 1/phi`` and the wall position ``W`` are interpolated (linear in the history, so
     ``H = sum v dz`` equals ``W`` to round-off, as at the steps); ``q = ln P`` is then solved
-    from the constraint ``G(v, q) = 0`` at the interpolated ``v`` (:func:`newton` with
-    ``c = 0``, from the interpolated ``q``), so that the pressure is consistent with the state
-    as at a step. A record on the newest history point is that state. If the interpolated
-    ``v`` is not admissible (an overshoot near ``phi_c``), the linear interpolation between
-    the step's ends (admissible, as both ends are) is taken; if the constraint solve fails,
-    the interpolated ``q`` is kept. The Newton memory ``ns`` is left as it was, so the records
-    never change the steps. Returns the Newton iterations, or -1 if a law failed.
+    from the constraint ``G(v, q) = 0`` at the interpolated ``v`` by one Newton iteration from
+    the interpolated ``q`` (:func:`constraint_correction`: the interpolated ``q`` is within the
+    interpolation error, below the local error, and the iteration leaves about its square), so
+    that the pressure is consistent with the state as at a step. A record on the newest
+    history point is that state. If the interpolated ``v`` is not admissible (an overshoot
+    near ``phi_c``), the linear interpolation between the step's ends (admissible, as both
+    ends are) is taken; if the correction fails, the interpolated ``q`` is kept. The step
+    loop's work arrays are overwritten, its history and memories are not, so the records
+    never change the steps. With ``opts.record_constraint`` false the interpolated ``q`` is
+    taken as it is (its constraint residual is of the interpolation error). Returns 0, or -1
+    if a law failed.
     """
     s = records.t[k]
     hv, hq, hW, ht = hist
@@ -845,24 +902,22 @@ def dense_record(k, records, hist, npts, model, opts, w, ns, out):
     W = interpolate(hist, npts, s, wts, psi, qi)
     if not admissible(psi, qi, model.phi_c):
         W = interpolate(hist, 2, s, wts, psi, qi)
+    if not opts.record_constraint:
+        out.v[k] = psi
+        out.q[k] = qi
+        out.W[k] = W
+        return 0
     for i in range(v.size):
         v[i] = psi[i]
         q[i] = qi[i]
-    inverse_weights(psi, opts.rtol, opts.atol, w.iw)
-    iwq = 1.0 / (opts.atol + opts.rtol)
     Pext = math.exp(-(records.logJ_a[k] + records.logJ_b[k] * s))
-    K, since = ns.K, ns.since
-    ns.K = -1.0
-    ns.since = 0.0
-    res, its, _ = newton(psi, 0.0, Pext, iwq, model, opts, w, ns)
-    ns.K = K
-    ns.since = since
-    if res == LAW_FAILED:
+    res = constraint_correction(Pext, model, w)
+    if res != LAW_OK and res != LAW_NONFINITE:
         return -1
     out.v[k] = psi
-    out.q[k] = q if res == CONVERGED else qi
+    out.q[k] = q if res == LAW_OK else qi
     out.W[k] = W
-    return its
+    return 0
 
 
 @njit(cache=True, error_model="numpy")

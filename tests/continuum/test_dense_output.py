@@ -1,4 +1,4 @@
-"""Dense output (``engine.dense_output``, the default): the records are filled from the BDF
+"""Dense output (``engine.dense_output = true``): the records are filled from the BDF
 polynomial of the step that crosses them, with the pressure solved from the constraint at the
 interpolated state, and do not bound the steps; the steps still land on every jump, kink of
 ``J_ext`` and the final strain."""
@@ -20,7 +20,8 @@ QUANTITIES = ("H_over_a", "Pp_bottom_over_Pext", "Pp_mean_over_Pext", "tau_mean_
 
 
 def run(overrides, scene="dilation", budget=None):
-    engine = ContinuumEngine(granflow.load_scene(scene, overrides))
+    """A run with dense output unless ``overrides`` say otherwise."""
+    engine = ContinuumEngine(granflow.load_scene(scene, ["engine.dense_output=true", *overrides]))
     engine.step_budget = budget
     hook = MemoryHook()
     engine.run(hook)
@@ -133,6 +134,40 @@ def test_a_run_resumed_after_every_budget_gives_the_same_records(dense):
 def test_dense_output_is_an_engine_option():
     scene = granflow.load_scene("dilation", ["engine.dense_output=false"])
     assert scene.engine.options.dense_output is False
-    assert granflow.load_scene("dilation").engine.options.dense_output is True
+    assert granflow.load_scene("dilation").engine.options.dense_output is False
+    dense = granflow.load_scene("dilation", ["engine.dense_output=true"])
+    assert dense.engine.options.dense_output is True
     with pytest.raises(granflow.SceneError, match="dense_output"):
         granflow.load_scene("dilation", ["engine.dense_output=1"])
+
+
+@pytest.mark.parametrize("closure", ["darcy-reynolds", "steady-state"])
+def test_the_pressure_at_an_interpolated_record_solves_the_constraint(closure):
+    """At a profile inside a step the pressure satisfies the closure's constraint at the
+    interpolated ``phi`` (to the Newton round-off), as at a step; the interpolated pressure
+    alone satisfies it only to the interpolation error, and both agree to the tolerance."""
+    scene = granflow.load_scene(
+        "dilation",
+        [f"closure.law={closure}", "engine.cells=40", "protocol.strain=2",
+         "protocol.record_profiles_at=[0.0123, 0.5, 1.37]", "engine.dense_output=true"],
+    )  # fmt: skip
+    residuals = {}
+    profiles = {}
+    for solved in (True, False):
+        engine = ContinuumEngine(scene)
+        engine.record_constraint = solved
+        hook = MemoryHook()
+        engine.run(hook)
+        worst = 0.0
+        for prof in hook.profiles:
+            if prof.strain in (0.0123, 0.5, 1.37):
+                J = float(scene.protocol.schedule(prof.strain))
+                v, q = 1.0 / prof.phi, np.log(prof.Pp_over_Pext / J)
+                F = engine.closure_terms(v, q, engine._rate(v, q, 1.0 / J))[0]
+                worst = max(worst, float(np.max(np.abs(F))))
+                profiles.setdefault(prof.strain, []).append(prof.Pp_over_Pext)
+        residuals[solved] = worst
+    assert residuals[True] < 1e-9
+    assert residuals[True] < 1e-2 * residuals[False]
+    for a, b in profiles.values():
+        np.testing.assert_allclose(a, b, rtol=10 * 1e-5)  # 10 rtol
