@@ -51,7 +51,7 @@ class ContinuumOptions(Law):
         Fill the series and profile records from the interpolating polynomial of the BDF
         step that crosses them (as scipy's BDF dense output), the pressure solved from the
         closure's constraint at the interpolated state: the records then neither bound nor
-        change the steps (many records cost little), and carry the error of the steps the
+        change the steps (records add no steps), and carry the error of the steps the
         error control takes; the steps still land exactly on every jump and kink of
         ``J_ext`` and on the final strain. ``False`` (the default) lands on every record
         strain: the records bound the steps, which makes them more accurate at a given
