@@ -41,6 +41,21 @@ formula (constant steps, ``k = 2``: ``2/9 (y - y_pred)``, the classical BDF2 con
 norm with ``rtol`` and ``atol``. With ``engine.fixed_step`` the backward-Euler start step
 limits the global order to 2 whatever ``max_order`` (convergence studies: ``max_order = 2``).
 
+Records: by default the steps land on every record strain (series and profiles), so the
+records bound the steps. With ``engine.dense_output`` the steps land exactly on the strains where
+the model is not smooth, every jump of ``J_ext`` (the method restarts there), every kink of a
+ramp and the final strain; every other series and profile record is filled from the
+interpolating polynomial of the accepted step that crosses it (the BDF polynomial of that
+step's order through its newest points, as scipy's BDF dense output), so the records do not
+bound the steps and do not change them (:func:`granflow.continuum.stepper.dense_record`). At a
+record ``v`` (and the wall position, so that ``H`` stays the integrated wall velocity) is
+interpolated and ``q`` solved from the constraint ``G(v, q) = 0`` at that ``v``, so that the
+pressure and everything derived from it (profiles, series) belong to the interpolated state as
+at a step. The records then carry the integrator's own error (the error control sees the steps,
+not the records). Fixed steps always land on every record.
+Steps that keep being cut near the smallest step (say a cell held at ``phi_c``) fail the run
+after :data:`granflow.continuum.stepper.STALL_CUTS` cuts instead of creeping on.
+
 Newton: exact Jacobian from the kernels' analytic flux derivatives and the closure's
 ``partials``, 2x2 block tridiagonal (interleaved ``(v_i, q_i)``; a banded matrix with bandwidth
 3), solved by a numba block-Thomas algorithm (falling back to LAPACK's pivoting
@@ -128,6 +143,9 @@ EXTRA_UNITS = {
 #: every CHUNK landing strains and at every jump (as when these were the calls of the numba
 #: loop: the trajectories are unchanged, and independent of where the calls stop)
 CHUNK = 64
+#: with dense output the memory restarts at every landing strain and every DENSE_CHUNK records
+#: (a call holds at most that many records; the last record of a call is landed on)
+DENSE_CHUNK = 4096
 
 #: wall time aimed at per call of the step loop: the records reached are handed to the hooks
 #: after every call and Ctrl-C acts between calls. Numba code cannot read the clock, so a call
@@ -301,6 +319,9 @@ class ContinuumEngine:
         self.banded_fallbacks = 0
         #: step attempts per call of the step loop; None: sized from the measured step time
         self.step_budget: int | None = None
+        #: dense-output records solve the pressure from the constraint at the interpolated
+        #: state (False: the interpolated pressure, as DAE codes' dense output; benchmarks)
+        self.record_constraint = True
         #: accepted, rejected, Newton iterations, order: live during :meth:`run`
         self.counters = np.zeros(4, dtype=np.int64)
 
@@ -896,11 +917,11 @@ class ContinuumEngine:
         rows = o.max_order + 1
         hv, hq = np.zeros((rows, n)), np.zeros((rows, n))
         hW, ht = np.zeros(rows), np.zeros(rows)
-        ostate = np.array([1, 0], dtype=np.int64)  # order selection: [order, steps at it]
+        ostate = stepper.order_state()  # the order selection's record
 
         def restart(v, q, W, J):
             hv[0], hq[0], hW[0] = v, q, W
-            ostate[:] = (1, 0)
+            ostate["order"], ostate["steps"], ostate["stalls"] = 1, 0, 0
             ht[:] = 0.0
             ht[0] = t
             h0 = o.fixed_step if o.fixed_step is not None else o.first_step
@@ -933,6 +954,14 @@ class ContinuumEngine:
         lo = np.concatenate([[0.0], targets[:-1]])
         la, lb = _log_J_coefficients(sched, lo, targets)
         is_jump = np.array([s in jumps for s in targets], dtype=bool)
+        # landed on exactly: every record (step-on-records), or with dense output the jumps,
+        # the kinks of J_ext and the final strain (the others are filled from the BDF
+        # polynomial of the step that crosses them)
+        dense = bool(o.dense_output) and o.fixed_step is None
+        land = np.ones(targets.size, dtype=bool)
+        if dense:
+            landings = jumps | {final} | {float(s) for s in sched.kinks()}
+            land = np.array([s in landings for s in targets.tolist()], dtype=bool)
         opts = stepper.StepOptions(
             float(o.rtol),
             float(o.atol),
@@ -941,6 +970,7 @@ class ContinuumEngine:
             float(o.fixed_step or 0.0),
             float(o.max_step or 0.0),
             int(o.max_order),
+            bool(self.record_constraint),
         )
         # Calls of the step loop are bounded by a budget of step attempts (about CALL_SECONDS
         # of work): after each call the records reached go to the hooks, then ``hooks.tick()``
@@ -948,19 +978,25 @@ class ContinuumEngine:
         # PAUSED with the whole state in (t, h, nh, the history, ostate, ns) and the next one
         # resumes exactly there: the trajectory does not depend on the budget.
         self.counters = counters
-        ns = np.array([-1.0, 0.0])  # Newton convergence memory
+        ns = stepper.newton_memory()
         budget = np.zeros(1, dtype=np.int64)
         size = int(self.step_budget) if self.step_budget else FIRST_BUDGET
         tick = getattr(hooks, "tick", None)
         k0 = chunk_end = 0
         while k0 < targets.size:
             if k0 >= chunk_end:
-                # a chunk ends at a jump (re-initialised in Python) or after CHUNK targets
-                chunk_end = min(k0 + CHUNK, targets.size)
-                jj = np.flatnonzero(is_jump[k0:chunk_end])
+                # a chunk ends at a jump (re-initialised in Python) or after CHUNK targets;
+                # with dense output at the next landing or after DENSE_CHUNK records (its last
+                # record is landed on)
+                if dense:
+                    chunk_end = min(k0 + DENSE_CHUNK, targets.size)
+                    jj = np.flatnonzero(land[k0:chunk_end])
+                else:
+                    chunk_end = min(k0 + CHUNK, targets.size)
+                    jj = np.flatnonzero(is_jump[k0:chunk_end])
                 if jj.size:
                     chunk_end = k0 + int(jj[0]) + 1
-                ns[:] = (-1.0, 0.0)
+                ns["K"], ns["since"] = -1.0, 0.0
             k1 = chunk_end
             m_ = k1 - k0
             out = stepper.Landed(
@@ -974,9 +1010,10 @@ class ContinuumEngine:
             budget[0] = size
             tried, t_call = int(counters[0] + counters[1]), time.perf_counter()
             self._law_error = None
+            calls = stepper.Records(targets[k0:k1], land[k0:k1], la[k0:k1], lb[k0:k1])
             status, done, t, h, nh = advance_targets(
-                float(t), targets[k0:k1], la[k0:k1], lb[k0:k1], float(h), hist, int(nh), f_n,
-                model, opts, counters, out, work, ostate, ns, budget,
+                float(t), calls, float(h), hist, int(nh), f_n, model, opts, counters, out, work,
+                ostate, ns, budget,
             )  # fmt: skip
             if self._law_error is not None:
                 err, self._law_error = self._law_error, None
@@ -1010,7 +1047,8 @@ class ContinuumEngine:
 
     def _emit(self, hooks, t_wall, ts, vs, qs, Ws, Js, hs, cs, records, profiles):
         """Series records and profiles for the landed strains ``ts`` (states ``vs, qs``)."""
-        keep = [k for k, t in enumerate(ts) if t in records or t == 0.0 or t in profiles]
+        tl = np.asarray(ts, dtype=float).tolist()
+        keep = [k for k, t in enumerate(tl) if t in records or t == 0.0 or t in profiles]
         if not keep:
             return
         vs = np.asarray(vs)[keep]
@@ -1026,7 +1064,7 @@ class ContinuumEngine:
         c = np.asarray(cs, dtype=float)[keep]
         seconds = time.perf_counter() - t_wall
         columns = zip(
-            np.asarray(ts, dtype=float)[keep].tolist(),
+            [tl[k] for k in keep],
             J.tolist(),
             H.tolist(),
             (self.grid.Z / H).tolist(),
@@ -1041,13 +1079,11 @@ class ContinuumEngine:
             np.asarray(Ws, dtype=float)[keep].tolist(),
             strict=True,
         )
-        names = (*SERIES, *EXTRA_SERIES[:-1])
+        names = (*SERIES, *EXTRA_SERIES)
         for j, row in enumerate(columns):
             t = row[0]
             if t in records or t == 0.0:
-                rec = dict(zip(names, row, strict=True))
-                rec["solver_seconds"] = seconds
-                hooks.record(rec)
+                hooks.record(dict(zip(names, (*row, seconds), strict=True)))
             if t in profiles:
                 J = row[1]
                 hooks.profile(ProfileRecord(t, self.grid.y_centres(vs[j]), 1.0 / vs[j], P[j] * J))
@@ -1108,16 +1144,20 @@ def _loop_types():
         landed = stepper.Landed(
             np.zeros((1, n)), np.zeros((1, n)), np.zeros(1), np.zeros(1), np.zeros((1, 4), np.int64)
         )
-        opts = stepper.StepOptions(1.0, 1.0, 1.0, 1, 0.0, 0.0, 1)
+        opts = stepper.StepOptions(1.0, 1.0, 1.0, 1, 0.0, 0.0, 1, True)
+        records = stepper.Records(np.zeros(1), np.zeros(1, dtype=bool), np.zeros(1), np.zeros(1))
         work = stepper.Work.empty(n, 1.0)
         _LOOP_TYPES = {
             "hist": typeof(hist),
             "landed": typeof(landed),
             "opts": typeof(opts),
+            "records": typeof(records),
             "work": typeof(work),
             "cells": typeof(work.cells),
             "vec": types.float64[::1],
             "ivec": types.int64[::1],
+            "order_state": typeof(stepper.order_state()),
+            "newton_memory": typeof(stepper.newton_memory()),
         }
     return _LOOP_TYPES
 
@@ -1184,8 +1224,8 @@ def compiled_loop():
             stepper.Model,
         )  # fmt: skip
         sig = (
-            f8, vec, vec, vec, f8, T["hist"], i8, vec, model_type, T["opts"], ivec,
-            T["landed"], T["work"], ivec, vec, ivec,
+            f8, T["records"], f8, T["hist"], i8, vec, model_type, T["opts"], ivec, T["landed"],
+            T["work"], T["order_state"], T["newton_memory"], ivec,
         )  # fmt: skip
         _LOOP = stepper.advance_targets.compile(sig)
     return _LOOP

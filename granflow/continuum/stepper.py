@@ -1,7 +1,9 @@
 """The variable-step BDF loop of the continuum engine, in numba, for any laws.
 
 :func:`advance_targets` runs the whole step loop (predictor, Newton, error estimate, step and
-order control, landing rule) from one landing strain to the next without leaving numba. The
+order control, landing rule, dense output) from one landing strain to the next without leaving
+numba; the records between landings are filled from the BDF interpolating polynomial of the
+step that crosses them (:func:`dense_record`). The
 laws enter through their compiled kernels (:mod:`granflow.laws.kernels`): the
 :class:`Model` holds them as first-class function pointers of one type with their parameters
 as float arrays, and :func:`law_terms` calls each once per Newton iteration over all cells.
@@ -78,7 +80,8 @@ class Model(NamedTuple):
 
 class StepOptions(NamedTuple):
     """The numerical options of the step loop (``fixed_step`` 0: adaptive; ``max_step`` 0:
-    no bound)."""
+    no bound; ``record_constraint``: dense-output records solve ``q`` from the constraint at
+    the interpolated ``v``, else take the interpolated ``q``)."""
 
     rtol: float
     atol: float
@@ -87,6 +90,7 @@ class StepOptions(NamedTuple):
     fixed_step: float
     max_step: float
     max_order: int
+    record_constraint: bool
 
 
 class History(NamedTuple):
@@ -106,6 +110,15 @@ class Landed(NamedTuple):
     W: np.ndarray
     h: np.ndarray  # the last step taken before the landing
     counters: np.ndarray  # (targets, 4) int64: the counters at the landing
+
+
+class Records(NamedTuple):
+    """The record strains of one call of :func:`advance_targets` (increasing)."""
+
+    t: np.ndarray  # (m,) strains
+    land: np.ndarray  # (m,) bool: landed on exactly (else filled by dense output)
+    logJ_a: np.ndarray  # (m,) ln J_ext(s) = logJ_a + logJ_b s on the interval ending there
+    logJ_b: np.ndarray
 
 
 class Work(NamedTuple):
@@ -148,6 +161,24 @@ class Work(NamedTuple):
         return cls(*one, *blocks, *rest, *more, c)
 
 
+#: the adaptive order selection (:func:`next_step`): the order and the accepted steps at it;
+#: ``stalls``: the steps cut near the smallest step since a step last passed well above it
+ORDER_STATE = np.dtype([("order", np.int64), ("steps", np.int64), ("stalls", np.int64)])
+#: the Newton convergence memory (:func:`newton_accepts`): ``K = |d_2| / |d_1|^2`` (negative:
+#: not measured) and the steps since it was measured
+NEWTON_MEMORY = np.dtype([("K", np.float64), ("since", np.float64)])
+
+
+def order_state():
+    """A fresh :data:`ORDER_STATE` record (order 1, no step yet): a view the loop updates."""
+    return np.array([(1, 0, 0)], dtype=ORDER_STATE)[0]
+
+
+def newton_memory():
+    """A fresh :data:`NEWTON_MEMORY` record (nothing measured): a view the loop updates."""
+    return np.array([(-1.0, 0.0)], dtype=NEWTON_MEMORY)[0]
+
+
 #: status codes of :func:`advance`
 REACHED = 0
 NEWTON_FAILED_FIXED = 1
@@ -174,6 +205,13 @@ LAW_FAILED = 3
 #: about two digits of ``h``); at strain 0 (the start) down to ``H_MIN * H_FLOOR``
 H_MIN = 1e-14
 H_FLOOR = 1e-16
+
+
+#: a step cut to below STALL_STEP times the smallest step is a stall; STALL_CUTS stalls
+#: without an accepted step above STALL_STEP times the smallest step fail the run (steps
+#: cycling just above the smallest step, say at a cell held at ``phi_c``, would not advance)
+STALL_STEP = 1e3
+STALL_CUTS = 100
 
 
 @njit(cache=True, error_model="numpy")
@@ -217,7 +255,7 @@ def newton_accepts(ns, it, nrm, prev, s, newton_tol):
 
     It stops when the update is below ``newton_tol``, or, after the first iteration, when the
     quadratic convergence measured at the last step that needed a second iteration,
-    ``K = |d_2| / |d_1|^2`` (kept in ``ns = [K, steps since measured]``), predicts the next
+    ``K = |d_2| / |d_1|^2`` (kept in the :data:`NEWTON_MEMORY` record ``ns``), predicts the next
     update ``K |d_1|^2`` below ``newton_tol``. The prediction is re-measured at least every
     :data:`NEWTON_REFRESH` steps. With the exact Jacobian this saves the second iteration of
     most steps; the local error test sees any remaining Newton error (1% of the tolerance).
@@ -225,12 +263,12 @@ def newton_accepts(ns, it, nrm, prev, s, newton_tol):
     if s != 1.0:
         return False
     if it >= 2 and prev < np.inf and prev > 0.0:
-        ns[0] = nrm / (prev * prev)
-        ns[1] = 0.0
+        ns.K = nrm / (prev * prev)
+        ns.since = 0.0
     if nrm <= newton_tol:
         return True
-    if it == 1 and ns[0] >= 0.0 and ns[1] < NEWTON_REFRESH and ns[0] * nrm * nrm <= newton_tol:
-        ns[1] += 1.0
+    if it == 1 and ns.K >= 0.0 and ns.since < NEWTON_REFRESH and ns.K * nrm * nrm <= newton_tol:
+        ns.since += 1.0
         return True
     return False
 
@@ -288,6 +326,26 @@ def law_terms(model, w):
 
 
 @njit(cache=True, error_model="numpy")
+def rates(model, w, Pext):
+    """``P = e^q``, the mobility (a phi-dependent drag) and the volume rate ``f`` with its
+    partials at the iterate ``(w.v, w.q)``. Returns ``(result, u_top)``: a ``LAW_*`` result
+    (of the drag) and the top-wall velocity."""
+    v, q = w.v, w.q
+    P = w.cells.P
+    for i in range(v.size):
+        P[i] = math.exp(q[i])
+    if not model.const_drag:
+        res = mobility_terms(model, w)
+        if res != LAW_OK:
+            return res, 0.0
+    ut = flux_divergence_p(
+        v, P, w.m, w.dm, model.dz, Pext, model.kappa, w.f, w.fvL, w.fvD, w.fvU, w.fqL, w.fqD,
+        w.fqU,
+    )  # fmt: skip
+    return LAW_OK, ut
+
+
+@njit(cache=True, error_model="numpy")
 def newton(psi, c, Pext, iwq, model, opts, w, ns):
     """Newton for ``v - psi - c f = 0, F = 0`` from the predictor in ``(w.v, w.q)``
     (overwritten); ``w.iw`` holds the error weights of ``v``.
@@ -305,18 +363,11 @@ def newton(psi, c, Pext, iwq, model, opts, w, ns):
     n = v.size
     prev = np.inf
     for it in range(1, opts.max_newton + 1):
-        for i in range(n):
-            P[i] = math.exp(q[i])
-        if not model.const_drag:
-            res = mobility_terms(model, w)
-            if res == LAW_NONFINITE:
-                return DIVERGED, it, 0.0
-            if res != LAW_OK:
-                return LAW_FAILED, it, 0.0
-        flux_divergence_p(
-            v, P, w.m, w.dm, model.dz, Pext, model.kappa, w.f, w.fvL, w.fvD, w.fvU, w.fqL, w.fqD,
-            w.fqU,
-        )  # fmt: skip
+        res, _ = rates(model, w, Pext)
+        if res == LAW_NONFINITE:
+            return DIVERGED, it, 0.0
+        if res != LAW_OK:
+            return LAW_FAILED, it, 0.0
         res = law_terms(model, w)
         if res == LAW_NONFINITE:
             return DIVERGED, it, 0.0
@@ -361,18 +412,11 @@ def newton(psi, c, Pext, iwq, model, opts, w, ns):
         if not admissible(v, q, phi_c):
             return INADMISSIBLE, it, 0.0
         if newton_accepts(ns, it, nrm, prev, s, opts.newton_tol):
-            for i in range(n):
-                P[i] = math.exp(q[i])
-            if not model.const_drag:
-                res = mobility_terms(model, w)
-                if res == LAW_NONFINITE:
-                    return DIVERGED, it, 0.0
-                if res != LAW_OK:
-                    return LAW_FAILED, it, 0.0
-            ut = flux_divergence_p(
-                v, P, w.m, w.dm, model.dz, Pext, model.kappa, w.f, w.fvL, w.fvD, w.fvU, w.fqL,
-                w.fqD, w.fqU,
-            )  # fmt: skip
+            res, ut = rates(model, w, Pext)
+            if res == LAW_NONFINITE:
+                return DIVERGED, it, 0.0
+            if res != LAW_OK:
+                return LAW_FAILED, it, 0.0
             for i in range(n):
                 v[i] = psi[i] + c * w.f[i]
             if not admissible(v, q, phi_c):
@@ -461,7 +505,7 @@ def next_step(hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, max_order, os
     """The step after an accepted adaptive step of order ``k`` and scaled error ``err`` (the
     history ``hv, hq, ht`` not yet shifted), with order selection.
 
-    ``ostate = [order, steps at this order]``. After ``k + 1`` steps at order ``k`` the local
+    ``ostate`` is the :data:`ORDER_STATE` record. After ``k + 1`` steps at order ``k`` the local
     errors the orders ``k - 1`` and ``k + 1`` would have made on this step are estimated from
     the predictors through the last ``k`` and ``k + 2`` points (the ``k``-th and
     ``(k + 2)``-th divided differences of the solution), and the order whose error allows the
@@ -469,10 +513,10 @@ def next_step(hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, max_order, os
     round-off level thus keep the order low). The step grows by at most :data:`GROWTH` of the
     new order. Returns the next step.
     """
-    ostate[1] += 1
+    ostate.steps += 1
     best = k
     fac = step_factor(err, k)
-    if ostate[1] >= k + 1:
+    if ostate.steps >= k + 1:
         if k > 1:
             e_lo = _predictor_difference(hv, hq, ht, nh, t_new, k, v, q, iw, iwq)
             f_lo = step_factor(e_lo, k - 1)
@@ -486,17 +530,17 @@ def next_step(hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, max_order, os
                 best = k + 1
                 fac = f_hi
         if best != k:
-            ostate[0] = best
-            ostate[1] = 0
+            ostate.order = best
+            ostate.steps = 0
     return h_try * min(growth(best), max(0.2, fac))
 
 
 @njit(cache=True, error_model="numpy")
 def drop_order(ostate):
     """After a Newton failure: one order lower, the count at constant order restarts."""
-    if ostate[0] > 1:
-        ostate[0] -= 1
-    ostate[1] = 0
+    if ostate.order > 1:
+        ostate.order -= 1
+    ostate.steps = 0
 
 
 @njit(cache=True, error_model="numpy")
@@ -512,9 +556,9 @@ def retry_step(hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, ostate):
         e_lo = _predictor_difference(hv, hq, ht, nh, t_new, k, v, q, iw, iwq)
         f_lo = step_factor(e_lo, k - 1)
         if f_lo > fac:
-            ostate[0] = k - 1
+            ostate.order = k - 1
             fac = f_lo
-    ostate[1] = 0
+    ostate.steps = 0
     return h_try * min(1.0, max(0.1, fac))
 
 
@@ -569,9 +613,9 @@ def bdf_setup(ht, nh, t_new, max_order, cpsi, cpred):
 
 @njit(cache=True, error_model="numpy")
 def advance(t, target, h, hist, nh, f_n, logJ_a, logJ_b, model, opts, counters, w, ostate, ns,
-            budget):  # fmt: skip
+            budget, records, done, out):  # fmt: skip
     """Advance the BDF history from ``t`` to ``target`` (landed on exactly), or until the
-    step budget is spent.
+    step budget is spent, filling the dense-output records on the way.
 
     Parameters
     ----------
@@ -589,15 +633,15 @@ def advance(t, target, h, hist, nh, f_n, logJ_a, logJ_b, model, opts, counters, 
         The grid, the wall and the laws' kernels.
     opts : StepOptions
     counters : (4,) int64 array
-        Accepted steps, rejected steps, Newton iterations (incremented); the order of the last
-        accepted step.
+        Accepted steps, rejected steps, Newton iterations of the steps (incremented; not those
+        of the records' constraint solves); the order of the last accepted step.
     w : Work
         Work arrays.
-    ostate : (2,) int64 array
-        ``[order, accepted steps at that order]`` of the adaptive order selection
-        (:func:`next_step`; ``[1, 0]`` after a restart). Fixed steps take the order
+    ostate : ORDER_STATE record
+        The order and the accepted steps at that order of the adaptive order selection
+        (:func:`next_step`; order 1, no step after a restart). Fixed steps take the order
         ``min(max_order, nh)``.
-    ns : (2,) array
+    ns : NEWTON_MEMORY record
         The Newton convergence memory (:func:`newton_accepts`).
     budget : (1,) int64 array
         Step attempts (accepted or rejected) left in this call, decremented. At 0 the call
@@ -605,10 +649,17 @@ def advance(t, target, h, hist, nh, f_n, logJ_a, logJ_b, model, opts, counters, 
         its arguments and results (``t, h, nh``, the history, ``ostate``, ``ns``): calling
         again with them continues exactly as if it had not stopped, so the trajectory does
         not depend on the budget.
+    records : Records
+        The record strains of the call with their ``ln J_ext`` coefficients; those from index
+        ``done`` up to (not including) the one of ``target`` lie in ``(t, target)`` and are
+        filled in ``out`` (a :class:`Landed`) by :func:`dense_record` as the steps, which they
+        do not bound, cross them.
+    done : int
+        The records of the call filled so far.
 
     Returns
     -------
-    (status, t, h, nh, last_h)
+    (status, t, h, nh, last_h, done)
     """
     hv, hq, hW, ht = hist
     n = hv.shape[1]
@@ -624,7 +675,7 @@ def advance(t, target, h, hist, nh, f_n, logJ_a, logJ_b, model, opts, counters, 
     last_h = 0.0
     while t < target:
         if budget[0] <= 0:
-            return PAUSED, t, h, nh, last_h
+            return PAUSED, t, h, nh, last_h, done
         budget[0] -= 1
         rem = target - t
         if max_step > 0.0 and h > max_step:
@@ -639,7 +690,7 @@ def advance(t, target, h, hist, nh, f_n, logJ_a, logJ_b, model, opts, counters, 
             h_try = h
             t_new = t + h
         Pext = math.exp(-(logJ_a + logJ_b * t_new))
-        k, c, mp, e = bdf_setup(ht, nh, t_new, ostate[0] if adaptive else max_order, cpsi, cpred)
+        k, c, mp, e = bdf_setup(ht, nh, t_new, ostate.order if adaptive else max_order, cpsi, cpred)
         psiW = 0.0
         for j in range(k):
             psiW += cpsi[j] * hW[j]
@@ -668,19 +719,21 @@ def advance(t, target, h, hist, nh, f_n, logJ_a, logJ_b, model, opts, counters, 
         res, its, ut = newton(psi, c, Pext, iwq, model, opts, w, ns)
         counters[2] += its
         if res == LAW_FAILED:
-            return LAWS_FAILED, t, h_try, nh, last_h
+            return LAWS_FAILED, t, h_try, nh, last_h, done
         if res != CONVERGED:
             counters[1] += 1
             if not adaptive:
                 if res == INADMISSIBLE:
-                    return JAMMED_FIXED, t, h_try, nh, last_h
-                return NEWTON_FAILED_FIXED, t, h_try, nh, last_h
+                    return JAMMED_FIXED, t, h_try, nh, last_h, done
+                return NEWTON_FAILED_FIXED, t, h_try, nh, last_h, done
             drop_order(ostate)
             h = 0.25 * h_try
-            if h < smallest_step(t):
+            if h < STALL_STEP * smallest_step(t):
+                ostate.stalls += 1
+            if h < smallest_step(t) or ostate.stalls >= STALL_CUTS:
                 if res == INADMISSIBLE:
-                    return STEP_TOO_SMALL_JAMMED, t, h, nh, last_h
-                return STEP_TOO_SMALL_NEWTON, t, h, nh, last_h
+                    return STEP_TOO_SMALL_JAMMED, t, h, nh, last_h, done
+                return STEP_TOO_SMALL_NEWTON, t, h, nh, last_h, done
             continue
         err = 0.0
         p = k
@@ -702,7 +755,7 @@ def advance(t, target, h, hist, nh, f_n, logJ_a, logJ_b, model, opts, counters, 
                 counters[1] += 1
                 h = retry_step(hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, ostate)
                 if h < smallest_step(t):
-                    return STEP_TOO_SMALL_ERROR, t, h, nh, last_h
+                    return STEP_TOO_SMALL_ERROR, t, h, nh, last_h, done
                 continue
         # accept: the next step (order selection on the unshifted history), shift the history
         if adaptive:
@@ -711,13 +764,15 @@ def advance(t, target, h, hist, nh, f_n, logJ_a, logJ_b, model, opts, counters, 
                     hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, max_order, ostate
                 )
             else:
-                ostate[1] += 1
+                ostate.steps += 1
                 fac = step_factor(err, p)
                 h = h_try * min(growth(k), max(0.2, fac))
         else:
             h = fixed
         counters[0] += 1
         counters[3] = k
+        if h_try >= STALL_STEP * smallest_step(t):
+            ostate.stalls = 0
         t = t_new
         last_h = h_try
         rows = hv.shape[0]
@@ -734,34 +789,170 @@ def advance(t, target, h, hist, nh, f_n, logJ_a, logJ_b, model, opts, counters, 
         hW[0] = psiW + c * ut
         if nh < rows:
             nh += 1
-    return REACHED, t, h, nh, last_h
+        # the records this step crossed, from its interpolating polynomial (order k)
+        while records.t[done] <= t_new and records.t[done] < target:
+            if dense_record(done, records, hist, k + 1, model, opts, w, out) < 0:
+                return LAWS_FAILED, t, h, nh, last_h, done
+            out.h[done] = h_try
+            out.counters[done] = counters
+            done += 1
+    return REACHED, t, h, nh, last_h, done
 
 
 @njit(cache=True, error_model="numpy")
-def advance_targets(t, targets, logJ_a, logJ_b, h, hist, nh, f_n, model, opts, counters, out,
-                    w, ostate, ns, budget):  # fmt: skip
-    """:func:`advance` through the landing strains ``targets`` in turn (no jump inside: a
+def interpolate(hist, npts, s, wts, v, q):
+    """The history's polynomial through its newest ``npts`` points at strain ``s``: ``v, q``
+    written, ``W`` returned."""
+    hv, hq, hW, ht = hist
+    lagrange_weights(ht, npts, s, wts)
+    W = 0.0
+    for j in range(npts):
+        W += wts[j] * hW[j]
+    for i in range(v.size):
+        a1 = 0.0
+        a2 = 0.0
+        for j in range(npts):
+            a1 += wts[j] * hv[j, i]
+            a2 += wts[j] * hq[j, i]
+        v[i] = a1
+        q[i] = a2
+    return W
+
+
+@njit(cache=True, error_model="numpy")
+def constraint_correction(Pext, model, w):
+    """One Newton iteration on the constraint ``G(v, q) = 0`` for ``q`` at fixed ``v``, from
+    ``(w.v, w.q)`` (``w.q`` updated; the update damped to ``|dq| <= 2``).
+
+    At fixed ``v`` the step system of :func:`newton` with ``c = 0`` leaves ``dv = 0`` and the
+    tridiagonal ``G_q dq = G`` (the ``q`` rows of :func:`assemble_step_p`), solved here by the
+    Thomas algorithm. Returns a ``LAW_*`` result, :data:`LAW_NONFINITE` also for a singular
+    system or an inadmissible update (``w.q`` is then left unspecified).
+    """
+    res, _ = rates(model, w, Pext)
+    if res != LAW_OK:
+        return res
+    res = law_terms(model, w)
+    if res != LAW_OK:
+        return res
+    v, q, cl = w.v, w.q, w.cells
+    assemble_step_p(
+        v, cl.P, v, 0.0, w.f, w.fvL, w.fvD, w.fvU, w.fqL, w.fqD, w.fqU, cl.F, cl.F_phi,
+        cl.F_phidot, cl.F_P, w.A, w.B, w.C, w.r,
+    )  # fmt: skip
+    A, B, C, r = w.A, w.B, w.C, w.r
+    cp, dp, x = w.dp[:, 0], w.dp[:, 1], w.x[:, 1]
+    n = v.size
+    m = B[0, 1, 1]
+    if not (m != 0.0 and math.isfinite(m)):
+        return LAW_NONFINITE
+    cp[0] = C[0, 1, 1] / m
+    dp[0] = r[0, 1] / m
+    for i in range(1, n):
+        m = B[i, 1, 1] - A[i, 1, 1] * cp[i - 1]
+        if not (m != 0.0 and math.isfinite(m)):
+            return LAW_NONFINITE
+        cp[i] = C[i, 1, 1] / m
+        dp[i] = (r[i, 1] - A[i, 1, 1] * dp[i - 1]) / m
+    x[n - 1] = dp[n - 1]
+    for i in range(n - 2, -1, -1):
+        x[i] = dp[i] - cp[i] * x[i + 1]
+    big = 0.0
+    for i in range(n):
+        big = max(big, abs(x[i]))
+    if not math.isfinite(big):
+        return LAW_NONFINITE
+    s = 1.0 if big <= 2.0 else 2.0 / big
+    for i in range(n):
+        q[i] -= s * x[i]
+    if not admissible(v, q, model.phi_c):
+        return LAW_NONFINITE
+    return LAW_OK
+
+
+@njit(cache=True, error_model="numpy")
+def dense_record(k, records, hist, npts, model, opts, w, out):
+    """Fill record ``k`` of ``out`` at a strain inside the last accepted step, from the BDF
+    interpolating polynomial of that step (its order ``npts - 1``, through the newest
+    ``npts`` history points), as scipy's ``BdfDenseOutput`` does.
+
+    ``v = 1/phi`` and the wall position ``W`` are interpolated (linear in the history, so
+    ``H = sum v dz`` equals ``W`` to round-off, as at the steps); ``q = ln P`` is then solved
+    from the constraint ``G(v, q) = 0`` at the interpolated ``v`` by one Newton iteration from
+    the interpolated ``q`` (:func:`constraint_correction`: the interpolated ``q`` is within the
+    interpolation error, below the local error, and the iteration leaves about its square), so
+    that the pressure is consistent with the state as at a step. A record on the newest
+    history point is that state. If the interpolated ``v`` is not admissible (an overshoot
+    near ``phi_c``), the linear interpolation between the step's ends (admissible, as both
+    ends are) is taken; if the correction fails, the interpolated ``q`` is kept. The step
+    loop's work arrays are overwritten, its history and memories are not, so the records
+    never change the steps. With ``opts.record_constraint`` false the interpolated ``q`` is
+    taken as it is (its constraint residual is of the interpolation error). Returns 0, or -1
+    if a law failed.
+    """
+    s = records.t[k]
+    hv, hq, hW, ht = hist
+    if s == ht[0]:
+        out.v[k] = hv[0]
+        out.q[k] = hq[0]
+        out.W[k] = hW[0]
+        return 0
+    psi, qi, v, q = w.psi, w.qp, w.v, w.q
+    wts = np.empty(npts)
+    W = interpolate(hist, npts, s, wts, psi, qi)
+    if not admissible(psi, qi, model.phi_c):
+        W = interpolate(hist, 2, s, wts, psi, qi)
+    if not opts.record_constraint:
+        out.v[k] = psi
+        out.q[k] = qi
+        out.W[k] = W
+        return 0
+    for i in range(v.size):
+        v[i] = psi[i]
+        q[i] = qi[i]
+    Pext = math.exp(-(records.logJ_a[k] + records.logJ_b[k] * s))
+    res = constraint_correction(Pext, model, w)
+    if res != LAW_OK and res != LAW_NONFINITE:
+        return -1
+    out.v[k] = psi
+    out.q[k] = q if res == LAW_OK else qi
+    out.W[k] = W
+    return 0
+
+
+@njit(cache=True, error_model="numpy")
+def advance_targets(t, records, h, hist, nh, f_n, model, opts, counters, out, w, ostate, ns,
+                    budget):  # fmt: skip
+    """:func:`advance` through the record strains ``records.t`` in turn (no jump inside: a
     jump may only be the last one), storing the state at each in ``out`` (a :class:`Landed`).
 
-    Returns ``(status, done, t, h, nh)``: ``done`` targets were reached; with :data:`PAUSED`
-    the state is on the way to target ``done`` (call again from there).
+    A record with ``records.land`` set is landed on (the steps end there); the others are
+    filled from the BDF polynomial of the step that crosses them (:func:`dense_record`). The
+    last record of a call is landed on.
+
+    Returns ``(status, done, t, h, nh)``: ``done`` records were filled; with :data:`PAUSED`
+    the state is on the way to record ``done`` (call again from there).
     """
     done = 0
     last_h = 0.0
-    for k in range(targets.size):
-        status, t, h, nh, lh = advance(
-            t, targets[k], h, hist, nh, f_n, logJ_a[k], logJ_b[k], model, opts, counters, w,
-            ostate, ns, budget,
+    m = records.t.size
+    while done < m:
+        e = done
+        while e < m - 1 and not records.land[e]:
+            e += 1
+        status, t, h, nh, lh, done = advance(
+            t, records.t[e], h, hist, nh, f_n, records.logJ_a[e], records.logJ_b[e], model, opts,
+            counters, w, ostate, ns, budget, records, done, out,
         )  # fmt: skip
-        if status != REACHED:
-            return status, done, t, h, nh
-        t = targets[k]
         if lh > 0.0:
             last_h = lh
-        out.v[k] = hist.v[0]
-        out.q[k] = hist.q[0]
-        out.W[k] = hist.W[0]
-        out.h[k] = last_h
-        out.counters[k] = counters
-        done += 1
+        if status != REACHED:
+            return status, done, t, h, nh
+        t = records.t[e]
+        out.v[e] = hist.v[0]
+        out.q[e] = hist.q[0]
+        out.W[e] = hist.W[0]
+        out.h[e] = last_h
+        out.counters[e] = counters
+        done = e + 1
     return REACHED, done, t, h, nh
