@@ -43,7 +43,7 @@ from continuum_tradeoff import KEYS, PEER_OUTPUTS, STRAINS, _best, max_rel_error
 
 import granflow
 from granflow.continuum.solver import ContinuumEngine
-from granflow.runs.hooks import MemoryHook
+from granflow.hooks import MemoryHook
 
 RESULTS = Path(__file__).parent / "results"
 QUANTITIES = ("Pp_bottom_over_Pext", "Pp_mean_over_Pext", "H_over_a")

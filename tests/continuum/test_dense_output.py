@@ -10,7 +10,7 @@ import pytest
 
 import granflow
 from granflow.continuum.solver import ContinuumEngine
-from granflow.runs.hooks import MemoryHook
+from granflow.hooks import MemoryHook
 
 SCHEDULE = (
     "protocol.schedule=[{strain=0, J=0.1}, {strain=1, J=0.01}, "
