@@ -53,7 +53,6 @@ import attrs
 import numpy as np
 
 import granflow
-from granflow.particles import stepper
 from granflow.particles.solver import Simulation
 from granflow.particles.stepper_implicit import GAMMA, GAMMA_SMALL
 from granflow.particles.stepper_lubricated import LubricatedStepper
@@ -97,14 +96,12 @@ def _count_factorisations(sim):
     states are rebuilt at every pair-list rebuild: counted per state object, each held so that
     its id is not reused). Returns a function giving the totals ``(stage-1 or explicit state,
     implicit plain state)``."""
-    from granflow.particles.lubricated_solve import L_FACTORISATIONS
-
     lub = sim._lubricated
     held = {}  # id -> (slot, state, count at the start)
 
     def note(st, slot, start):
         if st is not None and id(st) not in held:
-            held[id(st)] = (slot, st, float(st.prm[L_FACTORISATIONS]) if start else 0.0)
+            held[id(st)] = (slot, st, float(st.prm.factorisations) if start else 0.0)
 
     note(lub.state, 0, True)
     note(lub.state_m, 1, True)
@@ -123,7 +120,7 @@ def _count_factorisations(sim):
         lub.advance = original
         out = [0.0, 0.0]
         for slot, st, start in held.values():
-            out[slot] += float(st.prm[L_FACTORISATIONS]) - start
+            out[slot] += float(st.prm.factorisations) - start
         return out
 
     return totals
@@ -139,12 +136,12 @@ def timed(N, J, springs, state, strain, k_factor=1.0, solver=None):
         sim.auto_stiffness = False
     sim._contact_time()
     sim.advance_to(sim.strain + 0.005, J)  # compile, settle the step
-    s0, n0, r0 = sim.strain, sim.out[stepper.O_STEPS], sim.out[stepper.O_RETRIES]
+    s0, n0, r0 = sim.strain, sim.out.steps, sim.out.retries
     counts = _count_factorisations(sim)
     t0 = time.perf_counter()
     sim.advance_to(s0 + strain, J)
     elapsed = time.perf_counter() - t0
-    n = int(sim.out[stepper.O_STEPS] - n0)
+    n = int(sim.out.steps - n0)
     fact = counts()
     return sim, {
         "N": N,
@@ -157,8 +154,8 @@ def timed(N, J, springs, state, strain, k_factor=1.0, solver=None):
         "seconds_per_strain": elapsed / strain,
         "us_per_particle_step": elapsed / n / N * 1e6,
         "mean_dt": strain / n,
-        "contact_time_bound": float(sim.prm[stepper.P_DTC]),
-        "retries_per_step": float(sim.out[stepper.O_RETRIES] - r0) / n,
+        "contact_time_bound": float(sim.prm.dt_c),
+        "retries_per_step": float(sim.out.retries - r0) / n,
         "factorisations_per_step_stage1": fact[0] / n,
         "factorisations_per_step_plain": fact[1] / n,
     }
@@ -169,7 +166,7 @@ def cost_table(N, strain):
     cases = [(1.6e-3, 1.0), (1e-2, 1.0), (1e-1, 1.0), (1.6e-3, 10.0), (1.6e-3, 100.0)]
     states = {}
     print(f"{'J':>8} {'k x':>5} {'springs':>9} {'steps/strain':>12} {'s/strain':>9} "
-          f"{'us/p-step':>9} {'dt':>9} {'P_DTC':>9} {'fact/step':>9}  implicit?")  # fmt: skip
+          f"{'us/p-step':>9} {'dt':>9} {'dt_c':>9} {'fact/step':>9}  implicit?")  # fmt: skip
     for J, kf in cases:
         if J not in states:
             states[J] = prepared_state(N, J)
@@ -268,10 +265,10 @@ def fraction_table(N):
         sim.opts = attrs.evolve(sim.opts, contact_time_fraction=frac)
         sim.auto_stiffness = False
         sim._contact_time()
-        n0 = sim.out[stepper.O_STEPS]
+        n0 = sim.out.steps
         t0 = time.perf_counter()
         sim.advance_to(sim.strain + 0.05, J)
-        res[frac] = (sim, int(sim.out[stepper.O_STEPS] - n0), time.perf_counter() - t0)
+        res[frac] = (sim, int(sim.out.steps - n0), time.perf_counter() - t0)
     ref = res[0.25][0]
     rows = []
     for frac, (sim, n, sec) in res.items():

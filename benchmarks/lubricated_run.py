@@ -5,7 +5,7 @@ J = 1e-3, 1e-2, 1e-1: a layer is prepared (growth, ``--prep`` strain of drag-onl
 then sheared ``--settle`` strain with the engine under test (lubricated or drag-only, auto
 stiffness retuning itself) and timed over ``--strain`` strain more: steps per strain unit,
 seconds per strain unit, microseconds per particle-step, the mean step, the stiffness and
-which bound set the step (contact time ``P_DTC`` or the displacement limit). Both engines run
+which bound set the step (contact time ``prm.dt_c`` or the displacement limit). Both engines run
 in the same process one after the other (side by side); the machine is shared, so the times
 carry its load (the step counts do not).
 
@@ -38,7 +38,6 @@ import attrs
 import numpy as np
 
 import granflow
-from granflow.particles import stepper
 from granflow.particles.solver import Simulation
 from granflow.runs.hooks import Hook
 
@@ -66,18 +65,18 @@ def measure(N: int, J: float, lubricated: bool, prep: float, settle: float, stra
     sim._contact_time()  # the bound of the engine under test from here on
     sim.advance_to(prep + settle, J)
     t_prep = time.perf_counter() - t0
-    steps0, s0 = sim.out[stepper.O_STEPS], sim.strain
+    steps0, s0 = sim.out.steps, sim.strain
     dtc, n_contact = [], 0
     t0 = time.perf_counter()
     pieces = 10
     for k in range(1, pieces + 1):
-        n_before = sim.out[stepper.O_STEPS]
+        n_before = sim.out.steps
         sim.advance_to(s0 + strain * k / pieces, J)
-        dtc.append(sim.prm[stepper.P_DTC])
-        mean_dt = strain / pieces / max(sim.out[stepper.O_STEPS] - n_before, 1)
-        n_contact += mean_dt > 0.9 * sim.prm[stepper.P_DTC]
+        dtc.append(sim.prm.dt_c)
+        mean_dt = strain / pieces / max(sim.out.steps - n_before, 1)
+        n_contact += mean_dt > 0.9 * sim.prm.dt_c
     elapsed = time.perf_counter() - t0
-    steps = int(sim.out[stepper.O_STEPS] - steps0)
+    steps = int(sim.out.steps - steps0)
     return {
         "N": N,
         "J": J,
@@ -115,7 +114,7 @@ def table(args):
                     f"N={N:4d} J={J:.0e} {'lubricated' if lub else 'drag-only '}: "
                     f"{r['steps_per_strain']:9.0f} steps/strain {r['seconds_per_strain']:8.1f} "
                     f"s/strain {r['us_per_particle_step']:6.2f} us/p-step  dt {r['mean_dt']:.2e} "
-                    f"(P_DTC {r['contact_time_bound']:.2e}, sets it in "
+                    f"(dt_c {r['contact_time_bound']:.2e}, sets it in "
                     f"{100 * r['contact_bound_sets_step_share']:.0f} %)  k_n {r['stiffness']:.3g}",
                     flush=True,
                 )

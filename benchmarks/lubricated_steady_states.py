@@ -60,7 +60,6 @@ import numpy as np
 from scipy.optimize import curve_fit
 
 import granflow
-from granflow.particles import stepper
 from granflow.particles.solver import PHASE_RUN, Simulation
 from granflow.timeseries import correlation_time
 
@@ -145,10 +144,10 @@ def steady_run(J: float, seed: int, lubrication: bool, pre_min, pre_max, run) ->
     sim.start_phase(PHASE_RUN)
     sim.measure(J)  # resets the overlap record
     rows, overlap = [], 0.0
-    steps0 = sim.out[stepper.O_STEPS]
+    steps0 = sim.out.steps
     for s in np.arange(1, round(run / SAMPLE) + 1) * SAMPLE:
         sim.advance_to(s, J)
-        overlap = max(overlap, float(sim.tune[2]))
+        overlap = max(overlap, float(sim.tune.record_max))
         rows.append(sample(sim, J))
     a = np.array(rows)
     out = {k: a[:, i] for i, k in enumerate(KEYS)}
@@ -156,7 +155,7 @@ def steady_run(J: float, seed: int, lubrication: bool, pre_min, pre_max, run) ->
     out["preshear"] = pre
     out["max_overlap"] = overlap
     out["seconds"] = time.perf_counter() - t0
-    out["steps_per_strain"] = float(sim.out[stepper.O_STEPS] - steps0) / run
+    out["steps_per_strain"] = float(sim.out.steps - steps0) / run
     return out
 
 

@@ -47,11 +47,7 @@ from lubrication_packings import dense_packing, pair_list, set_extreme_gaps  # n
 
 from granflow.particles.assembly import build_pattern  # noqa: E402
 from granflow.particles.direct_solvers import _DirectSolver, cholmod_available  # noqa: E402
-from granflow.particles.lubricated_solve import (  # noqa: E402
-    L_FACTORISATIONS,
-    L_ITERATIONS,
-    solve_lubricated,
-)
+from granflow.particles.lubricated_solve import solve_lubricated  # noqa: E402
 from granflow.particles.resistance import LubricatedSystem  # noqa: E402
 
 K_N = 1.0e4  # contact stiffness (engine units): overlaps ~1e-2 at pressures ~1e2
@@ -185,8 +181,8 @@ class NumbaPath:
         )  # fmt: skip
         assert status == 0
         prm = self.state.prm
-        self.info.iterations = int(prm[L_ITERATIONS])
-        self.info.stats["factorisations"] = int(prm[L_FACTORISATIONS])
+        self.info.iterations = int(prm.iterations)
+        self.info.stats["factorisations"] = int(prm.factorisations)
         u = np.column_stack(
             [vel[:nm, 0] - kw["shear"] * pos[:nm, 1], vel[:nm, 1], omega[:nm] + 0.5 * kw["shear"]]
         )

@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 import granflow
-from granflow.particles import stepper, wall_stress
+from granflow.particles import wall_stress
 from granflow.particles.solver import PHASE_RUN, Simulation
 from granflow.timeseries import correlation_time
 
@@ -109,7 +109,7 @@ def steady_run(J: float, seed: int, pre: float, run: float, count=COUNT, width=W
     lay = sim.layout
     rows = []
     prof = []
-    steps0 = sim.out[stepper.O_STEPS]
+    steps0 = sim.out.steps
     for s in np.arange(1, round(run / SAMPLE) + 1) * SAMPLE:
         sim.advance_to(s, J)
         rec = sim.measure(J)
@@ -130,7 +130,7 @@ def steady_run(J: float, seed: int, pre: float, run: float, count=COUNT, width=W
     out = {k: a[:, i] for i, k in enumerate(KEYS)}
     out["profile"] = np.array(prof)
     out["seconds"] = time.perf_counter() - t0
-    out["steps"] = float(sim.out[stepper.O_STEPS] - steps0)
+    out["steps"] = float(sim.out.steps - steps0)
     return out
 
 

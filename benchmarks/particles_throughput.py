@@ -25,7 +25,6 @@ from pathlib import Path
 import numpy as np
 
 import granflow
-from granflow.particles import stepper
 from granflow.particles.solver import Simulation
 
 RESULTS = Path(__file__).parent / "results"
@@ -46,11 +45,11 @@ def measure(N: int, friction: float, preshear: float, strain: float, J: float = 
     sim.compress()
     sim.advance_to(preshear, J)
     t_prep = time.perf_counter() - t0
-    steps0 = sim.out[stepper.O_STEPS]
+    steps0 = sim.out.steps
     t0 = time.perf_counter()
     sim.advance_to(preshear + strain, J)
     elapsed = time.perf_counter() - t0
-    steps = sim.out[stepper.O_STEPS] - steps0
+    steps = sim.out.steps - steps0
     return {
         "N": N,
         "friction": friction,

@@ -48,19 +48,19 @@ def load_old(rev: str):
 
 def run(sim, kernel, goal, J):
     """``Simulation.advance_to`` with the given drag-only kernel."""
-    sim.prm[stepper.P_PEXT] = 1.0 / J
-    sim.prm[stepper.P_SHEAR] = 1.0
-    sim.prm[stepper.P_DMAX] = sim.part.displacement_limit
+    sim.prm.P_ext = 1.0 / J
+    sim.prm.shear = 1.0
+    sim.prm.dmax = sim.part.displacement_limit
     lay = sim.layout
-    while sim.out[stepper.O_STRAIN] < goal:
-        sim.out[stepper.O_OVERLAP] = 0.0
+    while sim.out.strain < goal:
+        sim.out.overlap = 0.0
         kernel(
             sim.pair_forces, sim.spring_rates, sim.pos, sim.radii, sim.c_t, sim.c_r,
             lay.n_mobile, lay.top_start, sim.top_base, sim.wall, sim.pairs, sim.top_pairs,
             sim.xi, sim.na, sim.prm, goal, 200_000, sim.out,
         )  # fmt: skip
-        sim._retune(float(sim.out[stepper.O_OVERLAP]))
-        if sim.out[stepper.O_STATUS] in (stepper.STATUS_REBUILD, stepper.STATUS_OVERLAP):
+        sim._retune(float(sim.out.overlap))
+        if sim.out.status in (stepper.STATUS_REBUILD, stepper.STATUS_OVERLAP):
             sim.rebuild()
 
 
@@ -90,10 +90,10 @@ def main(argv=None):
             for tag, kernel in order if rnd % 2 == 0 else order[::-1]:
                 sim = Simulation.from_state(scene, base.state_dict())
                 run(sim, kernel, sim.strain + 1e-6, J)  # compile / warm up
-                s0, t0 = sim.out[stepper.O_STEPS], time.perf_counter()
+                s0, t0 = sim.out.steps, time.perf_counter()
                 run(sim, kernel, base.strain + args.strain, J)
                 el = time.perf_counter() - t0
-                times[tag].append(el / (sim.out[stepper.O_STEPS] - s0) / N * 1e6)
+                times[tag].append(el / (sim.out.steps - s0) / N * 1e6)
                 done[tag] = sim
             same = np.array_equal(done["old"].pos, done["new"].pos) and np.array_equal(
                 done["old"].xi, done["new"].xi

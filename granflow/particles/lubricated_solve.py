@@ -4,7 +4,7 @@ A state (:meth:`granflow.particles.resistance.LubricatedSystem.numba_state`) is 
 :class:`SolveState`: the pattern and scatter map of
 :func:`granflow.particles.assembly.build_pattern`, the ordering and the ``L D L^T`` arrays of
 :mod:`granflow.particles.sparse_linalg`, the assembled matrix and right-hand side, the last
-solution (the warm start) and a parameter array (``L_*`` slots).
+solution (the warm start) and a parameter record (:data:`LUB_DTYPE`).
 :func:`solve_lubricated` does one solve (assembly, then :func:`solve_state`: a CG
 preconditioned by the last factorisation, warm-started, and a fresh factorisation when that
 needs more than ``refactor_iterations``); :func:`solve_again` solves the same matrix for
@@ -40,26 +40,29 @@ class SolveState(NamedTuple):
     data: np.ndarray  #: the assembled matrix
     rhs: np.ndarray  #: the assembled right-hand side
     x: np.ndarray  #: the last solution (the warm start)
-    prm: np.ndarray  #: parameters and counters (``L_*`` slots)
+    prm: np.record  #: parameters and counters (:data:`LUB_DTYPE`)
 
 
-#: slots of the parameter array of a numba solve state (:meth:`LubricatedSystem.numba_state`)
-(
-    L_DELTA,
-    L_CUTOFF,
-    L_CONTINUOUS,
-    L_REUSE,
-    L_REUSE_TOL,
-    L_REFACTOR_IT,
-    L_WALL_SLOT,
-    L_CHECK_TOL,
-    L_FACTORED,
-    L_ITERATIONS,
-    L_FACTORISATIONS,
-    L_RESIDUAL,
-    L_CURRENT,
-) = range(13)
-LUB_PARAM_SIZE = 13
+#: the parameters and counters of a numba solve state (:meth:`LubricatedSystem.numba_state`)
+LUB_DTYPE = np.dtype(
+    [
+        ("delta", np.float64),  #: lubrication regularisation
+        ("cutoff", np.float64),  #: cut-off reduced gap
+        ("continuous", np.bool_),  #: gap functions shifted to vanish at the cut-off
+        ("reuse", np.bool_),  #: factor reuse: a CG preconditioned by the held factorisation
+        ("reuse_tol", np.float64),  #: that CG's relative residual
+        ("refactor_iterations", np.int64),  #: its iteration cap before a fresh factorisation
+        ("wall_slot", np.int64),  #: the wall's diagonal entry in ``data`` (-1: none)
+        ("check_tol", np.float64),  #: largest relative residual of a direct solve
+        ("factored", np.bool_),  #: a factorisation is held
+        ("iterations", np.int64),  #: CG iterations of the last solve
+        ("factorisations", np.int64),  #: factorisations so far
+        ("residual", np.float64),  #: relative residual of the last solve
+        ("current", np.bool_),  #: the held factorisation is that of the present ``data``
+    ]
+)
+#: fields of :data:`LUB_DTYPE` in a checkpoint's flat array of a solve state's ``prm``
+LUB_PARAM_SIZE = len(LUB_DTYPE.names)
 
 
 @njit(cache=True)
@@ -69,13 +72,13 @@ def solve_state(state):
     With factor reuse on and a factorisation held, first a CG preconditioned by it, warm-started
     from ``x``; else (or when that needs more than ``refactor_iterations``) a fresh numba
     ``L D L^T`` factorisation. Returns 0 (solved), 1 (matrix not positive definite) or 2
-    (residual above ``check_tol``); ``prm[L_CURRENT]`` says whether the held factorisation is
+    (residual above ``check_tol``); ``prm.current`` says whether the held factorisation is
     that of the present ``data``.
     """
     (indptr, indices, _, _, perm, _, lp, _, li, lx, d, data, rhs, x, prm) = state
     n = rhs.shape[0]
     done = False
-    if prm[L_REUSE] != 0.0 and prm[L_FACTORED] != 0.0:
+    if prm.reuse and prm.factored:
         xs = x.copy()
         status, it, res = pcg_ldl(
             indptr,
@@ -88,24 +91,24 @@ def solve_state(state):
             lx,
             d,
             perm,
-            prm[L_REUSE_TOL],
-            np.int64(prm[L_REFACTOR_IT]),
+            prm.reuse_tol,
+            prm.refactor_iterations,
         )
         if status == 0:
             x[:] = xs
-            prm[L_CURRENT] = 0.0
-            prm[L_ITERATIONS] = it
-            prm[L_RESIDUAL] = res
+            prm.current = False
+            prm.iterations = it
+            prm.residual = res
             done = True
     if not done:
         if not _factor(state):
             return 1
-        prm[L_ITERATIONS] = 0.0
+        prm.iterations = 0
         xs = np.empty(n)
         res = _direct_solve(state, rhs, xs)
-        if not res <= prm[L_CHECK_TOL]:
+        if not res <= prm.check_tol:
             return 2
-        prm[L_RESIDUAL] = res
+        prm.residual = res
         x[:] = xs
     return 0
 
@@ -115,13 +118,13 @@ def _factor(state):
     """Factorise ``state``'s matrix afresh; False if it is not positive definite."""
     (indptr, indices, _, _, perm, iperm, lp, parent, li, lx, d, data, _, _, prm) = state
     n = state.rhs.shape[0]
-    prm[L_FACTORED] = 0.0
-    prm[L_CURRENT] = 0.0
+    prm.factored = False
+    prm.current = False
     if ldl_numeric(n, indptr, indices, data, perm, iperm, lp, parent, li, lx, d) < n:
         return False
-    prm[L_FACTORED] = 1.0
-    prm[L_CURRENT] = 1.0
-    prm[L_FACTORISATIONS] += 1.0
+    prm.factored = True
+    prm.current = True
+    prm.factorisations += 1
     return True
 
 
@@ -148,22 +151,22 @@ def solve_again(state, b, x):
     """Solve the matrix already in ``state`` for another right-hand side ``b`` into ``x``.
 
     The held factorisation is used directly when it is that of the present ``data``
-    (``prm[L_CURRENT]``), else as the preconditioner of a CG started from ``x``; if that does
+    (``prm.current``), else as the preconditioner of a CG started from ``x``; if that does
     not converge within ``refactor_iterations`` the matrix is factorised afresh. Returns the
     status of :func:`solve_state`.
     """
     (indptr, indices, _, _, perm, _, lp, _, li, lx, d, data, _, _, prm) = state
-    if prm[L_FACTORED] != 0.0 and prm[L_CURRENT] == 0.0:
+    if prm.factored and not prm.current:
         status, it, _ = pcg_ldl(
-            indptr, indices, data, b, x, lp, li, lx, d, perm, prm[L_REUSE_TOL],
-            np.int64(prm[L_REFACTOR_IT]),
+            indptr, indices, data, b, x, lp, li, lx, d, perm, prm.reuse_tol,
+            prm.refactor_iterations,
         )  # fmt: skip
-        prm[L_ITERATIONS] += it
+        prm.iterations += it
         if status == 0:
             return 0
-    if prm[L_CURRENT] == 0.0 and not _factor(state):
+    if not prm.current and not _factor(state):
         return 1
-    if not _direct_solve(state, b, x) <= prm[L_CHECK_TOL]:
+    if not _direct_solve(state, b, x) <= prm.check_tol:
         return 2
     return 0
 
@@ -197,8 +200,8 @@ def assemble_state(state, pos, radii, pairs, width, c_t, c_r, n_mobile, top_star
     prm = state.prm
     assemble_system(
         pos, radii, pairs, width, n_mobile, top_start, shear, u_top, c_t, c_r, force, torque,
-        wall_force_y, kappa_lx, prm[L_DELTA], prm[L_CUTOFF], prm[L_CONTINUOUS] != 0.0,
-        state.slots, state.diag_slots, np.int64(prm[L_WALL_SLOT]), state.data, state.rhs,
+        wall_force_y, kappa_lx, prm.delta, prm.cutoff, prm.continuous,
+        state.slots, state.diag_slots, prm.wall_slot, state.data, state.rhs,
         contact_lub,
     )  # fmt: skip
 

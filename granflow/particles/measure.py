@@ -333,13 +333,13 @@ def state_summary(state, scene=None) -> dict[str, float]:
     n_mobile, n_bottom, _ = (int(v) for v in np.asarray(state["layout"]).ravel())
     width = float(state["width"])
     radii = np.asarray(state["radii"], float)
-    H = float(np.asarray(state["wall"])[stepper.W_H])
+    H = float(stepper.from_array(stepper.WALL_DTYPE, state["wall"]).H)
     out = {
         "H_over_a": H,
         "phi": area_fraction(radii, n_mobile, width, H),
         "n_mobile": float(n_mobile),
         "width_over_a": width,
-        "stiffness": float(np.asarray(state["prm"])[stepper.P_KN]),
+        "stiffness": float(stepper.from_array(stepper.PARAM_DTYPE, state["prm"]).k_n),
     }
     if scene is not None:
         r_top = radii[n_mobile + n_bottom :]

@@ -48,20 +48,10 @@ from numba import njit
 from granflow.errors import SolverError
 from granflow.particles.assembly import assemble_system, build_pattern, lubrication_pair_forces
 from granflow.particles.direct_solvers import NumbaLDLSolver, make_direct_solver
-from granflow.particles.lubricated_solve import (
-    L_CHECK_TOL,
-    L_CONTINUOUS,
-    L_CUTOFF,
-    L_DELTA,
-    L_REFACTOR_IT,
-    L_REUSE,
-    L_REUSE_TOL,
-    L_WALL_SLOT,
-    LUB_PARAM_SIZE,
-    SolveState,
-)
+from granflow.particles.lubricated_solve import LUB_DTYPE, SolveState
 from granflow.particles.lubrication import DELTA, FROZEN_CONTACT, GAP_CUTOFF
 from granflow.particles.sparse_linalg import block_jacobi, csr_matvec, pcg, pcg_ldl
+from granflow.particles.step_loop import record
 
 
 @njit(cache=True)
@@ -290,7 +280,7 @@ class LubricatedSystem:
 
         Build it again after every pair-list rebuild (cost: the pattern, SuperLU's ordering of
         a surrogate SPD matrix with the same pattern, and the elimination tree: a few ms at
-        N = 600). Its ``prm`` is the parameter array (``L_*`` slots), where
+        N = 600). Its ``prm`` is the parameter record (:data:`LUB_DTYPE`), where
         ``solve_lubricated`` also counts iterations and factorisations.
         """
         if pairs is not None:
@@ -302,15 +292,17 @@ class LubricatedSystem:
         ldl = NumbaLDLSolver()
         ldl.new_pattern(self.indptr, self.indices, n)
         ldl._setup(surrogate)
-        prm = np.zeros(LUB_PARAM_SIZE)
-        prm[L_DELTA] = self.delta
-        prm[L_CUTOFF] = self.gap_cutoff
-        prm[L_CONTINUOUS] = 1.0 if self.continuous else 0.0
-        prm[L_REUSE] = 1.0 if self.reuse_factor else 0.0
-        prm[L_REUSE_TOL] = self.reuse_tol
-        prm[L_REFACTOR_IT] = self.refactor_iterations
-        prm[L_WALL_SLOT] = self.wall_slot
-        prm[L_CHECK_TOL] = self.check_tol
+        prm = record(
+            LUB_DTYPE,
+            delta=self.delta,
+            cutoff=self.gap_cutoff,
+            continuous=bool(self.continuous),
+            reuse=self.reuse_factor,
+            reuse_tol=self.reuse_tol,
+            refactor_iterations=self.refactor_iterations,
+            wall_slot=self.wall_slot,
+            check_tol=self.check_tol,
+        )
         return SolveState(
             self.indptr,
             self.indices,

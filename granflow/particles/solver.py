@@ -90,6 +90,24 @@ TUNE_COOLDOWN = 5.0  # in contact relaxation times median(c)/k_n
 #: window shorter than that would soften springs whose overlaps have not yet built up
 LUB_WINDOW_RELAX = 2.0
 
+#: the "auto" stiffness controller's state (:meth:`Simulation._retune`)
+TUNE_DTYPE = np.dtype(
+    [
+        ("window_max", np.float64),  #: largest overlap of the softening window
+        ("window_start", np.float64),  #: strain at which the window started
+        ("record_max", np.float64),  #: largest overlap since the last record (``max_overlap``)
+        ("stiffened_at", np.float64),  #: strain of the last stiffening
+        ("stiffened_overlap", np.float64),  #: the overlap then (0 once below TUNE_HIGH)
+    ]
+)
+#: the records of a state dict (kept as flat float arrays, :func:`stepper.to_array`)
+RECORDS = {
+    "wall": stepper.WALL_DTYPE,
+    "prm": stepper.PARAM_DTYPE,
+    "out": stepper.OUT_DTYPE,
+    "tune": TUNE_DTYPE,
+}
+
 #: slots of :meth:`LubricatedSystem.numba_state` a checkpoint keeps: all of them (the kernels
 #: change the factorisation's row pattern ``li`` and values ``lx, d``, the matrix values, the
 #: right-hand side, the last solution and the counters; the rest is checked for its shape)
@@ -139,13 +157,11 @@ class Simulation:
             self.shrink = shrink
             radii[: layout.n_mobile] *= shrink  # grown to full size by compress()
             self.layout, self.radii, self.pos, self.top_base = layout, radii, pos, top_base
-            self.wall = np.zeros(stepper.WALL_STATE_SIZE)
-            self.wall[stepper.W_H] = H
-            self.prm = np.zeros(stepper.PARAM_SIZE)
+            self.wall = stepper.record(stepper.WALL_DTYPE, H=H)
+            self.prm = stepper.record(stepper.PARAM_DTYPE)
             self.phase = PHASE_COMPRESS
-            self.out = np.zeros(stepper.OUT_SIZE)
-            # window max overlap, window start, record max, steps and overlap at the last stiffening
-            self.tune = np.zeros(5)
+            self.out = stepper.record(stepper.OUT_DTYPE)
+            self.tune = stepper.record(TUNE_DTYPE)
             self.pairs = np.zeros((0, 2), np.int64)
             self.xi = np.zeros((0, 2))
             self._setup_constants()
@@ -163,12 +179,12 @@ class Simulation:
         width = lay.width
         r_top = self.radii[lay.top_start :]
         self.kappa = float(self.scene.walls.top.particle_kappa(float(r_top.sum()) / width))
-        self.prm[stepper.P_WIDTH] = width
-        self.prm[stepper.P_MU] = self.part.friction
-        self.prm[stepper.P_KAPPA] = self.kappa
-        self.prm[stepper.P_SKIN] = self.opts.skin
-        self.prm[stepper.P_REACH] = self.cutoff
-        self.prm[stepper.P_ABORT] = TUNE_ABORT * self.bound if self.auto_stiffness else np.inf
+        self.prm.width = width
+        self.prm.mu = self.part.friction
+        self.prm.kappa = self.kappa
+        self.prm.skin = self.opts.skin
+        self.prm.reach = self.cutoff
+        self.prm.abort = TUNE_ABORT * self.bound if self.auto_stiffness else np.inf
 
     def _drag_coefficients(self, local_phi):
         r = self.radii[: self.layout.n_mobile]
@@ -178,14 +194,14 @@ class Simulation:
     def _set_stiffness(self, k_n: float):
         """Set ``k_n`` (``k_t = k_n/2``) and the time-step bound at it. With
         ``particles.contact_damping = "relaxation_time"`` the contact dashpot ``L_c`` (:meth:`
-        _contact_lub`) is proportional to ``k_n``: it is evaluated from ``prm[P_KN]`` wherever
+        _contact_lub`) is proportional to ``k_n``: it is evaluated from ``prm.k_n`` wherever
         the gap functions are (the kernels at every call, :meth:`lubrication_forces`, the bounds
         of :meth:`_contact_time` and :meth:`_relaxation_time`), so it follows this change."""
-        old = self.prm[stepper.P_KN]
+        old = self.prm.k_n
         if old > 0 and self.xi.size:
             self.xi *= old / k_n  # keep the tangential forces continuous
-        self.prm[stepper.P_KN] = k_n
-        self.prm[stepper.P_KT] = 0.5 * k_n
+        self.prm.k_n = k_n
+        self.prm.k_t = 0.5 * k_n
         self._contact_time()
 
     def _lubricated_steps(self) -> bool:
@@ -213,7 +229,7 @@ class Simulation:
         return contact_squeeze_function(self.k_n, self._contact_relaxation_time())
 
     def _contact_time(self):
-        """Time-step bound ``P_DTC = contact_time_fraction * t_c``.
+        """Time-step bound ``prm.dt_c = contact_time_fraction * t_c``.
 
         ``t_c`` is the Heun stability limit of the stiffest isolated contact: ``c_min / k_n``
         with drag only (two small disks, rate ``2 k_n / c_min``); with lubrication
@@ -238,16 +254,16 @@ class Simulation:
         contact time is long, took steps of 0.01 strain, and binary collisions overshot the
         bound by up to 0.35 % of the diameter.)
         """
-        k_n = self.prm[stepper.P_KN]
+        k_n = self.prm.k_n
         lub = self._lubricated_steps()
-        shear = self.prm[stepper.P_SHEAR]
+        shear = self.prm.shear
         cap = np.inf
-        if shear > 0.0 and self.prm[stepper.P_DMAX] > 0.0:
-            cap = self.prm[stepper.P_DMAX] / (shear * 2.0 * float(self.radii.max()))
+        if shear > 0.0 and self.prm.dmax > 0.0:
+            cap = self.prm.dmax / (shear * 2.0 * float(self.radii.max()))
         frac = self.opts.contact_fraction(lub)
         self.implicit_springs = False
         # the "auto" springs compare with the affine cap at gammadot = 1 when unsheared
-        ref = self.prm[stepper.P_DMAX] / (max(shear, 1.0) * 2.0 * float(self.radii.max()))
+        ref = self.prm.dmax / (max(shear, 1.0) * 2.0 * float(self.radii.max()))
         if lub:
             t_c = 2.0 / (k_n * self._lubricated_rate(tangential=self.part.friction > 0))
             springs = self.opts.springs
@@ -263,7 +279,7 @@ class Simulation:
         else:
             t_c = float(self.c_t.min()) / k_n
         dt = min(frac * t_c, cap)
-        self.prm[stepper.P_DTC] = dt
+        self.prm.dt_c = dt
 
     def _lubricated_rate(self, tangential: bool) -> float:
         """``max mu_c / k_n`` of the scene's contacts, with or without the tangential springs,
@@ -304,31 +320,31 @@ class Simulation:
 
     @property
     def k_n(self) -> float:
-        return float(self.prm[stepper.P_KN])
+        return float(self.prm.k_n)
 
     @property
     def H(self) -> float:
-        return float(self.wall[stepper.W_H])
+        return float(self.wall.H)
 
     @property
     def strain(self) -> float:
         """Strain (time, in compression) within the current phase."""
-        return float(self.out[stepper.O_STRAIN])
+        return float(self.out.strain)
 
     def rebuild(self):
         """New pair list (springs carried over), reset the displacement tracking, and the
         local-phi drag coefficients when the drag law asks for them."""
         lay = self.layout
         stepper.set_top_wall(
-            self.pos, lay.top_start, self.top_base, self.wall[stepper.W_OFFSET], self.H, lay.width
+            self.pos, lay.top_start, self.top_base, self.wall.offset, self.H, lay.width
         )
         new = cells.neighbour_pairs(self.pos, lay.n_mobile, lay.width, self.cutoff + self.opts.skin)
         self.xi = cells.carry_springs(self.pairs, self.xi, new, lay.n_total)
         self.pairs = new
         self.top_pairs = cells.top_wall_pairs(new, lay.top_start)
         self.na = np.zeros((lay.n_total, 2))
-        self.wall[stepper.W_STRAIN_SINCE_BUILD] = 0.0
-        self.wall[stepper.W_NA_Y] = 0.0
+        self.wall.strain_since_build = 0.0
+        self.wall.na_y = 0.0
         if self.drag.needs_local_phi:
             phi = forces.local_area_fraction(
                 self.pos, self.radii, self.pairs, lay.n_mobile, lay.width, self.cutoff
@@ -355,7 +371,11 @@ class Simulation:
             if st is None:
                 continue
             for i in WARM_SLOTS:
-                out[f"{tag}_{i}"] = np.array(st[i], copy=True)
+                field = st[i]
+                if isinstance(field, np.record):
+                    out[f"{tag}_{i}"] = stepper.to_array(field)
+                else:
+                    out[f"{tag}_{i}"] = np.array(field, copy=True)
         return out
 
     def _restore_warm(self, st) -> None:
@@ -371,6 +391,9 @@ class Simulation:
                 continue
             fresh = list(lub.system.numba_state(self.pairs))
             for i in WARM_SLOTS:
+                if isinstance(fresh[i], np.record):
+                    fresh[i] = stepper.from_array(fresh[i].dtype, st[f"{tag}_{i}"])
+                    continue
                 saved = np.asarray(st[f"{tag}_{i}"], dtype=fresh[i].dtype)
                 if saved.shape != fresh[i].shape:
                     return  # not this pair list's: start cold
@@ -396,10 +419,10 @@ class Simulation:
             "radii": self.radii.copy(),
             "pos": self.pos.copy(),
             "top_base_x": self.top_base.copy(),
-            "wall": self.wall.copy(),
-            "prm": self.prm.copy(),
-            "out": self.out.copy(),
-            "tune": self.tune.copy(),
+            "wall": stepper.to_array(self.wall),
+            "prm": stepper.to_array(self.prm),
+            "out": stepper.to_array(self.out),
+            "tune": stepper.to_array(self.tune),
             "pairs": self.pairs.copy(),
             "xi": self.xi.copy(),
             "na": self.na.copy(),
@@ -412,8 +435,10 @@ class Simulation:
         self.phase = int(st["phase"])
         nm, nb, nt = (int(v) for v in st["layout"])
         self.layout = Layout(nm, nb, nt, float(st["width"]))
-        for key in ("radii", "pos", "wall", "prm", "out", "tune", "xi", "na", "c_t", "c_r"):
+        for key in ("radii", "pos", "xi", "na", "c_t", "c_r"):
             setattr(self, key, np.array(st[key], dtype=float))
+        for key, dtype in RECORDS.items():
+            setattr(self, key, stepper.from_array(dtype, st[key]))
         self.top_base = np.array(st["top_base_x"], dtype=float)
         self.pairs = np.array(st["pairs"], dtype=np.int64).reshape(-1, 2)
         self.xi = self.xi.reshape(-1, 2)
@@ -469,11 +494,11 @@ class Simulation:
             )
         sim.member = int(member)
         sim.events_done = 0
-        sim.prm[stepper.P_MU] = part.friction
+        sim.prm.mu = part.friction
         if part.friction == 0.0:
             sim.xi[...] = 0.0
-        sim.prm[stepper.P_KAPPA] = sim.kappa
-        sim.prm[stepper.P_ABORT] = TUNE_ABORT * sim.bound if sim.auto_stiffness else np.inf
+        sim.prm.kappa = sim.kappa
+        sim.prm.abort = TUNE_ABORT * sim.bound if sim.auto_stiffness else np.inf
         if sim.drag.needs_local_phi:
             phi = forces.local_area_fraction(
                 sim.pos, sim.radii, sim.pairs, lay.n_mobile, lay.width, sim.cutoff
@@ -494,9 +519,9 @@ class Simulation:
     def advance_to(self, goal: float, J_ext: float, shear: float = 1.0, dmax=None, pressure=None):
         """Advance the current phase to strain (time) ``goal`` at constant ``J_ext``
         (``pressure`` overrides ``P_ext = 1/J_ext`` on the top wall)."""
-        old_P = self.prm[stepper.P_PEXT]
+        old_P = self.prm.P_ext
         new_P = 1.0 / J_ext if pressure is None else pressure
-        self.prm[stepper.P_PEXT] = new_P
+        self.prm.P_ext = new_P
         if self.auto_stiffness and self.phase != PHASE_COMPRESS and 0.0 < old_P < new_P:
             # a pressure rise (a compaction step): at once at least the stiffness a run starts
             # with at this pressure, before the loaded wall lands on springs of the old one
@@ -504,8 +529,8 @@ class Simulation:
             k_start = AUTO_K0 * new_P / self.bound
             if k_start > self.k_n:
                 self._set_stiffness(k_start)
-        self.prm[stepper.P_SHEAR] = shear
-        self.prm[stepper.P_DMAX] = self.part.displacement_limit if dmax is None else dmax
+        self.prm.shear = shear
+        self.prm.dmax = self.part.displacement_limit if dmax is None else dmax
         self._contact_time()  # its affine cap depends on the shear and the limit
         lay = self.layout
         kernel = stepper.advance
@@ -514,8 +539,8 @@ class Simulation:
         # pair-list validity (the kernels' rebuild test): for the contacts (reach 2 a_max,
         # margin engine.skin) or, lubricated, for every pair within the lubrication cut-off
         # (reach 1.25 (a_i + a_j), margin what the list radius 2 a_max + skin leaves beyond it)
-        self.prm[stepper.P_REACH] = self.cutoff
-        self.prm[stepper.P_SKIN] = self.opts.skin
+        self.prm.reach = self.cutoff
+        self.prm.skin = self.opts.skin
         if self.part.lubrication and self.phase != PHASE_COMPRESS:
             from granflow.particles.stepper_lubricated import LubricatedStepper
 
@@ -529,13 +554,13 @@ class Simulation:
             self._lubricated.set_contact_model(shift, t_r)
             kernel = self._lubricated.advance
             reach = LubricatedStepper.required_reach(self.radii)
-            self.prm[stepper.P_REACH] = reach
-            self.prm[stepper.P_SKIN] = self.cutoff + self.opts.skin - reach
+            self.prm.reach = reach
+            self.prm.skin = self.cutoff + self.opts.skin - reach
         stop = self.stop
-        while self.out[stepper.O_STRAIN] < goal:
+        while self.out.strain < goal:
             if stop is not None and stop.is_set():  # another thread took Ctrl-C
                 raise KeyboardInterrupt
-            self.out[stepper.O_OVERLAP] = 0.0
+            self.out.overlap = 0.0
             if kernel is not stepper.advance:  # the scheme _contact_time chose at this k_n
                 self._lubricated.implicit = self.implicit_springs
             kernel(
@@ -558,16 +583,16 @@ class Simulation:
                 200_000,
                 self.out,
             )
-            if not (np.isfinite(self.wall[stepper.W_H]) and np.isfinite(self.out[stepper.O_DT])):
+            if not (np.isfinite(self.wall.H) and np.isfinite(self.out.dt)):
                 raise SolverError(
                     f"particle run diverged at strain {self.strain:.6g} (phase {self.phase})"
                 )
-            ov = float(self.out[stepper.O_OVERLAP])
-            self.tune[2] = max(self.tune[2], ov)
+            ov = float(self.out.overlap)
+            self.tune.record_max = max(self.tune.record_max, ov)
             self._retune(ov)
-            if self.out[stepper.O_STATUS] in (stepper.STATUS_REBUILD, stepper.STATUS_OVERLAP):
+            if self.out.status in (stepper.STATUS_REBUILD, stepper.STATUS_OVERLAP):
                 self.rebuild()
-            if self.on_return is not None and self.out[stepper.O_STRAIN] < goal:
+            if self.on_return is not None and self.out.strain < goal:
                 self.on_return(self)  # between two kernel calls: a state like any other
 
     def _retune(self, ov: float):
@@ -575,19 +600,20 @@ class Simulation:
         ``TUNE_HIGH * bound`` (at once to the stiffness that holds the present largest force
         at 60 % of the bound), soften after ``TUNE_WINDOW`` strain below ``TUNE_LOW * bound``.
         An overlap left over from a softer spring relaxes by itself and is not stiffened
-        again (``tune[4]``: the overlap at the last stiffening)."""
+        again (``tune.stiffened_overlap``)."""
         if not self.auto_stiffness:
             return
         t = self.tune
-        t[0] = max(t[0], ov)
+        t.window_max = max(t.window_max, ov)
         now = self.strain
         high = TUNE_HIGH * self.bound
         if ov < high:
-            t[4] = 0.0
+            t.stiffened_overlap = 0.0
         # a typical contact relaxation time (strain units), slowed by the dashpots
         relax = self._relaxation_time()
         cool = TUNE_COOLDOWN * relax
-        since = now - t[3] if now >= t[3] else np.inf  # a new phase restarts the clock
+        # (a new phase restarts the clock)
+        since = now - t.stiffened_at if now >= t.stiffened_at else np.inf
         # stiffen at once while the overlap grows past the last stiffening's; an overlap
         # that stays high (but does not grow) gets TUNE_COOLDOWN relaxation times first
         near = ov > TUNE_ABORT * self.bound
@@ -596,21 +622,21 @@ class Simulation:
         # (a delayed response, not a new load): only a 2 % growth counts below 98 % of the
         # bound, and no hard push
         creep = 1.02 if (not near or (lub and ov < 0.98 * self.bound)) else 1.0
-        growing = ov > creep * t[4] or (near and since >= cool)
-        if lub and ov >= 0.98 * self.bound and self.out[stepper.O_STATUS] == stepper.STATUS_OVERLAP:
-            growing = True  # an overlap still growing at the bound: stiffen whatever t[4] says
+        growing = ov > creep * t.stiffened_overlap or (near and since >= cool)
+        if lub and ov >= 0.98 * self.bound and self.out.status == stepper.STATUS_OVERLAP:
+            growing = True  # an overlap still growing at the bound: stiffen whatever it was
         # drag only: an overlap can grow by 3 dmax per step (two non-affine displacements and
         # the affine approach, both capped at the displacement limit, see _contact_time); past
         # ``cap`` one more step could cross the bound: stiffen at once if it still grows, and
         # stop the kernel there
         cap = max(
             TUNE_ABORT * self.bound,
-            self.bound - 3.0 * self.prm[stepper.P_DMAX] / (2.0 * float(self.radii.min())),
+            self.bound - 3.0 * self.prm.dmax / (2.0 * float(self.radii.min())),
         )
         critical = not lub and ov >= cap
         if critical:  # (a loaded overlap that stays past cap: stiffened after the cooldown)
-            growing = ov > t[4] or since >= cool
-        if not lub and since < relax and ov <= min(1.02 * t[4], self.bound):
+            growing = ov > t.stiffened_overlap or since >= cool
+        if not lub and since < relax and ov <= min(1.02 * t.stiffened_overlap, self.bound):
             # within a contact relaxation time (of the present k) of the last stiffening only
             # a 2 % growth counts: the overlaps need that long to answer it; pushes on any
             # growth ran k away (x4 per one-step kernel call past the cap) to dt ~ 1e-9
@@ -618,33 +644,33 @@ class Simulation:
         window = max(TUNE_WINDOW, LUB_WINDOW_RELAX * relax) if lub else TUNE_WINDOW
         if ov > high and growing:
             target = ov
-            if lub and t[4] > 0.0 and 0.0 < since < np.inf:
+            if lub and t.stiffened_overlap > 0.0 and 0.0 < since < np.inf:
                 # the overlap the present load would reach: it grows on the dashpot time
                 # relax/2 at the rate seen since the last stiffening
-                target += max(ov - t[4], 0.0) / since * 0.5 * relax
+                target += max(ov - t.stiffened_overlap, 0.0) / since * 0.5 * relax
             factor = min(4.0, max(TUNE_UP, target / (0.6 * self.bound)))
             if (near or critical) and not lub:  # still growing at the bound: a hard push
                 factor = 4.0
             self._set_stiffness(self.k_n * factor)
-            t[0], t[1], t[3], t[4] = 0.0, now, now, ov
-        elif self.strain - t[1] >= window:
-            if t[0] < TUNE_LOW * self.bound:
+            t.window_max, t.window_start, t.stiffened_at, t.stiffened_overlap = 0.0, now, now, ov
+        elif self.strain - t.window_start >= window:
+            if t.window_max < TUNE_LOW * self.bound:
                 # soften towards the stiffness holding the window's largest overlap at 60 %
-                factor = max(1.0 / TUNE_DOWN_MAX, t[0] / (0.6 * self.bound))
+                factor = max(1.0 / TUNE_DOWN_MAX, t.window_max / (0.6 * self.bound))
                 self._set_stiffness(self.k_n * min(factor, 1.0 / TUNE_DOWN))
-            t[0], t[1] = 0.0, self.strain
+            t.window_max, t.window_start = 0.0, self.strain
         # stop the kernel early when the overlap nears the bound (or, past it, keeps growing)
         abort = max(TUNE_ABORT * self.bound, min(0.98 * self.bound, 1.1 * ov), 1.01 * ov)
         if lub and ov < self.bound:  # the dashpot-delayed growth stops at the bound itself
             abort = min(abort, self.bound)
         if not lub:
             abort = min(abort, cap)
-        self.prm[stepper.P_ABORT] = abort
+        self.prm.abort = abort
 
     def start_phase(self, phase: int):
         self.phase = phase
-        self.out[stepper.O_STRAIN] = 0.0
-        self.tune[0], self.tune[1] = 0.0, 0.0
+        self.out.strain = 0.0
+        self.tune.window_max, self.tune.window_start = 0.0, 0.0
 
     def compress(self):
         """Preparation: grow the inserted disks to full size between fixed walls (no shear,
@@ -652,13 +678,13 @@ class Simulation:
         times; the pre-shear that follows frees the top wall under ``P_ext``."""
         lay = self.layout
         r_full = self.radii[: lay.n_mobile] / self.shrink
-        kappa, mu = self.prm[stepper.P_KAPPA], self.prm[stepper.P_MU]
-        self.prm[stepper.P_KAPPA] = 1e300  # the wall stays put while the disks grow,
-        self.prm[stepper.P_MU] = 0.0  # frictionless (no frictional jamming below phi_target)
+        kappa, mu = self.prm.kappa, self.prm.mu
+        self.prm.kappa = 1e300  # the wall stays put while the disks grow,
+        self.prm.mu = 0.0  # frictionless (no frictional jamming below phi_target)
         auto, self.auto_stiffness = self.auto_stiffness, False
         J = self.scene.protocol.J_initial
         dmax = min(0.02, COMPRESS_DMAX_FACTOR * self.part.displacement_limit)
-        abort, self.prm[stepper.P_ABORT] = self.prm[stepper.P_ABORT], np.inf
+        abort, self.prm.abort = self.prm.abort, np.inf
         s = self.shrink
         t = 0.0
         while True:
@@ -666,7 +692,7 @@ class Simulation:
             self.grown = s  # (the progress hooks': the size reached)
             self.radii[: lay.n_mobile] = r_full * s
             relax = GROW_RELAX * (GROW_FINAL_RELAX if s == 1.0 else 1.0)
-            t += relax * self.prm[stepper.P_DTC] / self.opts.contact_fraction(False)
+            t += relax * self.prm.dt_c / self.opts.contact_fraction(False)
             self.advance_to(t, J, shear=0.0, dmax=dmax, pressure=0.0)
             if s == 1.0:
                 break
@@ -676,8 +702,8 @@ class Simulation:
             self.rebuild()  # local area fractions of the grown layer
         else:
             self.c_t, self.c_r = self._drag_coefficients(None)
-        self.prm[stepper.P_KAPPA], self.prm[stepper.P_MU] = kappa, mu
-        self.prm[stepper.P_ABORT] = abort
+        self.prm.kappa, self.prm.mu = kappa, mu
+        self.prm.abort = abort
         self.auto_stiffness = auto
         self.start_phase(PHASE_PRESHEAR)
         self._contact_time()  # the lubricated kernel's bound from here on (if lubricated)
@@ -697,9 +723,9 @@ class Simulation:
             self.pairs,
             self.xi.copy(),
             lay.width,
-            self.prm[stepper.P_KN],
-            self.prm[stepper.P_KT],
-            self.prm[stepper.P_MU],
+            self.prm.k_n,
+            self.prm.k_t,
+            self.prm.mu,
             force,
             torque,
             fpair,
@@ -733,8 +759,8 @@ class Simulation:
         torque = np.zeros(n)
         fpair = np.zeros((self.pairs.shape[0], 2))
         self.pair_forces(
-            self.pos, self.radii, self.pairs, self.xi.copy(), lay.width, self.prm[stepper.P_KN],
-            self.prm[stepper.P_KT], self.prm[stepper.P_MU], force, torque, fpair,
+            self.pos, self.radii, self.pairs, self.xi.copy(), lay.width, self.prm.k_n,
+            self.prm.k_t, self.prm.mu, force, torque, fpair,
         )  # fmt: skip
         # as the lubricated kernels: a wall without resistance gets a negligible drag
         kappa_lx = float(wall_drag(self.kappa * lay.width, self.c_t, lay.n_mobile))
@@ -821,16 +847,16 @@ class Simulation:
             "Pp_bottom_over_Pext": p_bot / P_ext,
             "Pp_mean_over_Pext": syy / area / P_ext,
             "tau_mean_over_Pext": -syx / area / P_ext + J_ext,  # + eta_f gammadot / P_ext
-            "max_overlap": float(self.tune[2]),
-            "dt": float(self.out[stepper.O_DT]),
+            "max_overlap": float(self.tune.record_max),
+            "dt": float(self.out.dt),
             "stiffness": self.k_n,
             "Pp_top_over_Pext": p_top / P_ext,
-            "wall_velocity": float(self.wall[stepper.W_VY]),
+            "wall_velocity": float(self.wall.v_y),
             "tau_virial_over_Pext": -syx / area / P_ext,
             "tau_top_pairs_over_Pext": -f_top / lay.width / P_ext,
             "tau_bottom_over_Pext": f_bot / lay.width / P_ext,
         }
-        self.tune[2] = 0.0
+        self.tune.record_max = 0.0
         return rec
 
     def profiles(self, J_ext: float):
@@ -1060,7 +1086,7 @@ def run_member(
         prog.record(sim)  # the end of the pre-shear: strain 0, at J_initial
         _keep_state(hk, 0.0, sim)
         sim.start_phase(PHASE_RUN)
-        sim.tune[2] = 0.0
+        sim.tune.record_max = 0.0
         sim.events_done = 0
         cps.now(sim)  # at the step
     events = _events(scene)

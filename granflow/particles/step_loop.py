@@ -6,7 +6,7 @@ Every kernel (drag only :mod:`~granflow.particles.stepper`, lubricated Heun
 ``(x, xi, H)``
 
 1. ``first``: contact forces and the velocity solve at the state, the step ``dt`` (the
-   scheme's policy: contact-time bound ``P_DTC``, displacement limit, top wall) and the top
+   scheme's policy: contact-time bound ``prm.dt_c``, displacement limit, top wall) and the top
    wall's vertical velocity ``v_y``;
 2. the tangential-spring rates, an Euler predictor of the mobile disks, the springs and the
    wall (:func:`predictor`);
@@ -32,8 +32,11 @@ handed to it would be passed as Python object addresses, which numba's cache ref
 cache checks only the entry point's own file: after editing this module, or a scheme's
 stages in another, clear ``granflow/particles/__pycache__/*.nb[ic]``.
 
+The engine's scalars are records (:class:`numpy.record` of a structured dtype, written in
+place by the kernels): the parameters ``prm`` (:data:`PARAM_DTYPE`), the wall state ``wall``
+(:data:`WALL_DTYPE`) and the report ``out`` (:data:`OUT_DTYPE`); :func:`record` makes one.
 The arrays of the loop travel in a :class:`Step` named tuple and the parameters in
-:class:`Parameters` (floats, by value), read from the engine's ``prm`` array once per call.
+:class:`Parameters` (floats, by value), read from ``prm`` once per call.
 """
 
 from __future__ import annotations
@@ -44,11 +47,57 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-# indices of the wall state array
-W_H, W_OFFSET, W_VY, W_FW, W_STRAIN_SINCE_BUILD, W_NA_Y = range(6)
-WALL_STATE_SIZE = 6
+#: the top wall and the pair-list tracking, updated by the kernels
+WALL_DTYPE = np.dtype(
+    [
+        ("H", np.float64),  #: wall height
+        ("offset", np.float64),  #: x offset of the wall disks (mod l_x)
+        ("v_y", np.float64),  #: the last step's mean vertical velocity
+        ("F_w", np.float64),  #: the last step's vertical contact force on the wall
+        ("strain_since_build", np.float64),  #: strain since the pair-list build
+        ("na_y", np.float64),  #: the wall's vertical displacement since the build
+    ]
+)
 
-# indices of the parameter array
+#: the kernels' parameters (engine units), set by the engine
+PARAM_DTYPE = np.dtype(
+    [
+        ("width", np.float64),  #: box width l_x
+        ("k_n", np.float64),  #: normal spring stiffness
+        ("k_t", np.float64),  #: tangential spring stiffness
+        ("mu", np.float64),  #: Coulomb coefficient mu_p
+        ("P_ext", np.float64),  #: imposed wall pressure
+        ("kappa", np.float64),  #: the top wall's drag per length
+        ("dmax", np.float64),  #: displacement limit per step
+        ("dt_c", np.float64),  #: contact-time bound of the step
+        ("shear", np.float64),  #: shear rate (1 sheared, 0 during the compression)
+        ("skin", np.float64),  #: pair-list skin beyond ``reach``
+        ("reach", np.float64),  #: centre distance of the pairs the list must hold
+        ("abort", np.float64),  #: overlap at which a call stops (the caller stiffens the springs)
+    ]
+)
+
+#: what a kernel call reports (and the strain counter it advances)
+OUT_DTYPE = np.dtype(
+    [
+        ("strain", np.float64),  #: strain (time) of the phase
+        ("steps", np.int64),  #: steps taken (summed over calls)
+        ("overlap", np.float64),  #: largest overlap of the call
+        ("dt", np.float64),  #: the last full step
+        ("status", np.int64),  #: why the call returned (``STATUS_*``)
+        ("capped", np.int64),  #: steps whose wall displacement was capped
+        ("F_w", np.float64),  #: the wall's contact force, stiffness and rate terms of the
+        ("K_w", np.float64),  #: last step's first stage (``K_w, G``: drag only)
+        ("G", np.float64),
+        ("v_y", np.float64),  #: the wall velocity of the last step's first stage
+        ("retries", np.int64),  #: stage-1 solves repeated on a shorter step (implicit springs)
+    ]
+)
+
+#: positions of the fields in the flat float arrays of a kept state (``state_dict``'s
+#: ``wall``, ``prm`` and ``out``), which are the fields in order (:func:`to_array`)
+W_H, W_OFFSET, W_VY, W_FW, W_STRAIN_SINCE_BUILD, W_NA_Y = range(6)
+WALL_STATE_SIZE = len(WALL_DTYPE.names)
 (
     P_WIDTH,
     P_KN,
@@ -63,9 +112,7 @@ WALL_STATE_SIZE = 6
     P_REACH,
     P_ABORT,
 ) = range(12)
-PARAM_SIZE = 12
-
-# indices of the output array
+PARAM_SIZE = len(PARAM_DTYPE.names)
 (
     O_STRAIN,
     O_STEPS,
@@ -79,10 +126,34 @@ PARAM_SIZE = 12
     O_VY,
     O_RETRIES,
 ) = range(11)
-OUT_SIZE = 11
+OUT_SIZE = len(OUT_DTYPE.names)
+
+
+def record(dtype, **fields):
+    """A zeroed record of ``dtype`` with ``fields`` set: a :class:`numpy.record` viewing a
+    one-element array (fields as attributes; the kernels take it and write it in place)."""
+    rec = np.zeros(1, dtype).view(np.recarray)[0]
+    for name, value in fields.items():
+        rec[name] = value
+    return rec
+
+
+def to_array(rec) -> np.ndarray:
+    """The fields of a record as a flat float array, in order (a kept state's layout)."""
+    return np.array([float(v) for v in rec.tolist()], dtype=float)
+
+
+def from_array(dtype, values):
+    """A record of ``dtype`` from :func:`to_array`'s flat array."""
+    values = np.asarray(values, dtype=float).ravel()
+    rec = record(dtype)
+    for k, name in enumerate(dtype.names):
+        rec[name] = values[k]
+    return rec
+
 
 STATUS_GOAL, STATUS_REBUILD, STATUS_MAX_STEPS, STATUS_OVERLAP = 0, 1, 2, 3
-#: ``out[O_STATUS]`` when a lubricated solve failed (matrix not SPD, residual too large)
+#: ``out.status`` when a lubricated solve failed (matrix not SPD, residual too large)
 STATUS_SOLVE_FAILED = 4
 
 #: relative size of the drag given to a top wall that has none (``kappa = 0``): with
@@ -91,7 +162,7 @@ FREE_WALL_DRAG = 1e-12
 
 
 class Parameters(NamedTuple):
-    """The kernels' parameters (engine units), read once per call from ``prm``."""
+    """The kernels' parameters (engine units), read once per call from the ``prm`` record."""
 
     width: float  #: box width l_x
     k_n: float  #: normal spring stiffness
@@ -100,7 +171,7 @@ class Parameters(NamedTuple):
     P_lx: float  #: imposed wall load P_ext l_x
     kappa_lx: float  #: the top wall's drag kappa l_x
     dmax: float  #: displacement limit per step
-    dt_c: float  #: contact-time bound of the step (P_DTC)
+    dt_c: float  #: contact-time bound of the step
     shear: float  #: shear rate (1 sheared, 0 during the compression)
     skin: float  #: pair-list skin beyond ``reach``
     reach: float  #: centre distance of the interactions the pair list must hold
@@ -135,11 +206,11 @@ class Step(NamedTuple):
 
 @njit(inline="always")
 def parameters(prm):
-    """:class:`Parameters` from the engine's ``prm`` array."""
-    width = prm[P_WIDTH]
+    """:class:`Parameters` from the engine's ``prm`` record (:data:`PARAM_DTYPE`)."""
+    width = prm.width
     return Parameters(
-        width, prm[P_KN], prm[P_KT], prm[P_MU], prm[P_PEXT] * width, prm[P_KAPPA] * width,
-        prm[P_DMAX], prm[P_DTC], prm[P_SHEAR], prm[P_SKIN], prm[P_REACH], prm[P_ABORT],
+        width, prm.k_n, prm.k_t, prm.mu, prm.P_ext * width, prm.kappa * width, prm.dmax,
+        prm.dt_c, prm.shear, prm.skin, prm.reach, prm.abort,
     )  # fmt: skip
 
 
@@ -209,13 +280,13 @@ def corrector(pos, pos1, xi, na, wall, vel0, vel1, rate0, rate1, vy0, vy1, H0, H
     for p in range(xi.shape[0]):
         xi[p, 0] += h * (rate0[p, 0] + rate1[p, 0])
         xi[p, 1] += h * (rate0[p, 1] + rate1[p, 1])
-    wall[W_H] = H0 + h * (vy0 + vy1)
-    wall[W_OFFSET] = off0 + h * shear * (H0 + H1)
-    wall[W_OFFSET] -= width * math.floor(wall[W_OFFSET] / width)
-    wall[W_VY] = 0.5 * (vy0 + vy1)
-    wall[W_FW] = Fw
-    wall[W_NA_Y] += h * (vy0 + vy1)
-    wall[W_STRAIN_SINCE_BUILD] += dt * shear
+    wall.H = H0 + h * (vy0 + vy1)
+    wall.offset = off0 + h * shear * (H0 + H1)
+    wall.offset -= width * math.floor(wall.offset / width)
+    wall.v_y = 0.5 * (vy0 + vy1)
+    wall.F_w = Fw
+    wall.na_y += h * (vy0 + vy1)
+    wall.strain_since_build += dt * shear
 
 
 @njit(cache=True)
@@ -232,8 +303,8 @@ def _mobile_nonaffine_max(na, n_mobile):
 def needs_rebuild(na, n_mobile, wall, reach, skin):
     """Pair-list validity: twice the largest non-affine displacement since the build plus the
     affine shear of the listed pairs must stay within the skin."""
-    na_max = max(_mobile_nonaffine_max(na, n_mobile), abs(wall[W_NA_Y]))
-    return 2.0 * na_max + (reach + skin) * wall[W_STRAIN_SINCE_BUILD] > skin
+    na_max = max(_mobile_nonaffine_max(na, n_mobile), abs(wall.na_y))
+    return 2.0 * na_max + (reach + skin) * wall.strain_since_build > skin
 
 
 @njit(inline="always")
@@ -248,12 +319,12 @@ def run_steps(
     top_base_x, wall, pairs, top_pairs, xi, na, prm, strain_goal, max_steps, out, aux,
 ):  # fmt: skip
     """Steps of the scheme ``first, second, correct`` (module docstring) until
-    ``out[O_STRAIN]`` reaches ``strain_goal``, the pair list needs a rebuild, an overlap passes
-    ``prm[P_ABORT]`` (the caller stiffens the springs), a solve fails, or ``max_steps`` steps
+    ``out.strain`` reaches ``strain_goal``, the pair list needs a rebuild, an overlap passes
+    ``prm.abort`` (the caller stiffens the springs), a solve fails, or ``max_steps`` steps
     were taken.
 
-    ``pos, xi, wall, na`` are updated in place; ``out[O_STRAIN]`` is the strain counter of
-    the caller (advanced here), ``out[O_STATUS]`` says why the call returned (a failed solve
+    ``pos, xi, wall, na`` are updated in place; ``out.strain`` is the strain counter of
+    the caller (advanced here), ``out.status`` says why the call returned (a failed solve
     leaves the state at the last completed step). ``na`` is the non-affine displacement since
     the last pair-list build. Inlined into each entry point (module docstring).
     """
@@ -267,17 +338,17 @@ def run_steps(
         np.zeros((n, 2)), np.zeros(n), np.zeros((m, 2)), np.zeros((n, 2)), np.zeros(n),
         np.zeros((n, 2)), np.zeros(n), np.zeros((m, 2)), np.zeros((m, 2)), par,
     )  # fmt: skip
-    worst = out[O_OVERLAP]
+    worst = out.overlap
     steps = 0
     failed = False
-    out[O_STATUS] = STATUS_MAX_STEPS
+    out.status = STATUS_MAX_STEPS
     while steps < max_steps:
-        remaining = strain_goal - out[O_STRAIN]
+        remaining = strain_goal - out.strain
         if remaining <= 0.0:
-            out[O_STATUS] = STATUS_GOAL
+            out.status = STATUS_GOAL
             break
-        H0 = wall[W_H]
-        off0 = wall[W_OFFSET]
+        H0 = wall.H
+        off0 = wall.offset
         set_top_wall(pos, top_start, top_base_x, off0, H0, width)
         ok, dt, last, vy0, Fw, worst = first(pair_forces, s, aux, H0, remaining, worst,
                                                     out)  # fmt: skip
@@ -302,18 +373,18 @@ def run_steps(
             break
         corrector(pos, s.pos1, xi, na, wall, s.vel0, s.vel1, s.rate0, s.rate1, vy0, vy1, H0, H1,
                   off0, Fw, dt, shear, width, n_mobile)  # fmt: skip
-        out[O_STRAIN] = strain_goal if last else out[O_STRAIN] + dt
+        out.strain = strain_goal if last else out.strain + dt
         if not last:  # the last full step (not one cut short to land on the goal)
-            out[O_DT] = dt
+            out.dt = dt
         steps += 1
         if needs_rebuild(na, n_mobile, wall, par.reach, par.skin):
-            out[O_STATUS] = STATUS_REBUILD
+            out.status = STATUS_REBUILD
             break
         if worst > par.abort:
-            out[O_STATUS] = STATUS_OVERLAP
+            out.status = STATUS_OVERLAP
             break
     if failed:
-        out[O_STATUS] = STATUS_SOLVE_FAILED
-    set_top_wall(pos, top_start, top_base_x, wall[W_OFFSET], wall[W_H], width)
-    out[O_STEPS] += steps
-    out[O_OVERLAP] = worst
+        out.status = STATUS_SOLVE_FAILED
+    set_top_wall(pos, top_start, top_base_x, wall.offset, wall.H, width)
+    out.steps += steps
+    out.overlap = worst

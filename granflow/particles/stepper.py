@@ -7,9 +7,9 @@ One step from ``(x, xi, H)``: forces at the state, the velocity solve
 tangential-spring rates; an Euler predictor; the same at the predicted state; the trapezoidal
 corrector. Second order in ``dt`` for positions, wall height and springs.
 
-Time step: ``dt = min(displacement_limit / max|U - U_inf|, P_DTC)`` (and short enough that
+Time step: ``dt = min(displacement_limit / max|U - U_inf|, prm.dt_c)`` (and short enough that
 the top wall moves at most ``displacement_limit``), truncated to land on the next event
-strain. The engine sets the contact-time bound ``P_DTC`` (``Simulation._contact_time``:
+strain. The engine sets the contact-time bound ``prm.dt_c`` (``Simulation._contact_time``:
 ``contact_time_fraction * c_min / k_n`` here; the lubricated twin gets the slower relaxation
 of contacts against their frozen-gap lubrication).
 
@@ -37,7 +37,7 @@ from numba import njit
 
 from granflow.particles import forces
 from granflow.particles.resistance import solve_drag_only
-from granflow.particles.step_loop import (  # noqa: F401  (the engine's array layout, kept here)
+from granflow.particles.step_loop import (  # noqa: F401  (the engine's records and kept layout)
     O_CAPPED,
     O_DT,
     O_FW,
@@ -49,6 +49,7 @@ from granflow.particles.step_loop import (  # noqa: F401  (the engine's array la
     O_STEPS,
     O_STRAIN,
     O_VY,
+    OUT_DTYPE,
     OUT_SIZE,
     P_ABORT,
     P_DMAX,
@@ -62,6 +63,7 @@ from granflow.particles.step_loop import (  # noqa: F401  (the engine's array la
     P_SHEAR,
     P_SKIN,
     P_WIDTH,
+    PARAM_DTYPE,
     PARAM_SIZE,
     STATUS_GOAL,
     STATUS_MAX_STEPS,
@@ -74,10 +76,14 @@ from granflow.particles.step_loop import (  # noqa: F401  (the engine's array la
     W_OFFSET,
     W_STRAIN_SINCE_BUILD,
     W_VY,
+    WALL_DTYPE,
     WALL_STATE_SIZE,
+    from_array,
     no_correction,
+    record,
     run_steps,
     set_top_wall,
+    to_array,
 )
 
 
@@ -144,11 +150,11 @@ def first_stage(pair_forces, s, aux, H0, remaining, worst, out):
         dt = remaining
         vy0, capped, free = wall_velocity(Fw, Kw, G, dt, p.P_lx, p.kappa_lx, dmax)
     if capped:
-        out[O_CAPPED] += 1
-    out[O_FW] = Fw
-    out[O_KW] = Kw
-    out[O_G] = G
-    out[O_VY] = vy0
+        out.capped += 1
+    out.F_w = Fw
+    out.K_w = Kw
+    out.G = G
+    out.v_y = vy0
     return True, dt, last, vy0, Fw, worst
 
 

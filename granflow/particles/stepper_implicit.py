@@ -42,11 +42,11 @@ the whole transient at 5e5: 30 % against 4 %; eight steps at 5e6: 1.3 % against 
 engine's ``"auto"`` choice runs the implicit path at many bounds, hence Verwer's. Both stay
 stable at every step tried (up to 100 bounds).
 
-Time step: ``dt <= P_DTC`` (the engine's bound, see :meth:`Simulation._contact_time`), and
+Time step: ``dt <= prm.dt_c`` (the engine's bound, see :meth:`Simulation._contact_time`), and
 the displacement limit on the stage-1 velocities ``k1`` (which depend on ``dt``: a step whose
 ``k1`` moves a disk, or a resisted top wall, by more than the limit is shortened and its stage 1
 solved again; the step is chosen from the last one's velocities, with a 10 % slack on the
-limit so that a step is rarely solved twice, ``out[O_RETRIES]`` counts those). The next step
+limit so that a step is rarely solved twice, ``out.retries`` counts those). The next step
 is at most 1.25 times the last one, and stays the same when the last velocities would not
 allow that.
 """
@@ -69,13 +69,6 @@ from granflow.particles.lubricated_solve import (
     write_velocities,
 )
 from granflow.particles.step_loop import (
-    O_CAPPED,
-    O_DT,
-    O_FW,
-    O_G,
-    O_KW,
-    O_RETRIES,
-    O_VY,
     parameters,
     run_steps,
     top_wall_force,
@@ -138,7 +131,7 @@ def first_stage(pair_forces, s, aux, H0, remaining, worst, out):
             shorter = min(shorter, dmax / abs(vy0))
         if shorter >= dt or attempt == MAX_TRIES - 1:
             break
-        out[O_RETRIES] += 1
+        out.retries += 1
         dt = shorter
     last = dt >= remaining
     if last:
@@ -148,11 +141,11 @@ def first_stage(pair_forces, s, aux, H0, remaining, worst, out):
         vy0 = math.copysign(dmax / dt, vy0)
         capped = True
     if capped:
-        out[O_CAPPED] += 1
-    out[O_FW] = Fw
-    out[O_KW] = 0.0
-    out[O_G] = 0.0
-    out[O_VY] = vy0
+        out.capped += 1
+    out.F_w = Fw
+    out.K_w = 0.0
+    out.G = 0.0
+    out.v_y = vy0
     # the next step: DT_GROWTH longer if this one's velocities allow it, else the same
     dt_next = DT_GROWTH * dt
     speed = max(vmax, abs(vy0)) if kappa_lx > 0.0 else vmax
@@ -264,8 +257,8 @@ class Implicit(NamedTuple):
 def _work(n, m, n_unknown, out, dt_c):
     dt_next = np.empty(1)
     dt_next[0] = dt_c
-    if out[O_DT] > 0.0:
-        dt_next[0] = min(dt_c, DT_GROWTH * out[O_DT])
+    if out.dt > 0.0:
+        dt_next[0] = min(dt_c, DT_GROWTH * out.dt)
     return Work(
         dt_next, np.zeros(m, dtype=np.int8), np.zeros((n, 2)), np.zeros(n), np.zeros((m, 2)),
         np.zeros((n, 2)), np.zeros(n), np.zeros((m, 2)), np.zeros(n_unknown),

@@ -10,11 +10,11 @@ Mari et al. 2014); the wall's own drag ``kappa l_x`` is in the system.
 
 Top wall without resistance: with ``kappa = 0`` and no lubricated neighbour the wall row would
 be empty; a negligible drag keeps the system definite and the wall displacement per step is then
-capped at the displacement limit, as on the drag-only path (``O_CAPPED`` counts it). With
+capped at the displacement limit, as on the drag-only path (``out.capped`` counts it). With
 ``kappa > 0`` a wall moving faster than the displacement limit shortens the step instead.
 
 Time step: as on the drag-only path (displacement limit, the caller's contact-time bound
-``P_DTC``), but the engine sets ``P_DTC`` from the contact relaxation *with* lubrication
+``prm.dt_c``), but the engine sets ``prm.dt_c`` from the contact relaxation *with* lubrication
 (:func:`contact_relaxation_rate`): every contact carries its frozen-gap lubrication (the
 dashpot), so the explicit springs relax much more slowly than against the Stokes drag alone.
 With LF_DEM's contact damping (``particles.contact_damping = "relaxation_time"``) the normal
@@ -33,7 +33,6 @@ from numba import njit
 
 from granflow.errors import SceneError, SolverError
 from granflow.particles import forces, stepper_implicit
-from granflow.particles import step_loop as st
 from granflow.particles.lubricated_solve import solve_lubricated
 from granflow.particles.lubrication import (
     DELTA,
@@ -45,11 +44,6 @@ from granflow.particles.lubrication import (
 from granflow.particles.resistance import LubricatedSystem
 from granflow.particles.step_loop import (  # noqa: F401  (FREE_WALL_DRAG: the engine's name)
     FREE_WALL_DRAG,
-    O_CAPPED,
-    O_FW,
-    O_G,
-    O_KW,
-    O_VY,
     STATUS_SOLVE_FAILED,
     no_correction,
     parameters,
@@ -167,11 +161,11 @@ def first_stage(pair_forces, s, aux, H0, remaining, worst, out):
     if last:
         dt = remaining
     if capped:
-        out[O_CAPPED] += 1
-    out[O_FW] = Fw
-    out[O_KW] = 0.0
-    out[O_G] = 0.0
-    out[O_VY] = vy0
+        out.capped += 1
+    out.F_w = Fw
+    out.K_w = 0.0
+    out.G = 0.0
+    out.v_y = vy0
     return True, dt, last, vy0, Fw, worst
 
 
@@ -197,7 +191,7 @@ def advance_lubricated_frictional(
     (:meth:`LubricatedSystem.numba_state` of ``pairs``) and ``contact_lub``, the squeeze
     function in contact at this call's ``k_n`` (negative: the lubrication frozen at zero gap;
     :func:`granflow.particles.lubrication.gap_functions`). A failed solve stops the loop with
-    ``out[O_STATUS] = STATUS_SOLVE_FAILED``."""
+    ``out.status = STATUS_SOLVE_FAILED``."""
     run_steps(
         first_stage, second_stage, no_correction,
         forces.pair_forces_frictional, forces.spring_rates_frictional,
@@ -266,20 +260,17 @@ class LubricatedStepper:
 
     def set_contact_model(self, continuous: bool, contact_relaxation_time: float | None) -> None:
         """Use these gap functions from the next :meth:`advance` on (class docstring): the
-        solve states held are updated in place (their ``L_CONTINUOUS`` slot), so that a stepper
+        solve states held are updated in place (their ``prm.continuous``), so that a stepper
         built without them (a restored checkpoint's) runs the scene's model."""
-        from granflow.particles.lubricated_solve import L_CONTINUOUS
-
         if contact_relaxation_time is not None and not float(contact_relaxation_time) > 0.0:
             raise ValueError(f"contact_relaxation_time must be > 0, got {contact_relaxation_time}")
         self.system.continuous = bool(continuous)
         self.contact_relaxation_time = (
             None if contact_relaxation_time is None else float(contact_relaxation_time)
         )
-        flag = 1.0 if self.system.continuous else 0.0
         for state in (self.state, self.state_m):
             if state is not None:
-                state.prm[L_CONTINUOUS] = flag
+                state.prm.continuous = self.system.continuous
 
     def contact_lub(self, k_n: float) -> float:
         """The squeeze function in contact at the stiffness ``k_n``
@@ -295,11 +286,11 @@ class LubricatedStepper:
         """:func:`stepper.advance`'s signature; the contact law is picked by ``pair_forces``."""
         pairs, prm, radii = args[8], args[12], args[1]
         need = self.required_reach(radii)
-        if prm[st.P_REACH] + prm[st.P_SKIN] < need:
-            skin = prm[st.P_SKIN]
+        if prm.reach + prm.skin < need:
+            skin = prm.skin
             raise SceneError(
                 "engine.skin",
-                f"a neighbour-list skin >= {need - prm[st.P_REACH]:.3g} a with lubrication (the "
+                f"a neighbour-list skin >= {need - prm.reach:.3g} a with lubrication (the "
                 f"pairs must reach 1.25 (a_i + a_j) = {need:.3g} a)",
                 float(skin),
             )
@@ -310,7 +301,7 @@ class LubricatedStepper:
         if self.implicit and self.state_m is None:
             self.state_m = self.system.numba_state(pairs)
         frictional = pair_forces is forces.pair_forces_frictional
-        contact_lub = self.contact_lub(prm[st.P_KN])
+        contact_lub = self.contact_lub(prm.k_n)
         self.system.contact_lub = contact_lub  # (the object layer's solve, if used, agrees)
         if self.implicit:
             kernel = self._implicit_kernels[0 if frictional else 1]
@@ -321,8 +312,8 @@ class LubricatedStepper:
         else:
             advance_lubricated_frictionless(*args, self.state, contact_lub)
         out = args[15]
-        if out[st.O_STATUS] == STATUS_SOLVE_FAILED:
+        if out.status == STATUS_SOLVE_FAILED:
             raise SolverError(
                 "lubricated velocity solve failed (resistance matrix not positive definite or "
-                f"residual too large) at strain {out[st.O_STRAIN]:.6g}"
+                f"residual too large) at strain {out.strain:.6g}"
             )

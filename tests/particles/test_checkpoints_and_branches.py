@@ -10,7 +10,7 @@ from granflow import states
 from granflow.errors import SceneError
 from granflow.particles import stepper
 from granflow.particles.measure import shared_contact_fraction
-from granflow.particles.solver import ParticleSolver, run_member
+from granflow.particles.solver import RECORDS, ParticleSolver, run_member
 from granflow.runs.hooks import MemoryHook
 
 from .conftest import small_scene
@@ -25,6 +25,11 @@ class Keeper(MemoryHook):
 
     def keep_state(self, strain, state):
         self.kept[float(strain)] = state
+
+
+def _kept(state, key):
+    """The record ``key`` (``"wall"``, ``"prm"``, ``"out"``) of a kept state."""
+    return stepper.from_array(RECORDS[key], state[key])
 
 
 def run(scene, **kw):
@@ -85,7 +90,7 @@ def test_a_short_run_checkpoints_at_the_end_of_preparation_and_at_the_step():
     phases = [int(c["phase"]) for c in h.checkpoints]
     assert phases[:2] == [1, 2]  # the pre-shear about to start, then the step
     at_step = h.checkpoints[1]
-    assert float(at_step["out"][stepper.O_STRAIN]) == 0.0 and int(at_step["events_done"]) == 0
+    assert _kept(at_step, "out").strain == 0.0 and int(at_step["events_done"]) == 0
     resumed = run(_scene("drag-only", **{"engine.checkpoint_every": 1e3}), resume=at_step)
     for k in h.series:
         assert np.array_equal(h.series[k], resumed.series[k]), k
@@ -97,7 +102,7 @@ def test_kept_states_are_at_the_preparation_every_interval_and_the_step():
     h = run(sc)
     assert sorted(h.kept) == pytest.approx([-0.3, -0.2, -0.1, 0.0])
     assert int(h.kept[-0.3]["phase"]) == 1 and int(h.kept[0.0]["phase"]) == 1
-    assert float(h.kept[-0.1]["out"][stepper.O_STRAIN]) == pytest.approx(0.2)
+    assert _kept(h.kept[-0.1], "out").strain == pytest.approx(0.2)
 
 
 def _source(tmp_path, case="lubricated", **over):
@@ -123,7 +128,7 @@ def test_a_branch_with_the_source_settings_continues_the_source_bit_for_bit(tmp_
 
 def test_a_branch_takes_its_own_stiffness_and_settles_before_the_step(tmp_path):
     sc, src = _source(tmp_path, "drag-only")
-    k_src = float(states.read_state(str(src))[0]["prm"][stepper.P_KN])
+    k_src = float(_kept(states.read_state(str(src))[0], "prm").k_n)
     branch = sc.with_overrides({"particles.start_from": f"{src}:0",
                                 "particles.stiffness": 4 * k_src,
                                 "particles.preshear_strain": 0.1})  # fmt: skip
@@ -140,7 +145,7 @@ def test_realisations_branch_one_per_listed_state(tmp_path):
                                 "particles.preshear_strain": 0.0})  # fmt: skip
     run_ = granflow.run(branch, tmp_path / "ens.zarr", progress=False)
     H0 = [m.series["H_over_a"][0] for m in run_.members]
-    src_H = [float(states.read_state(s)[0]["wall"][stepper.W_H]) for s in specs]
+    src_H = [float(_kept(states.read_state(s)[0], "wall").H) for s in specs]
     assert H0 == pytest.approx(src_H, rel=1e-2)
     assert len(set(H0)) == 3  # three different starting layers
     # the member of the source's own step state continues the source exactly

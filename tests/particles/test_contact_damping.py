@@ -22,7 +22,6 @@ import pytest
 import granflow
 from granflow.errors import SceneError
 from granflow.particles import cells, forces, measure, stepper
-from granflow.particles.lubricated_solve import L_CONTINUOUS
 from granflow.particles.lubrication import (
     DELTA,
     FROZEN_CONTACT,
@@ -189,16 +188,14 @@ def _pair_kernel(a1, a2, ov0, k_n, t_r, implicit, dt):
     radii = np.concatenate([[a1, a2], np.ones(2 * n_wall)])
     top_start = 2 + n_wall
     pairs = cells.neighbour_pairs(pos, 2, width, 3.8)
-    prm = np.zeros(stepper.PARAM_SIZE)
-    prm[[stepper.P_WIDTH, stepper.P_KN, stepper.P_KT, stepper.P_MU]] = (width, k_n, k_n / 2, 0.0)
-    prm[[stepper.P_PEXT, stepper.P_KAPPA, stepper.P_DMAX]] = (0.0, 1.0, 1.0)
-    prm[[stepper.P_DTC, stepper.P_SHEAR, stepper.P_SKIN]] = (dt, 0.0, 1.0)
-    prm[[stepper.P_REACH, stepper.P_ABORT]] = (2.8, np.inf)
+    prm = stepper.record(
+        stepper.PARAM_DTYPE, width=width, k_n=k_n, k_t=k_n / 2, mu=0.0, P_ext=0.0, kappa=1.0,
+        dmax=1.0, dt_c=dt, shear=0.0, skin=1.0, reach=2.8, abort=np.inf,
+    )  # fmt: skip
     pf, sr = forces.make_pair_forces(False)
     lub = LubricatedStepper(2, top_start, len(pos), implicit=implicit, contact_relaxation_time=t_r)
-    wall = np.zeros(stepper.WALL_STATE_SIZE)
-    wall[stepper.W_H] = H
-    out = np.zeros(stepper.OUT_SIZE)
+    wall = stepper.record(stepper.WALL_DTYPE, H=H)
+    out = stepper.record(stepper.OUT_DTYPE)
     c_t = 6 * PI * radii[:2]
     c_r = 8 * PI * radii[:2] ** 3
     xi = np.zeros((len(pairs), 2))
@@ -207,7 +204,7 @@ def _pair_kernel(a1, a2, ov0, k_n, t_r, implicit, dt):
     def overlap_at(t):
         lub.advance(pf, sr, pos, radii, c_t, c_r, 2, top_start, xw.copy(), wall, pairs,
                     cells.top_wall_pairs(pairs, top_start), xi, na, prm, t, 10**6, out)  # fmt: skip
-        assert out[stepper.O_STATUS] == stepper.STATUS_GOAL
+        assert out.status == stepper.STATUS_GOAL
         return a1 + a2 - (pos[1, 0] - pos[0, 0])
 
     return overlap_at, lub
@@ -272,8 +269,8 @@ def test_the_contact_rate_against_the_relaxation_time_dashpot():
 def _bound_sim(**over):
     sim = Simulation(small_scene(**{"particles.lubrication": True, **over}))
     sim.start_phase(PHASE_PRESHEAR)  # the lubricated kernel's bound (no preparation needed)
-    sim.prm[stepper.P_SHEAR] = 1.0
-    sim.prm[stepper.P_DMAX] = sim.part.displacement_limit
+    sim.prm.shear = 1.0
+    sim.prm.dmax = sim.part.displacement_limit
     return sim
 
 
@@ -286,8 +283,8 @@ def test_the_engine_bound_follows_the_dashpot_the_shift_and_the_stiffness():
     a_min = float(sim.radii.min())  # (the inserted disks, not yet grown to A_S)
     for k_n in (1e5, 1e7):
         sim._set_stiffness(k_n)
-        assert sim.prm[stepper.P_DTC] == pytest.approx(0.8 * 2 * a_min * t_r, rel=1e-9)
-        assert sim.prm[stepper.P_DTC] < 0.05 * cap
+        assert sim.prm.dt_c == pytest.approx(0.8 * 2 * a_min * t_r, rel=1e-9)
+        assert sim.prm.dt_c < 0.05 * cap
         # the typical relaxation time of the auto stiffness: median(c)/k_n + 2 a_med t_r
         c = float(np.median(sim.c_t))
         a = float(np.median(sim.radii[: sim.layout.n_mobile]))
@@ -296,15 +293,15 @@ def test_the_engine_bound_follows_the_dashpot_the_shift_and_the_stiffness():
     dflt = _bound_sim(**frictionless)
     dflt._set_stiffness(1e7)
     rate = contact_relaxation_rate(dflt.radii, 0.5, False)
-    assert dflt.prm[stepper.P_DTC] == pytest.approx(min(0.8 * 2 / (1e7 * rate), cap), rel=1e-12)
-    assert dflt.prm[stepper.P_DTC] > 30 * sim.prm[stepper.P_DTC]
+    assert dflt.prm.dt_c == pytest.approx(min(0.8 * 2 / (1e7 * rate), cap), rel=1e-12)
+    assert dflt.prm.dt_c > 30 * sim.prm.dt_c
     # with friction and the unshifted functions: the tangential rate against ln(1/delta)
     fr = _bound_sim(**RELAX, **{"particles.lubrication_shift": False, "engine.springs": "explicit"})
     fr._set_stiffness(1e6)
     rate = contact_relaxation_rate(
         fr.radii, 0.5, True, continuous=False, contact_lub=contact_squeeze_function(1e6, 1e-3)
     )
-    assert fr.prm[stepper.P_DTC] == pytest.approx(0.8 * 2 / (1e6 * rate), rel=1e-12)
+    assert fr.prm.dt_c == pytest.approx(0.8 * 2 / (1e6 * rate), rel=1e-12)
     assert rate < 0.95 * contact_relaxation_rate(fr.radii, 0.5, True)
 
 
@@ -346,7 +343,7 @@ def test_the_dashpot_follows_every_change_of_the_stiffness(relax_sheared):
         assert sim._lubricated.system.contact_lub == lc  # what the kernel was given
         assert sim._contact_lub() == lc  # what the measurements use
         rate = contact_relaxation_rate(sim.radii, 0.5, True, contact_lub=lc)
-        assert sim.prm[stepper.P_DTC] == pytest.approx(
+        assert sim.prm.dt_c == pytest.approx(
             min(0.8 * 2 / (k_n * rate), 1e-3 / (2 * float(sim.radii.max()))), rel=1e-12
         )
 
@@ -356,19 +353,19 @@ def test_the_dashpot_follows_every_change_of_the_stiffness(relax_sheared):
 
 def _run_kernel(sim, goal, J):
     """The engine's loop without its bound: the step bound is whatever ``prm`` holds."""
-    sim.prm[stepper.P_PEXT] = 1.0 / J
+    sim.prm.P_ext = 1.0 / J
     lay = sim.layout
     worst = 0.0
-    while sim.out[stepper.O_STRAIN] < goal:
-        sim.out[stepper.O_OVERLAP] = 0.0
+    while sim.out.strain < goal:
+        sim.out.overlap = 0.0
         sim._lubricated.advance(
             sim.pair_forces, sim.spring_rates, sim.pos, sim.radii, sim.c_t, sim.c_r,
             lay.n_mobile, lay.top_start, sim.top_base, sim.wall, sim.pairs, sim.top_pairs,
             sim.xi, sim.na, sim.prm, goal, 200_000, sim.out,
         )  # fmt: skip
-        worst = max(worst, sim.out[stepper.O_OVERLAP])
+        worst = max(worst, sim.out.overlap)
         assert np.all(np.isfinite(sim.pos)) and np.isfinite(sim.H)
-        if sim.out[stepper.O_STATUS] in (stepper.STATUS_REBUILD, stepper.STATUS_OVERLAP):
+        if sim.out.status in (stepper.STATUS_REBUILD, stepper.STATUS_OVERLAP):
             sim.rebuild()
     return worst
 
@@ -396,14 +393,14 @@ def test_the_explicit_kernel_is_stable_at_the_auto_fraction_with_the_new_dashpot
         if case == "frozen":
             rate = contact_relaxation_rate(sim.radii, 0.5, False)
             cap = 1e-3 / (2 * float(sim.radii.max()))
-            sim.prm[stepper.P_DTC] = min(0.8 * 2 / (sim.k_n * rate), cap)
+            sim.prm.dt_c = min(0.8 * 2 / (sim.k_n * rate), cap)
         if case == "auto":
-            assert sim.prm[stepper.P_DTC] == pytest.approx(0.8 * 2 * A_S * 1e-5, rel=1e-9)
-        steps0 = sim.out[stepper.O_STEPS]
+            assert sim.prm.dt_c == pytest.approx(0.8 * 2 * A_S * 1e-5, rel=1e-9)
+        steps0 = sim.out.steps
         worst[case] = _run_kernel(sim, start + 0.01, 3e-3)
         if case == "auto":
-            assert sim.out[stepper.O_STEPS] - steps0 > 700  # the bound set the step
-            assert sim.out[stepper.O_DT] == pytest.approx(sim.prm[stepper.P_DTC], rel=1e-12)
+            assert sim.out.steps - steps0 > 700  # the bound set the step
+            assert sim.out.dt == pytest.approx(sim.prm.dt_c, rel=1e-12)
     assert worst["auto"] == pytest.approx(worst["half"], rel=0.1)
     assert worst["auto"] < 0.01 * 2 * A_S  # far below the 2 % bound: no growth
     assert worst["frozen"] > 2 * worst["half"]
@@ -422,7 +419,7 @@ def test_the_engine_runs_the_scene_contact_model_in_the_solve_and_the_measuremen
     sim.compress()
     sim.advance_to(0.005, 1e-2)
     lub = sim._lubricated
-    assert lub.system.continuous is False and lub.state.prm[L_CONTINUOUS] == 0.0
+    assert lub.system.continuous is False and not lub.state.prm.continuous
     assert lub.contact_relaxation_time == 2e-3
     sim.lubrication_forces(1e-2)
     lay = sim.layout

@@ -17,7 +17,7 @@ from scipy.integrate import solve_ivp
 from granflow.errors import SolverError
 from granflow.particles.assembly import _local_dofs, build_pattern
 from granflow.particles.direct_solvers import cholmod_available, make_direct_solver
-from granflow.particles.lubricated_solve import L_FACTORISATIONS, L_ITERATIONS, solve_lubricated
+from granflow.particles.lubricated_solve import solve_lubricated
 from granflow.particles.lubrication import (
     DELTA,
     GAP_CUTOFF,
@@ -408,7 +408,7 @@ def test_numba_callable_solve_matches_the_object_solve_and_reuses_its_factor(den
         assert vy == pytest.approx(vy_ref, rel=1e-9)
         assert vmax == pytest.approx(np.hypot(u_ref[:, 0], u_ref[:, 1]).max(), rel=1e-9)
     prm = state[-1]
-    assert prm[L_FACTORISATIONS] == 1 and prm[L_ITERATIONS] > 0  # factor reused, CG ran
+    assert prm.factorisations == 1 and prm.iterations > 0  # factor reused, CG ran
     c_t[0] = -1e3  # not positive definite: a status, no velocities
     _, _, status = solve_lubricated(
         force, torque, p, rad, pairs, width, c_t, c_r, nm, ts, 1.0, kw["u_top"],

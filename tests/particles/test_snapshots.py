@@ -51,7 +51,7 @@ def test_the_snapshot_at_the_step_holds_the_kept_state_s_disks_exactly(stored):
     snap, st = run.snapshot(0.0), _kept(run)
     assert np.array_equal(snap["position"], st["pos"])
     assert np.array_equal(snap["radius"], st["radii"])
-    assert snap["H_over_a"] == float(st["wall"][stepper.W_H])
+    assert snap["H_over_a"] == float(stepper.from_array(stepper.WALL_DTYPE, st["wall"]).H)
 
 
 def test_every_mobile_disk_is_force_free_contact_plus_lubrication_plus_drag(stored):

@@ -45,28 +45,28 @@ def fixed_steps(sim, strain, dt, implicit, J=1e-2, gamma=None):
     lay = sim.layout
     lub = LubricatedStepper(lay.n_mobile, lay.top_start, lay.n_total, implicit=implicit)
     lub.gamma = gamma
-    sim.prm[stepper.P_PEXT] = 1.0 / J
-    sim.prm[stepper.P_SHEAR] = 1.0
-    sim.prm[stepper.P_DMAX] = 1.0
-    sim.prm[stepper.P_DTC] = dt
-    sim.prm[stepper.P_ABORT] = np.inf
+    sim.prm.P_ext = 1.0 / J
+    sim.prm.shear = 1.0
+    sim.prm.dmax = 1.0
+    sim.prm.dt_c = dt
+    sim.prm.abort = np.inf
     reach = LubricatedStepper.required_reach(sim.radii)
-    sim.prm[stepper.P_REACH] = reach
-    sim.prm[stepper.P_SKIN] = sim.cutoff + sim.opts.skin - reach
-    sim.out[stepper.O_DT] = 0.0
+    sim.prm.reach = reach
+    sim.prm.skin = sim.cutoff + sim.opts.skin - reach
+    sim.out.dt = 0.0
     goal = sim.strain + strain
-    n0 = sim.out[stepper.O_STEPS]
-    while sim.out[stepper.O_STRAIN] < goal:
-        sim.out[stepper.O_OVERLAP] = 0.0
+    n0 = sim.out.steps
+    while sim.out.strain < goal:
+        sim.out.overlap = 0.0
         lub.advance(
             sim.pair_forces, sim.spring_rates, sim.pos, sim.radii, sim.c_t, sim.c_r,
             lay.n_mobile, lay.top_start, sim.top_base, sim.wall, sim.pairs, sim.top_pairs,
             sim.xi, sim.na, sim.prm, goal, 200_000, sim.out,
         )  # fmt: skip
-        assert np.isfinite(sim.wall[stepper.W_H])
-        if sim.out[stepper.O_STATUS] == stepper.STATUS_REBUILD:
+        assert np.isfinite(sim.wall.H)
+        if sim.out.status == stepper.STATUS_REBUILD:
             sim.rebuild()
-    return int(sim.out[stepper.O_STEPS] - n0)
+    return int(sim.out.steps - n0)
 
 
 def explicit_bound(sim):
@@ -101,7 +101,7 @@ def test_the_stiffness_added_to_the_resistance_is_that_of_the_contact_springs(sh
     h, u_top = 0.37, sim.H
     n_contacts = add_contact_stiffness(
         sim.pos, sim.radii, sim.pairs, sim.xi, lay.width, nm, lay.top_start, sim.k_n,
-        sim.prm[stepper.P_KT], sim.part.friction, True, h, 1.0, u_top, system.slots, data, rhs,
+        sim.prm.k_t, sim.part.friction, True, h, 1.0, u_top, system.slots, data, rhs,
         kind,
     )  # fmt: skip
     counts = np.bincount(kind, minlength=3)
@@ -132,7 +132,7 @@ def test_the_stiffness_added_to_the_resistance_is_that_of_the_contact_springs(sh
             else:
                 bt[-1] += sgn * tv[1]
                 wall_rate = sgn * tv[0] * u_top  # the wall disk's imposed x velocity
-        expected -= h * sim.prm[stepper.P_KT] * wall_rate * bt
+        expected -= h * sim.prm.k_t * wall_rate * bt
         sliding += 1
     assert sliding > 0  # a sticking top-wall contact is exercised
     shift = rhs - system.rhs
@@ -147,7 +147,7 @@ def test_the_stiffness_added_to_the_resistance_is_that_of_the_contact_springs(sh
     out = np.zeros(R.shape[0])
     apply_contact_stiffness(
         sim.pos, sim.radii, sim.pairs, lay.width, nm, lay.top_start, sim.k_n,
-        sim.prm[stepper.P_KT], kind, vel, om, r[-1], rate, out,
+        sim.prm.k_t, kind, vel, om, r[-1], rate, out,
     )  # fmt: skip
     assert np.abs(out - K @ r).max() < 1e-12 * np.abs(K @ r).max()
     # SPD: the stiffness only adds h k b b^T >= 0
@@ -195,7 +195,7 @@ def test_implicit_steps_stay_stable_and_accurate_far_beyond_the_explicit_bound(s
     assert n < strain / (25 * hb)
     assert abs(big.H - ref.H) < 0.05 * abs(ref.H - H0)
     assert distance(base, positions(big), positions(ref)) < 0.05
-    assert big.out[stepper.O_OVERLAP] < 1.5 * ref.out[stepper.O_OVERLAP]
+    assert big.out.overlap < 1.5 * ref.out.overlap
     unstable = copy_sim(base)
     with np.errstate(all="ignore"):
         fixed_steps(unstable, strain, 3 * hb, implicit=False)
@@ -222,8 +222,8 @@ def test_each_root_of_gamma_is_the_more_accurate_in_its_range_of_steps(sheared):
 
 def test_auto_springs_are_implicit_only_where_the_explicit_contact_bound_is_short(sheared):
     sim = copy_sim(sheared)
-    sim.prm[stepper.P_DMAX] = sim.part.displacement_limit
-    sim.prm[stepper.P_SHEAR] = 1.0
+    sim.prm.dmax = sim.part.displacement_limit
+    sim.prm.shear = 1.0
     cap = sim.part.displacement_limit / (2.0 * sim.radii.max())
     f = sim.opts.contact_fraction(True)
     soft = f * explicit_bound(sim) * sim.k_n / (10 * cap)  # the explicit bound: 10 cap
@@ -231,7 +231,7 @@ def test_auto_springs_are_implicit_only_where_the_explicit_contact_bound_is_shor
         sim._set_stiffness(k)
         assert sim.implicit_springs is implicit
         rate = contact_relaxation_rate(sim.radii, 0.5, not implicit)
-        assert sim.prm[stepper.P_DTC] == pytest.approx(min(f * 2 / (k * rate), cap), rel=1e-12)
+        assert sim.prm.dt_c == pytest.approx(min(f * 2 / (k * rate), cap), rel=1e-12)
     for springs, implicit in (("explicit", False), ("implicit", True)):
         forced = copy_sim(sheared)
         forced.opts = attrs.evolve(forced.opts, springs=springs)
@@ -242,8 +242,8 @@ def test_auto_springs_are_implicit_only_where_the_explicit_contact_bound_is_shor
 def test_the_auto_choice_does_not_follow_the_users_fraction(sheared):
     # a smaller fraction asks for shorter steps: it must not switch to the implicit springs
     sim = copy_sim(sheared)
-    sim.prm[stepper.P_DMAX] = sim.part.displacement_limit
-    sim.prm[stepper.P_SHEAR] = 1.0
+    sim.prm.dmax = sim.part.displacement_limit
+    sim.prm.shear = 1.0
     cap = sim.part.displacement_limit / (2.0 * sim.radii.max())
     # the explicit bound at the auto fraction: 1/8 of the cap (explicit under "auto")
     k = 0.8 * explicit_bound(sim) * sim.k_n / (cap / 8)
@@ -252,7 +252,7 @@ def test_the_auto_choice_does_not_follow_the_users_fraction(sheared):
     sim.opts = attrs.evolve(sim.opts, contact_time_fraction=0.1)
     sim._contact_time()
     assert not sim.implicit_springs
-    assert sim.prm[stepper.P_DTC] == pytest.approx(0.1 * explicit_bound(sim), rel=1e-12)
+    assert sim.prm.dt_c == pytest.approx(0.1 * explicit_bound(sim), rel=1e-12)
 
 
 def test_an_explicit_step_never_takes_a_fraction_above_one():
@@ -261,7 +261,7 @@ def test_an_explicit_step_never_takes_a_fraction_above_one():
         small_scene(**{"particles.lubrication": True, "engine.springs": "implicit",
                        "engine.contact_time_fraction": 4.0})
     )  # fmt: skip
-    assert sim.prm[stepper.P_DTC] == pytest.approx(sim.c_t.min() / sim.k_n, rel=1e-12)
+    assert sim.prm.dt_c == pytest.approx(sim.c_t.min() / sim.k_n, rel=1e-12)
 
 
 def test_a_frictionless_auto_scene_keeps_explicit_springs():

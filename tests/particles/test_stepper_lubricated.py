@@ -9,7 +9,6 @@ import pytest
 
 from granflow.errors import SceneError, SolverError
 from granflow.particles import cells, forces, stepper
-from granflow.particles.lubricated_solve import L_RESIDUAL
 from granflow.particles.solver import Simulation
 from granflow.particles.stepper_lubricated import LubricatedStepper
 
@@ -18,20 +17,20 @@ from .conftest import small_scene
 
 def run_kernel(sim, goal, lubricated: LubricatedStepper | None, J=1e-2, shear=1.0):
     """``Simulation.advance_to`` with either kernel (the call site the engine would switch)."""
-    sim.prm[stepper.P_PEXT] = 1.0 / J
-    sim.prm[stepper.P_SHEAR] = shear
-    sim.prm[stepper.P_DMAX] = sim.part.displacement_limit
+    sim.prm.P_ext = 1.0 / J
+    sim.prm.shear = shear
+    sim.prm.dmax = sim.part.displacement_limit
     lay = sim.layout
     kernel = stepper.advance if lubricated is None else lubricated.advance
-    while sim.out[stepper.O_STRAIN] < goal:
-        sim.out[stepper.O_OVERLAP] = 0.0
+    while sim.out.strain < goal:
+        sim.out.overlap = 0.0
         kernel(
             sim.pair_forces, sim.spring_rates, sim.pos, sim.radii, sim.c_t, sim.c_r,
             lay.n_mobile, lay.top_start, sim.top_base, sim.wall, sim.pairs, sim.top_pairs,
             sim.xi, sim.na, sim.prm, goal, 200_000, sim.out,
         )  # fmt: skip
-        assert np.isfinite(sim.wall[stepper.W_H])
-        if sim.out[stepper.O_STATUS] in (stepper.STATUS_REBUILD, stepper.STATUS_OVERLAP):
+        assert np.isfinite(sim.wall.H)
+        if sim.out.status in (stepper.STATUS_REBUILD, stepper.STATUS_OVERLAP):
             sim.rebuild()
 
 
@@ -61,24 +60,22 @@ def test_lubricated_kernel_without_lubricated_pairs_follows_the_drag_only_kernel
     pos[1 + n_wall :, 1] = H
     radii = np.ones(len(pos))
     pairs = cells.neighbour_pairs(pos, 1, width, 2.4)
-    prm = np.zeros(stepper.PARAM_SIZE)
-    prm[[stepper.P_WIDTH, stepper.P_KN, stepper.P_KT, stepper.P_MU]] = (width, 1e3, 5e2, 0.5)
-    prm[[stepper.P_PEXT, stepper.P_KAPPA, stepper.P_DMAX]] = (0.5, 2.0, 1e-3)
-    prm[[stepper.P_DTC, stepper.P_SHEAR, stepper.P_SKIN]] = (1e-3, 1.0, 0.6)
-    prm[[stepper.P_REACH, stepper.P_ABORT]] = (2.0, np.inf)
+    prm = stepper.record(
+        stepper.PARAM_DTYPE, width=width, k_n=1e3, k_t=5e2, mu=0.5, P_ext=0.5, kappa=2.0,
+        dmax=1e-3, dt_c=1e-3, shear=1.0, skin=0.6, reach=2.0, abort=np.inf,
+    )  # fmt: skip
     pf, sr = forces.make_pair_forces(True)
     results = []
     for lub in (None, LubricatedStepper(1, 1 + n_wall, len(pos))):
-        p, wall = pos.copy(), np.zeros(stepper.WALL_STATE_SIZE)
-        wall[stepper.W_H] = H
-        out = np.zeros(stepper.OUT_SIZE)
+        p, wall = pos.copy(), stepper.record(stepper.WALL_DTYPE, H=H)
+        out = stepper.record(stepper.OUT_DTYPE)
         kernel = stepper.advance if lub is None else lub.advance
         kernel(
             pf, sr, p, radii, np.array([6 * math.pi]), np.array([8 * math.pi]), 1, 1 + n_wall,
             xw.copy(), wall, pairs, cells.top_wall_pairs(pairs, 1 + n_wall),
             np.zeros((len(pairs), 2)), np.zeros((len(p), 2)), prm, 0.05, 10**6, out,
         )  # fmt: skip
-        results.append((p[0].copy(), wall[stepper.W_H]))
+        results.append((p[0].copy(), wall.H))
     np.testing.assert_allclose(results[1][0], results[0][0], rtol=1e-12)
     assert results[1][1] == pytest.approx(results[0][1], rel=1e-12)  # falls at P_ext/kappa
 
@@ -89,10 +86,10 @@ def test_lubricated_shear_keeps_overlaps_bounded_and_the_wall_balanced(prepared)
     lub = LubricatedStepper(lay.n_mobile, lay.top_start, lay.n_total)
     start = sim.strain
     run_kernel(sim, start + 0.02, lub)
-    assert sim.out[stepper.O_OVERLAP] < 0.02
+    assert sim.out.overlap < 0.02
     assert np.all(np.isfinite(sim.pos)) and sim.H > 0
     # the wall velocity of the last stage balances load, contacts and lubrication exactly
-    assert lub.state.prm[L_RESIDUAL] < 1e-8  # of the last solve
+    assert lub.state.prm.residual < 1e-8  # of the last solve
 
 
 def test_lubrication_slows_the_compaction_of_a_loaded_layer(prepared):
@@ -125,11 +122,11 @@ def test_a_lubricated_scene_runs_through_the_engine_with_its_wall_and_overlap_bo
     sim = Simulation(small_scene(**{"particles.lubrication": True}))
     sim.compress()  # the preparation is drag-only ...
     assert getattr(sim, "_lubricated", None) is None
-    sim.out[stepper.O_OVERLAP] = 0.0
+    sim.out.overlap = 0.0
     sim.advance_to(0.02, 1e-2)
     assert sim._lubricated.state is not None  # ... the shear is lubricated
     assert np.all(np.isfinite(sim.pos)) and sim.H > 0
-    assert sim.out[stepper.O_OVERLAP] < 0.02
+    assert sim.out.overlap < 0.02
 
 
 def test_a_lubricated_scene_with_a_short_pair_list_is_refused_up_front():
@@ -163,7 +160,7 @@ def test_the_auto_skin_lists_every_pair_within_the_lubrication_cutoff():
 def test_the_lubricated_kernel_refuses_a_pair_list_shorter_than_the_cutoff(prepared):
     sim = copy_sim(prepared)
     lay = sim.layout
-    sim.prm[stepper.P_SKIN] = 0.3
+    sim.prm.skin = 0.3
     with pytest.raises(SceneError, match="engine.skin"):
         run_kernel(sim, sim.strain + 1e-3, LubricatedStepper(lay.n_mobile, lay.top_start,
                                                              lay.n_total))  # fmt: skip
@@ -204,9 +201,9 @@ def _contact_matrices(sim, with_tangential=True, **gap):
                 bt[-1] += sgn * tv[1]
         K += sim.k_n * np.outer(bn, bn)
         fn = sim.k_n * (radii[i] + radii[j] - d)
-        sticking = np.hypot(*sim.xi[p]) * sim.prm[stepper.P_KT] < 0.999 * sim.part.friction * fn
+        sticking = np.hypot(*sim.xi[p]) * sim.prm.k_t < 0.999 * sim.part.friction * fn
         if with_tangential and sticking:
-            K += sim.prm[stepper.P_KT] * np.outer(bt, bt)
+            K += sim.prm.k_t * np.outer(bt, bt)
     system = LubricatedSystem(nm, lay.top_start, lay.n_total, **gap)
     system.assemble(
         pos, radii, sim.pairs, lay.width, drag_t=sim.c_t[:nm], drag_r=sim.c_r[:nm],
@@ -265,20 +262,20 @@ def test_the_lubricated_step_bound_is_the_dashpot_slowed_contact_time(lubricated
     sim._set_stiffness(2e5)  # stiff enough that the drag-only contact time would bind
     f = sim.opts.contact_fraction(True)
     rate = contact_relaxation_rate(sim.radii, 0.5, True)
-    assert sim.prm[stepper.P_DTC] == pytest.approx(f * 2.0 / (sim.k_n * rate), rel=1e-12)
+    assert sim.prm.dt_c == pytest.approx(f * 2.0 / (sim.k_n * rate), rel=1e-12)
     drag_only = sim.opts.contact_fraction(False) * sim.c_t.min() / sim.k_n
-    assert sim.prm[stepper.P_DTC] > 4 * drag_only
+    assert sim.prm.dt_c > 4 * drag_only
     # at this state the steps actually taken are longer than the drag-only bound allows
-    steps0, strain0 = sim.out[stepper.O_STEPS], sim.strain
+    steps0, strain0 = sim.out.steps, sim.strain
     sim.advance_to(sim.strain + 0.01, 1e-2)
-    mean_dt = (sim.strain - strain0) / (sim.out[stepper.O_STEPS] - steps0)
+    mean_dt = (sim.strain - strain0) / (sim.out.steps - steps0)
     assert mean_dt > 2 * drag_only
 
 
 def test_the_preparation_keeps_the_drag_only_step_bound():
     # the growth of the disks is drag-only (the lubricated kernel is not used there)
     sim = Simulation(small_scene(**{"particles.lubrication": True}))
-    assert sim.prm[stepper.P_DTC] == pytest.approx(
+    assert sim.prm.dt_c == pytest.approx(
         sim.opts.contact_fraction(False) * sim.c_t.min() / sim.k_n, rel=1e-15
     )
 
@@ -302,13 +299,13 @@ def test_dashpot_delayed_overlaps_do_not_drive_the_auto_stiffness_up():
 def test_a_lubricated_compaction_step_keeps_overlaps_under_the_bound(lubricated_sheared):
     # J 1e-2 -> 1e-3: the load grows tenfold; the auto stiffness follows within the 2 % bound
     sim = copy_sim(lubricated_sheared)
-    sim.tune[2] = 0.0
+    sim.tune.record_max = 0.0
     k0 = sim.k_n
     sim.advance_to(sim.strain + 0.3, 1e-3)
     assert sim.k_n > 3 * k0
     # within the bound up to the last step before a kernel call stops (0.05 % of it here;
     # the overlaps grew to 1 % past it before the retune knew the dashpot delay)
-    assert sim.tune[2] <= 1.005 * sim.bound
+    assert sim.tune.record_max <= 1.005 * sim.bound
 
 
 def test_halving_the_lubricated_step_leaves_the_trajectory_unchanged(lubricated_sheared):
@@ -324,11 +321,9 @@ def test_halving_the_lubricated_step_leaves_the_trajectory_unchanged(lubricated_
         sim._set_stiffness(5e5)  # the contact bound sets the step (not the displacement limit)
         sim._contact_time()
         H0 = sim.H
-        steps0 = sim.out[stepper.O_STEPS]
+        steps0 = sim.out.steps
         sim.advance_to(sim.strain + 0.05, 1e-2)
-        ends.append(
-            (sim.H, sim.pos[: sim.layout.n_mobile].copy(), sim.out[stepper.O_STEPS] - steps0)
-        )
+        ends.append((sim.H, sim.pos[: sim.layout.n_mobile].copy(), sim.out.steps - steps0))
     (H1, p1, n1), (H2, p2, n2) = ends
     assert n2 > 1.5 * n1  # the step was halved where the contact bound set it
     assert abs(H1 - H2) < 1e-3 * abs(H1 - H0) + 1e-6
