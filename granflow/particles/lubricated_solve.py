@@ -21,6 +21,7 @@ from numba import njit
 
 from granflow.particles.assembly import assemble_system
 from granflow.particles.sparse_linalg import csr_matvec, ldl_numeric, ldl_solve, pcg_ldl
+from granflow.particles.step_loop import record
 
 
 class SolveState(NamedTuple):
@@ -63,6 +64,34 @@ LUB_DTYPE = np.dtype(
 )
 #: fields of :data:`LUB_DTYPE` in a checkpoint's flat array of a solve state's ``prm``
 LUB_PARAM_SIZE = len(LUB_DTYPE.names)
+
+
+def cold_copy(state: SolveState, continuous: bool) -> SolveState:
+    """A solve state on ``state``'s pattern and ordering (shared, read only) with its own
+    numerical arrays, no factorisation held and the gap functions ``continuous``: its first
+    solve factorises afresh, exactly as that of a new state for the same pair list
+    (:meth:`LubricatedSystem.numba_state`), and ``state`` is left as it was."""
+    src = state.prm
+    prm = record(
+        LUB_DTYPE,
+        delta=src.delta,
+        cutoff=src.cutoff,
+        continuous=bool(continuous),
+        reuse=src.reuse,
+        reuse_tol=src.reuse_tol,
+        refactor_iterations=src.refactor_iterations,
+        wall_slot=src.wall_slot,
+        check_tol=src.check_tol,
+    )
+    return state._replace(
+        li=np.zeros_like(state.li),
+        lx=np.zeros_like(state.lx),
+        d=np.zeros_like(state.d),
+        data=np.zeros_like(state.data),
+        rhs=np.zeros_like(state.rhs),
+        x=np.zeros_like(state.x),
+        prm=prm,
+    )
 
 
 @njit(cache=True)

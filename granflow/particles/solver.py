@@ -744,8 +744,8 @@ class Simulation:
         ``(m, 6)`` (:func:`measure.pair_lubrication_stresslets`). A record and a profile at the
         same state share one solve.
         """
-        from granflow.particles.lubricated_solve import solve_lubricated
-        from granflow.particles.resistance import LubricatedSystem
+        from granflow.particles.assembly import lubrication_pair_forces
+        from granflow.particles.lubricated_solve import cold_copy, solve_lubricated
         from granflow.particles.step_loop import wall_drag
 
         key = (self.strain, float(J_ext), self.k_n)
@@ -764,19 +764,17 @@ class Simulation:
         )  # fmt: skip
         # as the lubricated kernels: a wall without resistance gets a negligible drag
         kappa_lx = float(wall_drag(self.kappa * lay.width, self.c_t, lay.n_mobile))
-        lub = LubricatedSystem(
-            lay.n_mobile, lay.top_start, n, continuous=self._lubrication_shift(),
-            contact_lub=self._contact_lub(),
-        )  # fmt: skip
-        # the time loop's solve (its assembly and numba LDL), on a fresh state: a first-stage
-        # solve of a step from a cold start, so the loop's warm state is left alone
-        state = lub.numba_state(self.pairs)
+        shift, contact_lub = self._lubrication_shift(), self._contact_lub()
+        # the time loop's solve (its assembly and numba LDL) on the pattern and ordering of the
+        # loop's solve state, with a fresh factorisation: a first-stage solve of a step from a
+        # cold start, so the loop's warm state is left alone
+        state = cold_copy(self._step_solve_state(), shift)
         vel, om = np.zeros((n, 2)), np.zeros(n)
         _, _, status = solve_lubricated(
             force, torque, self.pos, self.radii, self.pairs, lay.width, self.c_t, self.c_r,
             lay.n_mobile, lay.top_start, 1.0, self.H,
             float(fpair[self.top_pairs, 1].sum()) - lay.width / J_ext, kappa_lx, state, vel, om,
-            lub.contact_lub,
+            contact_lub,
         )  # fmt: skip
         if status != 0:
             raise SolverError(
@@ -785,17 +783,35 @@ class Simulation:
             )
         x = state.x
         u_na = x[: 3 * lay.n_mobile].reshape(lay.n_mobile, 3).copy()
-        v_y = float(x[-1]) if lub.has_wall else 0.0
+        v_y = float(x[-1]) if lay.top_start < n else 0.0
         self.last_lubricated_solve = (u_na, v_y)
-        fl, _ = lub.pair_forces(self.pos, self.radii, lay.width, u_na, v_y, shear=1.0, u_top=self.H)
+        m = self.pairs.shape[0]
+        fl, tl = np.zeros((m, 2)), np.zeros((m, 2))
+        delta, gap_cutoff = float(state.prm.delta), float(state.prm.cutoff)
+        lubrication_pair_forces(
+            self.pos, self.radii, self.pairs, float(lay.width), lay.n_mobile, lay.top_start, 1.0,
+            float(self.H), u_na, v_y, delta, gap_cutoff, shift, fl, tl, contact_lub,
+        )  # fmt: skip
         st = measure.pair_lubrication_stresslets(
             self.pos, self.radii, self.pairs, lay.width, lay.n_mobile, lay.top_start, u_na, v_y,
-            shear=1.0, u_top=self.H, delta=lub.delta, gap_cutoff=lub.gap_cutoff,
-            continuous=lub.continuous, contact_lub=lub.contact_lub,
+            shear=1.0, u_top=self.H, delta=delta, gap_cutoff=gap_cutoff, continuous=shift,
+            contact_lub=contact_lub,
         )  # fmt: skip
         self.last_lubricated_stresslets = st
         self._lub_cache = (key, self.pos.copy(), fl, (u_na, v_y), st)
         return fl
+
+    def _step_solve_state(self):
+        """The time loop's lubricated solve state of the present pair list, or a new one
+        (:meth:`LubricatedSystem.numba_state`) when the loop holds none for it."""
+        lub = getattr(self, "_lubricated", None)
+        if lub is not None and lub.state is not None and lub._pairs is self.pairs:
+            return lub.state
+        from granflow.particles.resistance import LubricatedSystem
+
+        lay = self.layout
+        system = LubricatedSystem(lay.n_mobile, lay.top_start, lay.n_total)
+        return system.numba_state(self.pairs)
 
     def measure(self, J_ext: float) -> dict[str, float]:
         """Series values at the current state (``P_ext = 1/J_ext``).
