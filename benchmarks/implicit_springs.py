@@ -132,9 +132,9 @@ def timed(N, J, springs, state, strain, k_factor=1.0, solver=None):
         lay = sim.layout
         sim._lubricated = LubricatedStepper(lay.n_mobile, lay.top_start, lay.n_total, **solver)
     if k_factor != 1.0:
-        sim._set_stiffness(sim.k_n * k_factor)
-        sim.auto_stiffness = False
-    sim._contact_time()
+        sim.control.set_stiffness(sim.k_n * k_factor)
+        sim.control.auto = False
+    sim.control.contact_time()
     sim.advance_to(sim.strain + 0.005, J)  # compile, settle the step
     s0, n0, r0 = sim.strain, sim.out.steps, sim.out.retries
     counts = _count_factorisations(sim)
@@ -148,7 +148,7 @@ def timed(N, J, springs, state, strain, k_factor=1.0, solver=None):
         "J": J,
         "springs": springs,
         "k_factor": k_factor,
-        "implicit_used": bool(sim.implicit_springs),
+        "implicit_used": bool(sim.control.implicit_springs),
         "stiffness": sim.k_n,
         "steps_per_strain": n / strain,
         "seconds_per_strain": elapsed / strain,
@@ -204,7 +204,7 @@ def solver_table(N, strain):
     for frac in (0.5, 0.25):
         sim = Simulation.from_state(scene(N, J, "explicit"), state)
         sim.opts = attrs.evolve(sim.opts, contact_time_fraction=frac)
-        sim._contact_time()
+        sim.control.contact_time()
         sim.advance_to(sim.strain + 0.005 + strain, J)
         halves.append(sim)
     drift_dt = distance(halves[0], positions(halves[0]), positions(halves[1]))
@@ -230,7 +230,7 @@ def gamma_table():
     print(f"{'k_n':>8} {'m':>5} {'scheme':>16} {'steps':>6} {'dH err / dH':>12} {'pos err':>9}")
     for k in (5e5, 5e6):
         base = copy_sim(sim0)
-        base._set_stiffness(k)
+        base.control.set_stiffness(k)
         hb = explicit_bound(base)
         ref = copy_sim(base)
         H0 = ref.H
@@ -263,8 +263,8 @@ def fraction_table(N):
     for frac in (0.25, 0.5, 0.8, 0.95):
         sim = Simulation.from_state(scene(N, J, "explicit"), state)
         sim.opts = attrs.evolve(sim.opts, contact_time_fraction=frac)
-        sim.auto_stiffness = False
-        sim._contact_time()
+        sim.control.auto = False
+        sim.control.contact_time()
         n0 = sim.out.steps
         t0 = time.perf_counter()
         sim.advance_to(sim.strain + 0.05, J)
@@ -292,7 +292,7 @@ def order_table():
     sim0.compress()
     sim0.advance_to(0.3, 1e-2)
     base = copy_sim(sim0)
-    base._set_stiffness(5e5)
+    base.control.set_stiffness(5e5)
     h = 0.4 * explicit_bound(base)
     ends = []
     for scale in (1, 2, 4, 8):

@@ -62,7 +62,7 @@ def measure(N: int, J: float, lubricated: bool, prep: float, settle: float, stra
     sim.part = attrs.evolve(part, lubrication=False)  # the same drag-only preparation
     sim.advance_to(prep, J)
     sim.part = part
-    sim._contact_time()  # the bound of the engine under test from here on
+    sim.control.contact_time()  # the bound of the engine under test from here on
     sim.advance_to(prep + settle, J)
     t_prep = time.perf_counter() - t0
     steps0, s0 = sim.out.steps, sim.strain

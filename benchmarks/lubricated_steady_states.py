@@ -147,7 +147,7 @@ def steady_run(J: float, seed: int, lubrication: bool, pre_min, pre_max, run) ->
     steps0 = sim.out.steps
     for s in np.arange(1, round(run / SAMPLE) + 1) * SAMPLE:
         sim.advance_to(s, J)
-        overlap = max(overlap, float(sim.tune.record_max))
+        overlap = max(overlap, float(sim.control.tune.record_max))
         rows.append(sample(sim, J))
     a = np.array(rows)
     out = {k: a[:, i] for i, k in enumerate(KEYS)}

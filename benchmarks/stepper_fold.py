@@ -59,7 +59,7 @@ def run(sim, kernel, goal, J):
             lay.n_mobile, lay.top_start, sim.top_base, sim.wall, sim.pairs, sim.top_pairs,
             sim.xi, sim.na, sim.prm, goal, 200_000, sim.out,
         )  # fmt: skip
-        sim._retune(float(sim.out.overlap))
+        sim.control.retune(float(sim.out.overlap))
         if sim.out.status in (stepper.STATUS_REBUILD, stepper.STATUS_OVERLAP):
             sim.rebuild()
 

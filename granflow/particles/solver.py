@@ -65,47 +65,12 @@ GROW_STEP = 0.005
 GROW_RELAX = 5.0
 GROW_FINAL_RELAX = 20.0  # the last increment relaxes this many times longer
 
-#: engine.springs = "auto": the lubricated kernel integrates the springs implicitly when the
-#: explicit contact-time bound (at the "auto" fraction) is below this share of the affine
-#: displacement cap dmax / (gammadot 2 a_max). The implicit (ROS2) step costs 1.7-2.0 explicit
-#: ones at the auto stiffness and 3.1-3.6 with the stiffness raised 10-100 times (N = 600:
-#: three solves instead of two, and a stage-1 matrix whose stiffness part changes with every
-#: contact, refactorised at 0.45-1 steps in 1), and is then set by the displacement limit on the
-#: non-affine velocities, at 0.35, 0.18 and 0.09 of that cap at 1, 10 and 100 times the
-#: stiffness of J = 1.6e-3 (benchmarks/implicit_springs.py, the cost table): below 1/16 of the
-#: cap the implicit scheme was the faster one (1.7x per strain at 10x, 7x at 100x).
-AUTO_IMPLICIT_SHARE = 1.0 / 16.0
-
-#: "auto" stiffness: start at k = AUTO_K0 * P_ext / max_overlap, stiffen by TUNE_UP when an
-#: overlap passes TUNE_HIGH * bound, soften by TUNE_DOWN after TUNE_WINDOW strain below
-#: TUNE_LOW * bound; a kernel call stops early past ABORT * bound (or once the overlap grew
-#: by 10 %); no new stiffening within TUNE_COOLDOWN relaxation times of the last
-AUTO_K0 = 2.0
-TUNE_UP, TUNE_DOWN, TUNE_DOWN_MAX = 1.5, 1.3, 4.0
-TUNE_HIGH, TUNE_LOW, TUNE_ABORT = 0.8, 0.3, 0.9
-TUNE_WINDOW = 0.1
-TUNE_COOLDOWN = 5.0  # in contact relaxation times median(c)/k_n
-#: with lubrication a softening window lasts at least this many relaxation times
-#: (median(c) + 2 X_0)/k_n: a loaded contact's overlap grows on the dashpot time, and a
-#: window shorter than that would soften springs whose overlaps have not yet built up
-LUB_WINDOW_RELAX = 2.0
-
-#: the "auto" stiffness controller's state (:meth:`Simulation._retune`)
-TUNE_DTYPE = np.dtype(
-    [
-        ("window_max", np.float64),  #: largest overlap of the softening window
-        ("window_start", np.float64),  #: strain at which the window started
-        ("record_max", np.float64),  #: largest overlap since the last record (``max_overlap``)
-        ("stiffened_at", np.float64),  #: strain of the last stiffening
-        ("stiffened_overlap", np.float64),  #: the overlap then (0 once below TUNE_HIGH)
-    ]
-)
-#: the records of a state dict (kept as flat float arrays, :func:`stepper.to_array`)
+#: the kernel records of a state dict (kept as flat float arrays, :func:`stepper.to_array`;
+#: the controller's ``tune`` likewise)
 RECORDS = {
     "wall": stepper.WALL_DTYPE,
     "prm": stepper.PARAM_DTYPE,
     "out": stepper.OUT_DTYPE,
-    "tune": TUNE_DTYPE,
 }
 
 #: slots of :meth:`LubricatedSystem.numba_state` a checkpoint keeps: all of them (the kernels
@@ -138,9 +103,11 @@ class Simulation:
         self.part, self.opts = part, opts
         self.cutoff = 2.0 * max(radii_pair)
         self.pair_forces, self.spring_rates = forces.make_pair_forces(part.friction > 0)
-        self.auto_stiffness = part.stiffness == "auto"
-        self.bound = part.max_overlap
         self.drag = scene.drag
+        from granflow.particles.controller import StepController
+
+        # the time-step bound, the spring scheme and the stiffness
+        self.control = StepController(self, auto_fraction=LUBRICATED_CONTACT_FRACTION)
         if _state is None:
             width = part.box_width(radii_pair, scene.rheology.phi_c)
             phi_t = min(GROW_PHI_MAX, float(scene.rheology.phi_ss(scene.protocol.J_initial)))
@@ -161,13 +128,11 @@ class Simulation:
             self.prm = stepper.record(stepper.PARAM_DTYPE)
             self.phase = PHASE_COMPRESS
             self.out = stepper.record(stepper.OUT_DTYPE)
-            self.tune = stepper.record(TUNE_DTYPE)
             self.pairs = np.zeros((0, 2), np.int64)
             self.xi = np.zeros((0, 2))
             self._setup_constants()
-            k0 = AUTO_K0 / (scene.protocol.J_initial * self.bound)
             self.c_t, self.c_r = self._drag_coefficients(None)
-            self._set_stiffness(k0 if self.auto_stiffness else float(part.stiffness))
+            self.control.set_stiffness(self.control.initial_stiffness(scene.protocol.J_initial))
             self.rebuild()
         else:
             self._load(_state)
@@ -184,25 +149,12 @@ class Simulation:
         self.prm.kappa = self.kappa
         self.prm.skin = self.opts.skin
         self.prm.reach = self.cutoff
-        self.prm.abort = TUNE_ABORT * self.bound if self.auto_stiffness else np.inf
+        self.prm.abort = self.control.abort_overlap()
 
     def _drag_coefficients(self, local_phi):
         r = self.radii[: self.layout.n_mobile]
         c_t, c_r = self.drag.particle_coefficients(r, local_phi)
         return np.ascontiguousarray(c_t, float), np.ascontiguousarray(c_r, float)
-
-    def _set_stiffness(self, k_n: float):
-        """Set ``k_n`` (``k_t = k_n/2``) and the time-step bound at it. With
-        ``particles.contact_damping = "relaxation_time"`` the contact dashpot ``L_c`` (:meth:`
-        _contact_lub`) is proportional to ``k_n``: it is evaluated from ``prm.k_n`` wherever
-        the gap functions are (the kernels at every call, :meth:`lubrication_forces`, the bounds
-        of :meth:`_contact_time` and :meth:`_relaxation_time`), so it follows this change."""
-        old = self.prm.k_n
-        if old > 0 and self.xi.size:
-            self.xi *= old / k_n  # keep the tangential forces continuous
-        self.prm.k_n = k_n
-        self.prm.k_t = 0.5 * k_n
-        self._contact_time()
 
     def _lubricated_steps(self) -> bool:
         """Whether the lubricated kernel runs now (lubrication on, past the preparation)."""
@@ -227,96 +179,6 @@ class Simulation:
         from granflow.particles.lubrication import contact_squeeze_function
 
         return contact_squeeze_function(self.k_n, self._contact_relaxation_time())
-
-    def _contact_time(self):
-        """Time-step bound ``prm.dt_c = contact_time_fraction * t_c``.
-
-        ``t_c`` is the Heun stability limit of the stiffest isolated contact: ``c_min / k_n``
-        with drag only (two small disks, rate ``2 k_n / c_min``); with lubrication
-        ``2 / (k_n r)`` with ``r`` of
-        :func:`granflow.particles.stepper_lubricated.contact_relaxation_rate` (springs against
-        the contact's frozen-gap lubrication; a bound for the whole packing), about 4 times
-        ``c_min / k_n`` with friction and 500 times without. With the relaxation-time dashpot
-        (``particles.contact_damping``) the rate is that of the springs against it at the
-        present ``k_n`` (the normal modes relax on ``a t_r``, so the normal bound is
-        ``2 min(a) t_r``, whatever ``k_n``), and with ``particles.lubrication_shift = false``
-        against the unshifted gap functions. The fraction is
-        ``engine.contact_time_fraction`` ("auto": 0.25 drag-only, 0.8 lubricated). With
-        implicit springs (``engine.springs``) the tangential springs do not bound the step:
-        ``t_c`` is then ``2 / (k_n r_n)`` with ``r_n`` the rate of the normal spring against
-        its dashpot alone (``friction=False``), about 120 times longer.
-
-        While sheared, the step is also at most ``displacement_limit / (gammadot 2 a_max)``:
-        the displacement limit then caps the affine approach of two touching disks per step as
-        it caps their non-affine motion, so that an overlap grows by at most ``3 dmax`` per
-        step and the kernel's abort at ``TUNE_ABORT`` of the bound (10 % of it, 0.004 a at a
-        2 % bound) stops it before the bound. (Without it, a dilute layer at J ~ 1, whose
-        contact time is long, took steps of 0.01 strain, and binary collisions overshot the
-        bound by up to 0.35 % of the diameter.)
-        """
-        k_n = self.prm.k_n
-        lub = self._lubricated_steps()
-        shear = self.prm.shear
-        cap = np.inf
-        if shear > 0.0 and self.prm.dmax > 0.0:
-            cap = self.prm.dmax / (shear * 2.0 * float(self.radii.max()))
-        frac = self.opts.contact_fraction(lub)
-        self.implicit_springs = False
-        # the "auto" springs compare with the affine cap at gammadot = 1 when unsheared
-        ref = self.prm.dmax / (max(shear, 1.0) * 2.0 * float(self.radii.max()))
-        if lub:
-            t_c = 2.0 / (k_n * self._lubricated_rate(tangential=self.part.friction > 0))
-            springs = self.opts.springs
-            # (decided on the "auto" fraction: a user's smaller fraction must not switch it)
-            if springs == "implicit" or (
-                springs == "auto"
-                and self.part.friction > 0
-                and LUBRICATED_CONTACT_FRACTION * t_c < AUTO_IMPLICIT_SHARE * ref
-            ):
-                self.implicit_springs = True
-                t_c = 2.0 / (k_n * self._lubricated_rate(tangential=False))
-                frac = self.opts.contact_fraction(lub, implicit=True)
-        else:
-            t_c = float(self.c_t.min()) / k_n
-        dt = min(frac * t_c, cap)
-        self.prm.dt_c = dt
-
-    def _lubricated_rate(self, tangential: bool) -> float:
-        """``max mu_c / k_n`` of the scene's contacts, with or without the tangential springs,
-        against the scene's contact dashpot and gap functions (cached: it depends on the radii,
-        and with the relaxation-time dashpot on ``k_n``)."""
-        cache = self.__dict__.setdefault("_lub_rates", {})
-        shift, contact_lub = self._lubrication_shift(), self._contact_lub()
-        key = (tangential, shift, contact_lub)
-        if key not in cache:
-            from granflow.particles.stepper_lubricated import contact_relaxation_rate
-
-            if len(cache) > 64:  # (one entry per stiffness with the relaxation-time dashpot)
-                cache.clear()
-            cache[key] = contact_relaxation_rate(
-                self.radii, 0.5, tangential, continuous=shift, contact_lub=contact_lub
-            )  # k_t = k_n/2
-        return cache[key]
-
-    def _relaxation_time(self) -> float:
-        """A typical contact relaxation time (strain units): ``median(c) / k_n``, with
-        lubrication ``(median(c) + 2 X_0) / k_n`` (``X_0``: the normal dashpot of two disks of
-        the median radius, :func:`granflow.particles.lubrication.contact_dashpot`, with the
-        scene's contact damping: ``a k_n t_r`` with the relaxation-time dashpot, so the second
-        term is then ``2 a t_r``): twice the time on which a loaded contact's overlap relaxes
-        after a change of ``k_n``."""
-        c = float(np.median(self.c_t))
-        if self._lubricated_steps():
-            from granflow.particles.lubrication import contact_dashpot
-
-            key = (self._lubrication_shift(), self._contact_lub())
-            cached = getattr(self, "_x0_median", None)
-            if cached is None or cached[0] != key:
-                a = float(np.median(self.radii[: self.layout.n_mobile]))
-                x0 = float(contact_dashpot(a, a, continuous=key[0], contact_lub=key[1]))
-                cached = self._x0_median = (key, x0)
-            c += 2.0 * cached[1]
-        return c / self.k_n
 
     @property
     def k_n(self) -> float:
@@ -350,7 +212,7 @@ class Simulation:
                 self.pos, self.radii, self.pairs, lay.n_mobile, lay.width, self.cutoff
             )
             self.c_t, self.c_r = self._drag_coefficients(phi)
-            self._contact_time()
+            self.control.contact_time()
 
     def checkpoint_state(self) -> dict[str, np.ndarray]:
         """:meth:`state_dict` at a restart point (the run goes on unchanged: a checkpoint
@@ -422,7 +284,7 @@ class Simulation:
             "wall": stepper.to_array(self.wall),
             "prm": stepper.to_array(self.prm),
             "out": stepper.to_array(self.out),
-            "tune": stepper.to_array(self.tune),
+            "tune": stepper.to_array(self.control.tune),
             "pairs": self.pairs.copy(),
             "xi": self.xi.copy(),
             "na": self.na.copy(),
@@ -439,6 +301,9 @@ class Simulation:
             setattr(self, key, np.array(st[key], dtype=float))
         for key, dtype in RECORDS.items():
             setattr(self, key, stepper.from_array(dtype, st[key]))
+        from granflow.particles.controller import TUNE_DTYPE
+
+        self.control.tune = stepper.from_array(TUNE_DTYPE, st["tune"])
         self.top_base = np.array(st["top_base_x"], dtype=float)
         self.pairs = np.array(st["pairs"], dtype=np.int64).reshape(-1, 2)
         self.xi = self.xi.reshape(-1, 2)
@@ -498,7 +363,7 @@ class Simulation:
         if part.friction == 0.0:
             sim.xi[...] = 0.0
         sim.prm.kappa = sim.kappa
-        sim.prm.abort = TUNE_ABORT * sim.bound if sim.auto_stiffness else np.inf
+        sim.prm.abort = sim.control.abort_overlap()
         if sim.drag.needs_local_phi:
             phi = forces.local_area_fraction(
                 sim.pos, sim.radii, sim.pairs, lay.n_mobile, lay.width, sim.cutoff
@@ -506,12 +371,12 @@ class Simulation:
             sim.c_t, sim.c_r = sim._drag_coefficients(phi)
         else:
             sim.c_t, sim.c_r = sim._drag_coefficients(None)
-        if not sim.auto_stiffness and float(part.stiffness) != sim.k_n:
-            sim._set_stiffness(float(part.stiffness))
+        if not sim.control.auto and float(part.stiffness) != sim.k_n:
+            sim.control.set_stiffness(float(part.stiffness))
         if not part.lubrication:
             sim._lubricated = None
         sim.start_phase(PHASE_PRESHEAR)
-        sim._contact_time()
+        sim.control.contact_time()
         return sim
 
     # ------------------------------------------------------------------ stepping
@@ -522,16 +387,11 @@ class Simulation:
         old_P = self.prm.P_ext
         new_P = 1.0 / J_ext if pressure is None else pressure
         self.prm.P_ext = new_P
-        if self.auto_stiffness and self.phase != PHASE_COMPRESS and 0.0 < old_P < new_P:
-            # a pressure rise (a compaction step): at once at least the stiffness a run starts
-            # with at this pressure, before the loaded wall lands on springs of the old one
-            # (else each kernel call overshoots the abort threshold by a step of wall travel)
-            k_start = AUTO_K0 * new_P / self.bound
-            if k_start > self.k_n:
-                self._set_stiffness(k_start)
+        if self.phase != PHASE_COMPRESS:
+            self.control.pressure_rise(old_P, new_P)
         self.prm.shear = shear
         self.prm.dmax = self.part.displacement_limit if dmax is None else dmax
-        self._contact_time()  # its affine cap depends on the shear and the limit
+        self.control.contact_time()  # its affine cap depends on the shear and the limit
         lay = self.layout
         kernel = stepper.advance
         # issue 4: the lubricated twin, same arguments (the preparation by disk growth stays
@@ -561,8 +421,8 @@ class Simulation:
             if stop is not None and stop.is_set():  # another thread took Ctrl-C
                 raise KeyboardInterrupt
             self.out.overlap = 0.0
-            if kernel is not stepper.advance:  # the scheme _contact_time chose at this k_n
-                self._lubricated.implicit = self.implicit_springs
+            if kernel is not stepper.advance:  # the scheme contact_time chose at this k_n
+                self._lubricated.implicit = self.control.implicit_springs
             kernel(
                 self.pair_forces,
                 self.spring_rates,
@@ -588,89 +448,18 @@ class Simulation:
                     f"particle run diverged at strain {self.strain:.6g} (phase {self.phase})"
                 )
             ov = float(self.out.overlap)
-            self.tune.record_max = max(self.tune.record_max, ov)
-            self._retune(ov)
+            tune = self.control.tune
+            tune.record_max = max(tune.record_max, ov)
+            self.control.retune(ov)
             if self.out.status in (stepper.STATUS_REBUILD, stepper.STATUS_OVERLAP):
                 self.rebuild()
             if self.on_return is not None and self.out.strain < goal:
                 self.on_return(self)  # between two kernel calls: a state like any other
 
-    def _retune(self, ov: float):
-        """The "auto" stiffness: stiffen when the largest overlap grows past
-        ``TUNE_HIGH * bound`` (at once to the stiffness that holds the present largest force
-        at 60 % of the bound), soften after ``TUNE_WINDOW`` strain below ``TUNE_LOW * bound``.
-        An overlap left over from a softer spring relaxes by itself and is not stiffened
-        again (``tune.stiffened_overlap``)."""
-        if not self.auto_stiffness:
-            return
-        t = self.tune
-        t.window_max = max(t.window_max, ov)
-        now = self.strain
-        high = TUNE_HIGH * self.bound
-        if ov < high:
-            t.stiffened_overlap = 0.0
-        # a typical contact relaxation time (strain units), slowed by the dashpots
-        relax = self._relaxation_time()
-        cool = TUNE_COOLDOWN * relax
-        # (a new phase restarts the clock)
-        since = now - t.stiffened_at if now >= t.stiffened_at else np.inf
-        # stiffen at once while the overlap grows past the last stiffening's; an overlap
-        # that stays high (but does not grow) gets TUNE_COOLDOWN relaxation times first
-        near = ov > TUNE_ABORT * self.bound
-        lub = self._lubricated_steps()
-        # with lubrication a stiffened contact's overlap still creeps on for a dashpot time
-        # (a delayed response, not a new load): only a 2 % growth counts below 98 % of the
-        # bound, and no hard push
-        creep = 1.02 if (not near or (lub and ov < 0.98 * self.bound)) else 1.0
-        growing = ov > creep * t.stiffened_overlap or (near and since >= cool)
-        if lub and ov >= 0.98 * self.bound and self.out.status == stepper.STATUS_OVERLAP:
-            growing = True  # an overlap still growing at the bound: stiffen whatever it was
-        # drag only: an overlap can grow by 3 dmax per step (two non-affine displacements and
-        # the affine approach, both capped at the displacement limit, see _contact_time); past
-        # ``cap`` one more step could cross the bound: stiffen at once if it still grows, and
-        # stop the kernel there
-        cap = max(
-            TUNE_ABORT * self.bound,
-            self.bound - 3.0 * self.prm.dmax / (2.0 * float(self.radii.min())),
-        )
-        critical = not lub and ov >= cap
-        if critical:  # (a loaded overlap that stays past cap: stiffened after the cooldown)
-            growing = ov > t.stiffened_overlap or since >= cool
-        if not lub and since < relax and ov <= min(1.02 * t.stiffened_overlap, self.bound):
-            # within a contact relaxation time (of the present k) of the last stiffening only
-            # a 2 % growth counts: the overlaps need that long to answer it; pushes on any
-            # growth ran k away (x4 per one-step kernel call past the cap) to dt ~ 1e-9
-            growing = False
-        window = max(TUNE_WINDOW, LUB_WINDOW_RELAX * relax) if lub else TUNE_WINDOW
-        if ov > high and growing:
-            target = ov
-            if lub and t.stiffened_overlap > 0.0 and 0.0 < since < np.inf:
-                # the overlap the present load would reach: it grows on the dashpot time
-                # relax/2 at the rate seen since the last stiffening
-                target += max(ov - t.stiffened_overlap, 0.0) / since * 0.5 * relax
-            factor = min(4.0, max(TUNE_UP, target / (0.6 * self.bound)))
-            if (near or critical) and not lub:  # still growing at the bound: a hard push
-                factor = 4.0
-            self._set_stiffness(self.k_n * factor)
-            t.window_max, t.window_start, t.stiffened_at, t.stiffened_overlap = 0.0, now, now, ov
-        elif self.strain - t.window_start >= window:
-            if t.window_max < TUNE_LOW * self.bound:
-                # soften towards the stiffness holding the window's largest overlap at 60 %
-                factor = max(1.0 / TUNE_DOWN_MAX, t.window_max / (0.6 * self.bound))
-                self._set_stiffness(self.k_n * min(factor, 1.0 / TUNE_DOWN))
-            t.window_max, t.window_start = 0.0, self.strain
-        # stop the kernel early when the overlap nears the bound (or, past it, keeps growing)
-        abort = max(TUNE_ABORT * self.bound, min(0.98 * self.bound, 1.1 * ov), 1.01 * ov)
-        if lub and ov < self.bound:  # the dashpot-delayed growth stops at the bound itself
-            abort = min(abort, self.bound)
-        if not lub:
-            abort = min(abort, cap)
-        self.prm.abort = abort
-
     def start_phase(self, phase: int):
         self.phase = phase
         self.out.strain = 0.0
-        self.tune.window_max, self.tune.window_start = 0.0, 0.0
+        self.control.new_phase()
 
     def compress(self):
         """Preparation: grow the inserted disks to full size between fixed walls (no shear,
@@ -681,7 +470,8 @@ class Simulation:
         kappa, mu = self.prm.kappa, self.prm.mu
         self.prm.kappa = 1e300  # the wall stays put while the disks grow,
         self.prm.mu = 0.0  # frictionless (no frictional jamming below phi_target)
-        auto, self.auto_stiffness = self.auto_stiffness, False
+        control = self.control
+        auto, control.auto = control.auto, False
         J = self.scene.protocol.J_initial
         dmax = min(0.02, COMPRESS_DMAX_FACTOR * self.part.displacement_limit)
         abort, self.prm.abort = self.prm.abort, np.inf
@@ -704,9 +494,9 @@ class Simulation:
             self.c_t, self.c_r = self._drag_coefficients(None)
         self.prm.kappa, self.prm.mu = kappa, mu
         self.prm.abort = abort
-        self.auto_stiffness = auto
+        control.auto = auto
         self.start_phase(PHASE_PRESHEAR)
-        self._contact_time()  # the lubricated kernel's bound from here on (if lubricated)
+        control.contact_time()  # the lubricated kernel's bound from here on (if lubricated)
 
     # ------------------------------------------------------------------ measurements
 
@@ -863,7 +653,7 @@ class Simulation:
             "Pp_bottom_over_Pext": p_bot / P_ext,
             "Pp_mean_over_Pext": syy / area / P_ext,
             "tau_mean_over_Pext": -syx / area / P_ext + J_ext,  # + eta_f gammadot / P_ext
-            "max_overlap": float(self.tune.record_max),
+            "max_overlap": float(self.control.tune.record_max),
             "dt": float(self.out.dt),
             "stiffness": self.k_n,
             "Pp_top_over_Pext": p_top / P_ext,
@@ -872,7 +662,7 @@ class Simulation:
             "tau_top_pairs_over_Pext": -f_top / lay.width / P_ext,
             "tau_bottom_over_Pext": f_bot / lay.width / P_ext,
         }
-        self.tune.record_max = 0.0
+        self.control.tune.record_max = 0.0
         return rec
 
     def profiles(self, J_ext: float):
@@ -1102,7 +892,7 @@ def run_member(
         prog.record(sim)  # the end of the pre-shear: strain 0, at J_initial
         _keep_state(hk, 0.0, sim)
         sim.start_phase(PHASE_RUN)
-        sim.tune.record_max = 0.0
+        sim.control.tune.record_max = 0.0
         sim.events_done = 0
         cps.now(sim)  # at the step
     events = _events(scene)

@@ -9,7 +9,7 @@ corrector. Second order in ``dt`` for positions, wall height and springs.
 
 Time step: ``dt = min(displacement_limit / max|U - U_inf|, prm.dt_c)`` (and short enough that
 the top wall moves at most ``displacement_limit``), truncated to land on the next event
-strain. The engine sets the contact-time bound ``prm.dt_c`` (``Simulation._contact_time``:
+strain. The engine sets the contact-time bound ``prm.dt_c`` (``StepController.contact_time``:
 ``contact_time_fraction * c_min / k_n`` here; the lubricated twin gets the slower relaxation
 of contacts against their frozen-gap lubrication).
 

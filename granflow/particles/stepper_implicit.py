@@ -42,7 +42,7 @@ the whole transient at 5e5: 30 % against 4 %; eight steps at 5e6: 1.3 % against 
 engine's ``"auto"`` choice runs the implicit path at many bounds, hence Verwer's. Both stay
 stable at every step tried (up to 100 bounds).
 
-Time step: ``dt <= prm.dt_c`` (the engine's bound, see :meth:`Simulation._contact_time`), and
+Time step: ``dt <= prm.dt_c`` (the engine's bound, :meth:`StepController.contact_time`), and
 the displacement limit on the stage-1 velocities ``k1`` (which depend on ``dt``: a step whose
 ``k1`` moves a disk, or a resisted top wall, by more than the limit is shortened and its stage 1
 solved again; the step is chosen from the last one's velocities, with a 10 % slack on the

@@ -282,22 +282,22 @@ def test_the_engine_bound_follows_the_dashpot_the_shift_and_the_stiffness():
     sim = _bound_sim(**RELAX, **frictionless, **{"particles.contact_relaxation_time": t_r})
     a_min = float(sim.radii.min())  # (the inserted disks, not yet grown to A_S)
     for k_n in (1e5, 1e7):
-        sim._set_stiffness(k_n)
+        sim.control.set_stiffness(k_n)
         assert sim.prm.dt_c == pytest.approx(0.8 * 2 * a_min * t_r, rel=1e-9)
         assert sim.prm.dt_c < 0.05 * cap
         # the typical relaxation time of the auto stiffness: median(c)/k_n + 2 a_med t_r
         c = float(np.median(sim.c_t))
         a = float(np.median(sim.radii[: sim.layout.n_mobile]))
-        assert sim._relaxation_time() == pytest.approx(c / k_n + 2 * a * t_r, rel=1e-12)
+        assert sim.control.relaxation_time() == pytest.approx(c / k_n + 2 * a * t_r, rel=1e-12)
     # the default at the same stiffness: the frozen lubrication, a 30 times longer bound (capped)
     dflt = _bound_sim(**frictionless)
-    dflt._set_stiffness(1e7)
+    dflt.control.set_stiffness(1e7)
     rate = contact_relaxation_rate(dflt.radii, 0.5, False)
     assert dflt.prm.dt_c == pytest.approx(min(0.8 * 2 / (1e7 * rate), cap), rel=1e-12)
     assert dflt.prm.dt_c > 30 * sim.prm.dt_c
     # with friction and the unshifted functions: the tangential rate against ln(1/delta)
     fr = _bound_sim(**RELAX, **{"particles.lubrication_shift": False, "engine.springs": "explicit"})
-    fr._set_stiffness(1e6)
+    fr.control.set_stiffness(1e6)
     rate = contact_relaxation_rate(
         fr.radii, 0.5, True, continuous=False, contact_lub=contact_squeeze_function(1e6, 1e-3)
     )
@@ -335,9 +335,9 @@ def test_the_contact_rate_bounds_the_stiffest_mode_with_the_relaxation_time_dash
 
 def test_the_dashpot_follows_every_change_of_the_stiffness(relax_sheared):
     sim = Simulation.from_state(relax_sheared.scene, relax_sheared.state_dict())
-    sim.auto_stiffness = False
+    sim.control.auto = False
     for k_n in (3e4, 1.2e5):
-        sim._set_stiffness(k_n)
+        sim.control.set_stiffness(k_n)
         sim.advance_to(sim.strain + 2e-3, 1e-2)
         lc = contact_squeeze_function(k_n, 1e-3)
         assert sim._lubricated.system.contact_lub == lc  # what the kernel was given

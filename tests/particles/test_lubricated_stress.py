@@ -239,9 +239,10 @@ def test_without_lubrication_the_records_are_the_contact_virial_bit_for_bit(shea
     lay = sim.layout
     _, f_con = sim.contact_forces()
     syy, syx = measure.virial_sums(sim.pos, sim.pairs, f_con, lay.width)
-    kept = sim.tune.record_max  # measure() resets the max overlap of the shared fixture: keep it
+    # measure() resets the max overlap of the shared fixture: keep it
+    kept = sim.control.tune.record_max
     rec = sim.measure(J)
-    sim.tune.record_max = kept
+    sim.control.tune.record_max = kept
     area = lay.width * sim.H
     assert rec["Pp_mean_over_Pext"] == syy / area / (1.0 / J)
     assert rec["tau_virial_over_Pext"] == -syx / area / (1.0 / J)

@@ -4,7 +4,7 @@ compaction step onto the dilute layer of J = 1 (phi ~ 0.15: the top wall falls t
 layer and the load on its first contacts grows 1000-fold while the springs are still soft).
 
 The overlap is the largest ``overlap / pair mean diameter`` over every Heun stage of the
-pre-shear and the run (``Simulation.tune.record_max``, the ``max_overlap`` series), the
+pre-shear and the run (``Simulation.control.tune.record_max``, the ``max_overlap`` series), the
 preparation by disk growth (fixed stiffness, no shear) excepted.
 """
 
@@ -41,7 +41,7 @@ def presheared(J_i: float, pre: float, seed: int) -> tuple[dict, float]:
                         "particles.seed": seed})  # fmt: skip
     sim = Simulation(sc)
     sim.compress()
-    sim.tune.record_max = 0.0
+    sim.control.tune.record_max = 0.0
     sim.advance_to(pre, J_i)
     sim.check_inside()
     ov = sim.measure(J_i)["max_overlap"]
@@ -97,7 +97,7 @@ def test_the_bound_holds_over_a_lubricated_preshear_from_the_grown_layer(J, full
                             "particles.preshear_strain": pre, "particles.seed": seed})  # fmt: skip
         sim = Simulation(sc)
         sim.compress()
-        sim.tune.record_max = 0.0
+        sim.control.tune.record_max = 0.0
         sim.advance_to(pre, J)
-        assert sim.implicit_springs is (J < 1e-3)
-        assert sim.tune.record_max < BOUND, (seed, sim.tune.record_max)
+        assert sim.control.implicit_springs is (J < 1e-3)
+        assert sim.control.tune.record_max < BOUND, (seed, sim.control.tune.record_max)

@@ -158,7 +158,7 @@ def test_implicit_steps_converge_at_second_order_to_the_explicit_trajectory(shea
     # stiff springs (the explicit bound 2/(k mu_c) sets the step): halving dt divides the
     # change by ~4 (first order, e.g. without the wall's sliding in stage 1, would give 2)
     base = copy_sim(sheared)
-    base._set_stiffness(5e5)
+    base.control.set_stiffness(5e5)
     h = 0.4 * explicit_bound(base)
     strain = 0.005
     ends = []
@@ -184,7 +184,7 @@ def test_implicit_steps_stay_stable_and_accurate_far_beyond_the_explicit_bound(s
     # within a few % of the layer's motion, while the explicit step at 3 times its bound is
     # unstable (its oscillation saturates as contacts chatter open and slide: a wrong layer)
     base = copy_sim(sheared)
-    base._set_stiffness(5e6)
+    base.control.set_stiffness(5e6)
     hb = explicit_bound(base)
     strain = 0.01
     ref = copy_sim(base)
@@ -206,7 +206,7 @@ def test_each_root_of_gamma_is_the_more_accurate_in_its_range_of_steps(sheared):
     # both roots of g^2 - 2 g + 1/2 are L-stable: at 3 explicit bounds 1 - 1/sqrt(2) errs less,
     # at 30 Verwer's 1 + 1/sqrt(2) (its stage values do not overshoot the stiff limit)
     base = copy_sim(sheared)
-    base._set_stiffness(5e6)
+    base.control.set_stiffness(5e6)
     hb = explicit_bound(base)
     ref = copy_sim(base)
     H0 = ref.H
@@ -228,15 +228,15 @@ def test_auto_springs_are_implicit_only_where_the_explicit_contact_bound_is_shor
     f = sim.opts.contact_fraction(True)
     soft = f * explicit_bound(sim) * sim.k_n / (10 * cap)  # the explicit bound: 10 cap
     for k, implicit in ((soft, False), (soft * 1000, True)):
-        sim._set_stiffness(k)
-        assert sim.implicit_springs is implicit
+        sim.control.set_stiffness(k)
+        assert sim.control.implicit_springs is implicit
         rate = contact_relaxation_rate(sim.radii, 0.5, not implicit)
         assert sim.prm.dt_c == pytest.approx(min(f * 2 / (k * rate), cap), rel=1e-12)
     for springs, implicit in (("explicit", False), ("implicit", True)):
         forced = copy_sim(sheared)
         forced.opts = attrs.evolve(forced.opts, springs=springs)
-        forced._set_stiffness(soft * 1000 if springs == "explicit" else soft)
-        assert forced.implicit_springs is implicit
+        forced.control.set_stiffness(soft * 1000 if springs == "explicit" else soft)
+        assert forced.control.implicit_springs is implicit
 
 
 def test_the_auto_choice_does_not_follow_the_users_fraction(sheared):
@@ -247,11 +247,11 @@ def test_the_auto_choice_does_not_follow_the_users_fraction(sheared):
     cap = sim.part.displacement_limit / (2.0 * sim.radii.max())
     # the explicit bound at the auto fraction: 1/8 of the cap (explicit under "auto")
     k = 0.8 * explicit_bound(sim) * sim.k_n / (cap / 8)
-    sim._set_stiffness(k)
-    assert not sim.implicit_springs
+    sim.control.set_stiffness(k)
+    assert not sim.control.implicit_springs
     sim.opts = attrs.evolve(sim.opts, contact_time_fraction=0.1)
-    sim._contact_time()
-    assert not sim.implicit_springs
+    sim.control.contact_time()
+    assert not sim.control.implicit_springs
     assert sim.prm.dt_c == pytest.approx(0.1 * explicit_bound(sim), rel=1e-12)
 
 
@@ -268,8 +268,8 @@ def test_a_frictionless_auto_scene_keeps_explicit_springs():
     sim = Simulation(small_scene(**{"particles.lubrication": True, "particles.friction": 0.0}))
     sim.compress()
     sim.advance_to(0.05, 1e-2)
-    sim._set_stiffness(1e9)
-    assert not sim.implicit_springs
+    sim.control.set_stiffness(1e9)
+    assert not sim.control.implicit_springs
 
 
 def test_a_dilation_with_implicit_springs_follows_the_explicit_one_with_longer_steps():

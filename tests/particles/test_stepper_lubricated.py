@@ -259,7 +259,7 @@ def test_the_lubricated_step_bound_is_the_dashpot_slowed_contact_time(lubricated
     from granflow.particles.stepper_lubricated import contact_relaxation_rate
 
     sim = copy_sim(lubricated_sheared)
-    sim._set_stiffness(2e5)  # stiff enough that the drag-only contact time would bind
+    sim.control.set_stiffness(2e5)  # stiff enough that the drag-only contact time would bind
     f = sim.opts.contact_fraction(True)
     rate = contact_relaxation_rate(sim.radii, 0.5, True)
     assert sim.prm.dt_c == pytest.approx(f * 2.0 / (sim.k_n * rate), rel=1e-12)
@@ -299,13 +299,13 @@ def test_dashpot_delayed_overlaps_do_not_drive_the_auto_stiffness_up():
 def test_a_lubricated_compaction_step_keeps_overlaps_under_the_bound(lubricated_sheared):
     # J 1e-2 -> 1e-3: the load grows tenfold; the auto stiffness follows within the 2 % bound
     sim = copy_sim(lubricated_sheared)
-    sim.tune.record_max = 0.0
+    sim.control.tune.record_max = 0.0
     k0 = sim.k_n
     sim.advance_to(sim.strain + 0.3, 1e-3)
     assert sim.k_n > 3 * k0
     # within the bound up to the last step before a kernel call stops (0.05 % of it here;
     # the overlaps grew to 1 % past it before the retune knew the dashpot delay)
-    assert sim.tune.record_max <= 1.005 * sim.bound
+    assert sim.control.tune.record_max <= 1.005 * sim.control.bound
 
 
 def test_halving_the_lubricated_step_leaves_the_trajectory_unchanged(lubricated_sheared):
@@ -318,8 +318,9 @@ def test_halving_the_lubricated_step_leaves_the_trajectory_unchanged(lubricated_
         sim = copy_sim(lubricated_sheared)
         frac = sim.opts.contact_fraction(True) * scale
         sim.opts = attrs.evolve(sim.opts, contact_time_fraction=frac, springs="explicit")
-        sim._set_stiffness(5e5)  # the contact bound sets the step (not the displacement limit)
-        sim._contact_time()
+        # the contact bound sets the step (not the displacement limit)
+        sim.control.set_stiffness(5e5)
+        sim.control.contact_time()
         H0 = sim.H
         steps0 = sim.out.steps
         sim.advance_to(sim.strain + 0.05, 1e-2)
