@@ -26,6 +26,10 @@ contact with branch vector ``r = x_j - x_i`` and force ``F`` on ``j`` by ``i`` (
   lubrication stresslet ``-S_yy`` is binned by the centre of its sphere
   (:func:`slab_stresslets`);
 - ``phi(y)``: exact area of every disk (walls included) inside each slab.
+
+At a record the engine (:class:`granflow.particles.solver.Simulation`) takes the contact forces
+of its state from :func:`layer_contact_forces` and, with lubrication, the velocities, forces
+and stresslets of the lubricated solve from :func:`lubricated_measurement`.
 """
 
 from __future__ import annotations
@@ -373,3 +377,89 @@ def particle_pressures(pos, radii, pairs, fpair, width, stresslets=None) -> np.n
         np.add.at(acc, i, -0.5 * (stresslets[:, 0] + stresslets[:, 2]))
         np.add.at(acc, j, -0.5 * (stresslets[:, 3] + stresslets[:, 5]))
     return acc / (math.pi * radii**2)
+
+
+# ---------------------------------------------------------------------- at a record
+
+
+def layer_contact_forces(sim):
+    """``(force, torque, fpair)`` of the contacts at the state of ``sim`` (a
+    :class:`granflow.particles.solver.Simulation`; its springs untouched)."""
+    lay = sim.layout
+    n = lay.n_total
+    force = np.zeros((n, 2))
+    torque = np.zeros(n)
+    fpair = np.zeros((sim.pairs.shape[0], 2))
+    prm = sim.prm
+    sim.pair_forces(
+        sim.pos, sim.radii, sim.pairs, sim.xi.copy(), lay.width, prm.k_n, prm.k_t, prm.mu, force,
+        torque, fpair,
+    )  # fmt: skip
+    return force, torque, fpair
+
+
+def _loop_solve_state(sim):
+    """The time loop's lubricated solve state of the present pair list, or a new one
+    (:meth:`~granflow.particles.resistance.LubricatedSystem.numba_state`) when the loop holds
+    none for it."""
+    lub = getattr(sim, "_lubricated", None)
+    if lub is not None and lub.state is not None and lub._pairs is sim.pairs:
+        return lub.state
+    from granflow.particles.resistance import LubricatedSystem
+
+    lay = sim.layout
+    return LubricatedSystem(lay.n_mobile, lay.top_start, lay.n_total).numba_state(sim.pairs)
+
+
+def lubricated_measurement(sim, J_ext: float):
+    """The lubricated solve at the state of ``sim`` and what it gives a record:
+    ``(f_lub, (u_na, v_y), stresslets)``, the lubrication force on ``j`` of every pair
+    ``(m, 2)``, the non-affine velocities ``(N, 3)`` and the wall's, and the pairs'
+    hydrodynamic stresslets on their two spheres ``(m, 6)`` (:func:`pair_lubrication_stresslets`).
+
+    The solve is exactly the first stage of the next step (same contact forces, wall load
+    ``P_ext l_x`` with ``P_ext = 1/J_ext``, wall drag ``kappa l_x``), the time loop's
+    (:func:`~granflow.particles.lubricated_solve.solve_lubricated`) on the pattern and ordering
+    of the loop's solve state with a fresh factorisation
+    (:func:`~granflow.particles.lubricated_solve.cold_copy`): a cold first stage, which leaves
+    the loop's warm state alone. Raises :class:`~granflow.errors.SolverError` when it fails.
+    """
+    from granflow.errors import SolverError
+    from granflow.particles.assembly import lubrication_pair_forces
+    from granflow.particles.lubricated_solve import cold_copy, solve_lubricated
+    from granflow.particles.step_loop import wall_drag
+
+    lay = sim.layout
+    n = lay.n_total
+    force, torque, fpair = layer_contact_forces(sim)
+    # as the lubricated kernels: a wall without resistance gets a negligible drag
+    kappa_lx = float(wall_drag(sim.kappa * lay.width, sim.c_t, lay.n_mobile))
+    shift, contact_lub = sim._lubrication_shift(), sim._contact_lub()
+    state = cold_copy(_loop_solve_state(sim), shift)
+    vel, om = np.zeros((n, 2)), np.zeros(n)
+    _, _, status = solve_lubricated(
+        force, torque, sim.pos, sim.radii, sim.pairs, lay.width, sim.c_t, sim.c_r, lay.n_mobile,
+        lay.top_start, 1.0, sim.H, float(fpair[sim.top_pairs, 1].sum()) - lay.width / J_ext,
+        kappa_lx, state, vel, om, contact_lub,
+    )  # fmt: skip
+    if status != 0:
+        raise SolverError(
+            "lubricated velocity solve of the measurement failed (resistance matrix not "
+            f"positive definite or residual too large) at strain {sim.strain:.6g}"
+        )
+    x = state.x
+    u_na = x[: 3 * lay.n_mobile].reshape(lay.n_mobile, 3).copy()
+    v_y = float(x[-1]) if lay.top_start < n else 0.0
+    m = sim.pairs.shape[0]
+    f_lub, t_lub = np.zeros((m, 2)), np.zeros((m, 2))
+    delta, gap_cutoff = float(state.prm.delta), float(state.prm.cutoff)
+    lubrication_pair_forces(
+        sim.pos, sim.radii, sim.pairs, float(lay.width), lay.n_mobile, lay.top_start, 1.0,
+        float(sim.H), u_na, v_y, delta, gap_cutoff, shift, f_lub, t_lub, contact_lub,
+    )  # fmt: skip
+    stresslets = pair_lubrication_stresslets(
+        sim.pos, sim.radii, sim.pairs, lay.width, lay.n_mobile, lay.top_start, u_na, v_y,
+        shear=1.0, u_top=sim.H, delta=delta, gap_cutoff=gap_cutoff, continuous=shift,
+        contact_lub=contact_lub,
+    )  # fmt: skip
+    return f_lub, (u_na, v_y), stresslets

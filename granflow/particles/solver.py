@@ -502,106 +502,30 @@ class Simulation:
 
     def contact_forces(self):
         """``(force, fpair)`` at the current state (springs untouched)."""
-        lay = self.layout
-        n = lay.n_total
-        force = np.zeros((n, 2))
-        torque = np.zeros(n)
-        fpair = np.zeros((self.pairs.shape[0], 2))
-        self.pair_forces(
-            self.pos,
-            self.radii,
-            self.pairs,
-            self.xi.copy(),
-            lay.width,
-            self.prm.k_n,
-            self.prm.k_t,
-            self.prm.mu,
-            force,
-            torque,
-            fpair,
-        )
+        force, _, fpair = measure.layer_contact_forces(self)
         return force, fpair
 
     def lubrication_forces(self, J_ext: float) -> np.ndarray:
         """Lubrication pair forces at the current state (force on ``j``, ``(m, 2)``).
 
         The velocities are those of the lubricated solve at this configuration, exactly the
-        first Heun stage of the next step (same contact forces, wall load ``P_ext l_x`` with
-        ``P_ext = 1/J_ext``, wall drag ``kappa l_x``): ``-R_lub (U - U_inf) + R_FE : E_inf``.
-        Disk ``i`` then balances contact + lubrication + Stokes drag to solver precision; its
-        velocities are kept in ``self.last_lubricated_solve = (U' (N, 3), v_y)`` and the pairs'
-        hydrodynamic stresslets on their two spheres in ``self.last_lubricated_stresslets``
-        ``(m, 6)`` (:func:`measure.pair_lubrication_stresslets`). A record and a profile at the
-        same state share one solve.
+        first Heun stage of the next step (:func:`measure.lubricated_measurement`):
+        ``-R_lub (U - U_inf) + R_FE : E_inf``. Disk ``i`` then balances contact + lubrication
+        + Stokes drag to solver precision; its velocities are kept in
+        ``self.last_lubricated_solve = (U' (N, 3), v_y)`` and the pairs' hydrodynamic
+        stresslets on their two spheres in ``self.last_lubricated_stresslets`` ``(m, 6)``. A
+        record and a profile at the same state share one solve.
         """
-        from granflow.particles.assembly import lubrication_pair_forces
-        from granflow.particles.lubricated_solve import cold_copy, solve_lubricated
-        from granflow.particles.step_loop import wall_drag
-
         key = (self.strain, float(J_ext), self.k_n)
         cached = getattr(self, "_lub_cache", None)
         if cached is not None and cached[0] == key and np.array_equal(cached[1], self.pos):
             self.last_lubricated_solve, self.last_lubricated_stresslets = cached[3], cached[4]
             return cached[2]
-        lay = self.layout
-        n = lay.n_total
-        force = np.zeros((n, 2))
-        torque = np.zeros(n)
-        fpair = np.zeros((self.pairs.shape[0], 2))
-        self.pair_forces(
-            self.pos, self.radii, self.pairs, self.xi.copy(), lay.width, self.prm.k_n,
-            self.prm.k_t, self.prm.mu, force, torque, fpair,
-        )  # fmt: skip
-        # as the lubricated kernels: a wall without resistance gets a negligible drag
-        kappa_lx = float(wall_drag(self.kappa * lay.width, self.c_t, lay.n_mobile))
-        shift, contact_lub = self._lubrication_shift(), self._contact_lub()
-        # the time loop's solve (its assembly and numba LDL) on the pattern and ordering of the
-        # loop's solve state, with a fresh factorisation: a first-stage solve of a step from a
-        # cold start, so the loop's warm state is left alone
-        state = cold_copy(self._step_solve_state(), shift)
-        vel, om = np.zeros((n, 2)), np.zeros(n)
-        _, _, status = solve_lubricated(
-            force, torque, self.pos, self.radii, self.pairs, lay.width, self.c_t, self.c_r,
-            lay.n_mobile, lay.top_start, 1.0, self.H,
-            float(fpair[self.top_pairs, 1].sum()) - lay.width / J_ext, kappa_lx, state, vel, om,
-            contact_lub,
-        )  # fmt: skip
-        if status != 0:
-            raise SolverError(
-                "lubricated velocity solve of the measurement failed (resistance matrix not "
-                f"positive definite or residual too large) at strain {self.strain:.6g}"
-            )
-        x = state.x
-        u_na = x[: 3 * lay.n_mobile].reshape(lay.n_mobile, 3).copy()
-        v_y = float(x[-1]) if lay.top_start < n else 0.0
-        self.last_lubricated_solve = (u_na, v_y)
-        m = self.pairs.shape[0]
-        fl, tl = np.zeros((m, 2)), np.zeros((m, 2))
-        delta, gap_cutoff = float(state.prm.delta), float(state.prm.cutoff)
-        lubrication_pair_forces(
-            self.pos, self.radii, self.pairs, float(lay.width), lay.n_mobile, lay.top_start, 1.0,
-            float(self.H), u_na, v_y, delta, gap_cutoff, shift, fl, tl, contact_lub,
-        )  # fmt: skip
-        st = measure.pair_lubrication_stresslets(
-            self.pos, self.radii, self.pairs, lay.width, lay.n_mobile, lay.top_start, u_na, v_y,
-            shear=1.0, u_top=self.H, delta=delta, gap_cutoff=gap_cutoff, continuous=shift,
-            contact_lub=contact_lub,
-        )  # fmt: skip
+        fl, solved, st = measure.lubricated_measurement(self, J_ext)
+        self.last_lubricated_solve = solved
         self.last_lubricated_stresslets = st
-        self._lub_cache = (key, self.pos.copy(), fl, (u_na, v_y), st)
+        self._lub_cache = (key, self.pos.copy(), fl, solved, st)
         return fl
-
-    def _step_solve_state(self):
-        """The time loop's lubricated solve state of the present pair list, or a new one
-        (:meth:`LubricatedSystem.numba_state`) when the loop holds none for it."""
-        lub = getattr(self, "_lubricated", None)
-        if lub is not None and lub.state is not None and lub._pairs is self.pairs:
-            return lub.state
-        from granflow.particles.resistance import LubricatedSystem
-
-        lay = self.layout
-        system = LubricatedSystem(lay.n_mobile, lay.top_start, lay.n_total)
-        return system.numba_state(self.pairs)
 
     def measure(self, J_ext: float) -> dict[str, float]:
         """Series values at the current state (``P_ext = 1/J_ext``).
