@@ -51,14 +51,18 @@ def run(sim, kernel, goal, J):
     sim.prm.P_ext = 1.0 / J
     sim.prm.shear = 1.0
     sim.prm.dmax = sim.part.displacement_limit
-    lay = sim.layout
     while sim.out.strain < goal:
         sim.out.overlap = 0.0
         kernel(
-            sim.pair_forces, sim.spring_rates, sim.pos, sim.radii, sim.c_t, sim.c_r,
-            lay.n_mobile, lay.top_start, sim.top_base, sim.wall, sim.pairs, sim.top_pairs,
-            sim.xi, sim.na, sim.prm, goal, 200_000, sim.out,
-        )  # fmt: skip
+            sim.pair_forces,
+            sim.spring_rates,
+            sim.layer(),
+            sim.wall,
+            sim.prm,
+            goal,
+            200_000,
+            sim.out,
+        )
         sim.control.retune(float(sim.out.overlap))
         if sim.out.status in (stepper.STATUS_REBUILD, stepper.STATUS_OVERLAP):
             sim.rebuild()

@@ -193,6 +193,15 @@ class Simulation:
         """Strain (time, in compression) within the current phase."""
         return float(self.out.strain)
 
+    def layer(self) -> stepper.Layer:
+        """The kernels' view of the layer (:class:`~granflow.particles.step_loop.Layer`): the
+        present arrays, which a kernel call updates in place."""
+        lay = self.layout
+        return stepper.Layer(
+            self.pos, self.radii, self.c_t, self.c_r, lay.n_mobile, lay.top_start, self.top_base,
+            self.pairs, self.top_pairs, self.xi, self.na,
+        )  # fmt: skip
+
     def rebuild(self):
         """New pair list (springs carried over), reset the displacement tracking, and the
         local-phi drag coefficients when the drag law asks for them."""
@@ -426,18 +435,8 @@ class Simulation:
             kernel(
                 self.pair_forces,
                 self.spring_rates,
-                self.pos,
-                self.radii,
-                self.c_t,
-                self.c_r,
-                lay.n_mobile,
-                lay.top_start,
-                self.top_base,
+                self.layer(),
                 self.wall,
-                self.pairs,
-                self.top_pairs,
-                self.xi,
-                self.na,
                 self.prm,
                 goal,
                 200_000,

@@ -20,7 +20,7 @@ A scheme is three njit functions and its own data ``aux`` (a tuple: the solve st
 lubricated kernels, nothing with drag only):
 
 - ``first(pair_forces, s, aux, H0, remaining, worst, out) -> (ok, dt, last, vy0, Fw, worst)``
-  fills ``s.vel0, s.om0`` (and the ``out`` slots of the wall);
+  fills ``s.vel0, s.om0`` (and the wall fields of ``out``);
 - ``second(pair_forces, s, aux, H1, dt, worst) -> (ok, vy1, worst)`` fills ``s.vel1, s.om1``;
 - ``correct(spring_rates, s, aux, dt, vy0, vy1) -> (ok, vy1)`` may change ``s.vel1, s.om1,
   s.rate1`` (:func:`no_correction` for Heun);
@@ -178,6 +178,23 @@ class Parameters(NamedTuple):
     abort: float  #: overlap at which the call stops (the caller stiffens the springs)
 
 
+class Layer(NamedTuple):
+    """The layer a kernel call advances: its state arrays (``pos, xi, na`` updated in place)
+    and its layout (the engine's :class:`~granflow.particles.packing.Layout`)."""
+
+    pos: np.ndarray  #: (n, 2) positions: the mobile disks, the bottom wall, the top wall
+    radii: np.ndarray
+    c_t: np.ndarray  #: translational drag coefficients of the mobile disks
+    c_r: np.ndarray  #: rotational drag coefficients
+    n_mobile: int
+    top_start: int  #: index of the first top-wall disk
+    top_base_x: np.ndarray  #: x of the top-wall disks at offset 0
+    pairs: np.ndarray  #: (m, 2) the pair list
+    top_pairs: np.ndarray  #: indices into ``pairs`` of the mobile-top-wall pairs
+    xi: np.ndarray  #: (m, 2) tangential springs
+    na: np.ndarray  #: (n, 2) non-affine displacement since the pair-list build
+
+
 class Step(NamedTuple):
     """The state and work arrays of one call of :func:`run_steps` (the scheme reads them)."""
 
@@ -315,19 +332,20 @@ def no_correction(spring_rates, s, aux, dt, vy0, vy1):
 
 @njit(inline="always")
 def run_steps(
-    first, second, correct, pair_forces, spring_rates, pos, radii, c_t, c_r, n_mobile, top_start,
-    top_base_x, wall, pairs, top_pairs, xi, na, prm, strain_goal, max_steps, out, aux,
+    first, second, correct, pair_forces, spring_rates, layer, wall, prm, strain_goal, max_steps,
+    out, aux,
 ):  # fmt: skip
     """Steps of the scheme ``first, second, correct`` (module docstring) until
     ``out.strain`` reaches ``strain_goal``, the pair list needs a rebuild, an overlap passes
     ``prm.abort`` (the caller stiffens the springs), a solve fails, or ``max_steps`` steps
     were taken.
 
-    ``pos, xi, wall, na`` are updated in place; ``out.strain`` is the strain counter of
-    the caller (advanced here), ``out.status`` says why the call returned (a failed solve
-    leaves the state at the last completed step). ``na`` is the non-affine displacement since
-    the last pair-list build. Inlined into each entry point (module docstring).
+    ``layer`` is a :class:`Layer`: its ``pos, xi, na`` and the ``wall`` record are updated in
+    place; ``out.strain`` is the strain counter of the caller (advanced here), ``out.status``
+    says why the call returned (a failed solve leaves the state at the last completed step).
+    Inlined into each entry point (module docstring).
     """
+    pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, pairs, top_pairs, xi, na = layer
     n = pos.shape[0]
     m = pairs.shape[0]
     par = parameters(prm)

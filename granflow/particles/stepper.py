@@ -78,6 +78,7 @@ from granflow.particles.step_loop import (  # noqa: F401  (the engine's records 
     W_VY,
     WALL_DTYPE,
     WALL_STATE_SIZE,
+    Layer,
     from_array,
     no_correction,
     record,
@@ -173,31 +174,25 @@ def second_stage(pair_forces, s, aux, H1, dt, worst):
 
 
 @njit(cache=True, nogil=True)
-def advance_frictional(
-    pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na, prm,
-    strain_goal, max_steps, out,
-):  # fmt: skip
+def advance_frictional(layer, wall, prm, strain_goal, max_steps, out):
     """Drag-only steps (:func:`~granflow.particles.step_loop.run_steps`) with Cundall–Strack
-    friction (tangential springs, torques)."""
+    friction (tangential springs, torques): of the :class:`~granflow.particles.step_loop.Layer`
+    ``layer`` and the ``wall`` record, with the parameters ``prm``, until ``out.strain``
+    reaches ``strain_goal`` (or the loop stops earlier, ``out.status``)."""
     run_steps(
         first_stage, second_stage, no_correction,
         forces.pair_forces_frictional, forces.spring_rates_frictional,
-        pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na,
-        prm, strain_goal, max_steps, out, (),
+        layer, wall, prm, strain_goal, max_steps, out, (),
     )  # fmt: skip
 
 
 @njit(cache=True, nogil=True)
-def advance_frictionless(
-    pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na, prm,
-    strain_goal, max_steps, out,
-):  # fmt: skip
+def advance_frictionless(layer, wall, prm, strain_goal, max_steps, out):
     """Drag-only steps with normal springs only (``mu_p = 0``)."""
     run_steps(
         first_stage, second_stage, no_correction,
         forces.pair_forces_frictionless, forces.spring_rates_none,
-        pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na,
-        prm, strain_goal, max_steps, out, (),
+        layer, wall, prm, strain_goal, max_steps, out, (),
     )  # fmt: skip
 
 

@@ -268,9 +268,8 @@ def _work(n, m, n_unknown, out, dt_c):
 
 @njit(cache=True, nogil=True)
 def advance_implicit_frictional(
-    pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na, prm,
-    strain_goal, max_steps, out, state_a, state_m, gamma, contact_lub=-1.0,
-):  # fmt: skip
+    layer, wall, prm, strain_goal, max_steps, out, state_a, state_m, gamma, contact_lub=-1.0
+):
     """ROS2 steps (:func:`~granflow.particles.step_loop.run_steps`) with Cundall–Strack
     friction; arguments as the lubricated Heun kernel's, with two solve states for the same
     pair list (``state_a``: the stage-1 matrix ``R + g h K``, ``state_m``: the plain ``R`` of
@@ -278,30 +277,27 @@ def advance_implicit_frictional(
     ``contact_lub`` of both stages (at this call's ``k_n``; negative: the lubrication frozen at
     zero gap)."""
     par = parameters(prm)
-    ws = _work(pos.shape[0], pairs.shape[0], state_a.rhs.shape[0], out, par.dt_c)
-    kappa_eff = wall_drag(par.kappa_lx, c_t, n_mobile)
+    ws = _work(layer.pos.shape[0], layer.pairs.shape[0], state_a.rhs.shape[0], out, par.dt_c)
+    kappa_eff = wall_drag(par.kappa_lx, layer.c_t, layer.n_mobile)
     run_steps(
         first_stage, second_stage, third_stage,
         forces.pair_forces_frictional, forces.spring_rates_frictional,
-        pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na,
-        prm, strain_goal, max_steps, out,
+        layer, wall, prm, strain_goal, max_steps, out,
         Implicit(state_a, state_m, gamma, kappa_eff, contact_lub, True, ws),
     )  # fmt: skip
 
 
 @njit(cache=True, nogil=True)
 def advance_implicit_frictionless(
-    pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na, prm,
-    strain_goal, max_steps, out, state_a, state_m, gamma, contact_lub=-1.0,
-):  # fmt: skip
+    layer, wall, prm, strain_goal, max_steps, out, state_a, state_m, gamma, contact_lub=-1.0
+):
     """:func:`advance_implicit_frictional` with normal springs only."""
     par = parameters(prm)
-    ws = _work(pos.shape[0], pairs.shape[0], state_a.rhs.shape[0], out, par.dt_c)
-    kappa_eff = wall_drag(par.kappa_lx, c_t, n_mobile)
+    ws = _work(layer.pos.shape[0], layer.pairs.shape[0], state_a.rhs.shape[0], out, par.dt_c)
+    kappa_eff = wall_drag(par.kappa_lx, layer.c_t, layer.n_mobile)
     run_steps(
         first_stage, second_stage, third_stage,
         forces.pair_forces_frictionless, forces.spring_rates_none,
-        pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na,
-        prm, strain_goal, max_steps, out,
+        layer, wall, prm, strain_goal, max_steps, out,
         Implicit(state_a, state_m, gamma, kappa_eff, contact_lub, False, ws),
     )  # fmt: skip

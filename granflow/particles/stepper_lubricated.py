@@ -183,9 +183,8 @@ def second_stage(pair_forces, s, aux, H1, dt, worst):
 
 @njit(cache=True, nogil=True)
 def advance_lubricated_frictional(
-    pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na, prm,
-    strain_goal, max_steps, out, lub_state, contact_lub=-1.0,
-):  # fmt: skip
+    layer, wall, prm, strain_goal, max_steps, out, lub_state, contact_lub=-1.0
+):
     """Lubricated Heun steps (:func:`~granflow.particles.step_loop.run_steps`) with
     Cundall–Strack friction; arguments as the drag-only kernel's, plus ``lub_state``
     (:meth:`LubricatedSystem.numba_state` of ``pairs``) and ``contact_lub``, the squeeze
@@ -195,24 +194,21 @@ def advance_lubricated_frictional(
     run_steps(
         first_stage, second_stage, no_correction,
         forces.pair_forces_frictional, forces.spring_rates_frictional,
-        pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na,
-        prm, strain_goal, max_steps, out,
-        (lub_state, contact_lub, wall_drag(parameters(prm).kappa_lx, c_t, n_mobile)),
+        layer, wall, prm, strain_goal, max_steps, out,
+        (lub_state, contact_lub, wall_drag(parameters(prm).kappa_lx, layer.c_t, layer.n_mobile)),
     )  # fmt: skip
 
 
 @njit(cache=True, nogil=True)
 def advance_lubricated_frictionless(
-    pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na, prm,
-    strain_goal, max_steps, out, lub_state, contact_lub=-1.0,
-):  # fmt: skip
+    layer, wall, prm, strain_goal, max_steps, out, lub_state, contact_lub=-1.0
+):
     """:func:`advance_lubricated_frictional` with normal springs only."""
     run_steps(
         first_stage, second_stage, no_correction,
         forces.pair_forces_frictionless, forces.spring_rates_none,
-        pos, radii, c_t, c_r, n_mobile, top_start, top_base_x, wall, pairs, top_pairs, xi, na,
-        prm, strain_goal, max_steps, out,
-        (lub_state, contact_lub, wall_drag(parameters(prm).kappa_lx, c_t, n_mobile)),
+        layer, wall, prm, strain_goal, max_steps, out,
+        (lub_state, contact_lub, wall_drag(parameters(prm).kappa_lx, layer.c_t, layer.n_mobile)),
     )  # fmt: skip
 
 
@@ -282,9 +278,10 @@ class LubricatedStepper:
         """Centre distance up to which pairs must be listed: ``(1 + xi_c/2) 2 a_max``."""
         return (1.0 + GAP_CUTOFF / 2.0) * 2.0 * float(np.max(radii))
 
-    def advance(self, pair_forces, spring_rates, *args):
+    def advance(self, pair_forces, spring_rates, layer, wall, prm, strain_goal, max_steps, out):
         """:func:`stepper.advance`'s signature; the contact law is picked by ``pair_forces``."""
-        pairs, prm, radii = args[8], args[12], args[1]
+        pairs, radii = layer.pairs, layer.radii
+        args = (layer, wall, prm, strain_goal, max_steps, out)
         need = self.required_reach(radii)
         if prm.reach + prm.skin < need:
             skin = prm.skin
@@ -311,7 +308,6 @@ class LubricatedStepper:
             advance_lubricated_frictional(*args, self.state, contact_lub)
         else:
             advance_lubricated_frictionless(*args, self.state, contact_lub)
-        out = args[15]
         if out.status == STATUS_SOLVE_FAILED:
             raise SolverError(
                 "lubricated velocity solve failed (resistance matrix not positive definite or "

@@ -202,8 +202,9 @@ def _pair_kernel(a1, a2, ov0, k_n, t_r, implicit, dt):
     na = np.zeros((len(pos), 2))
 
     def overlap_at(t):
-        lub.advance(pf, sr, pos, radii, c_t, c_r, 2, top_start, xw.copy(), wall, pairs,
-                    cells.top_wall_pairs(pairs, top_start), xi, na, prm, t, 10**6, out)  # fmt: skip
+        layer = stepper.Layer(pos, radii, c_t, c_r, 2, top_start, xw.copy(), pairs,
+                              cells.top_wall_pairs(pairs, top_start), xi, na)  # fmt: skip
+        lub.advance(pf, sr, layer, wall, prm, t, 10**6, out)
         assert out.status == stepper.STATUS_GOAL
         return a1 + a2 - (pos[1, 0] - pos[0, 0])
 
@@ -354,15 +355,19 @@ def test_the_dashpot_follows_every_change_of_the_stiffness(relax_sheared):
 def _run_kernel(sim, goal, J):
     """The engine's loop without its bound: the step bound is whatever ``prm`` holds."""
     sim.prm.P_ext = 1.0 / J
-    lay = sim.layout
     worst = 0.0
     while sim.out.strain < goal:
         sim.out.overlap = 0.0
         sim._lubricated.advance(
-            sim.pair_forces, sim.spring_rates, sim.pos, sim.radii, sim.c_t, sim.c_r,
-            lay.n_mobile, lay.top_start, sim.top_base, sim.wall, sim.pairs, sim.top_pairs,
-            sim.xi, sim.na, sim.prm, goal, 200_000, sim.out,
-        )  # fmt: skip
+            sim.pair_forces,
+            sim.spring_rates,
+            sim.layer(),
+            sim.wall,
+            sim.prm,
+            goal,
+            200_000,
+            sim.out,
+        )
         worst = max(worst, sim.out.overlap)
         assert np.all(np.isfinite(sim.pos)) and np.isfinite(sim.H)
         if sim.out.status in (stepper.STATUS_REBUILD, stepper.STATUS_OVERLAP):

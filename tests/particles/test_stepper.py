@@ -47,11 +47,11 @@ def advance(s, goal, max_steps=10**6, friction=True):
     n_mob = 1
     top = (len(s["pos"]) - n_mob) // 2 + n_mob
     while True:
-        adv(
-            s["pos"], s["radii"], s["c_t"], s["c_r"], n_mob, top, s["top_base_x"],
-            s["wall"], s["pairs"], s["top_pairs"], s["xi"], s["na"], s["prm"], goal, max_steps,
-            out,
+        layer = stepper.Layer(
+            s["pos"], s["radii"], s["c_t"], s["c_r"], n_mob, top, s["top_base_x"], s["pairs"],
+            s["top_pairs"], s["xi"], s["na"],
         )  # fmt: skip
+        adv(layer, s["wall"], s["prm"], goal, max_steps, out)
         if out.status != stepper.STATUS_REBUILD:
             return out
         s["na"][:] = 0.0  # the pairs of these small systems never change
@@ -96,10 +96,8 @@ def test_top_wall_force_balance_holds_at_every_step(sheared_sim):
     for _ in range(20):
         sim.out.overlap = 0.0
         stepper.advance(
-            sim.pair_forces, sim.spring_rates, sim.pos, sim.radii, sim.c_t, sim.c_r,
-            lay.n_mobile, lay.top_start, sim.top_base, sim.wall, sim.pairs, sim.top_pairs,
-            sim.xi, sim.na, sim.prm, 10.0, 1, sim.out,
-        )  # fmt: skip
+            sim.pair_forces, sim.spring_rates, sim.layer(), sim.wall, sim.prm, 10.0, 1, sim.out
+        )
         o = sim.out
         dt, vy = o.dt, o.v_y
         lhs = sim.kappa * lx * vy

@@ -59,10 +59,15 @@ def fixed_steps(sim, strain, dt, implicit, J=1e-2, gamma=None):
     while sim.out.strain < goal:
         sim.out.overlap = 0.0
         lub.advance(
-            sim.pair_forces, sim.spring_rates, sim.pos, sim.radii, sim.c_t, sim.c_r,
-            lay.n_mobile, lay.top_start, sim.top_base, sim.wall, sim.pairs, sim.top_pairs,
-            sim.xi, sim.na, sim.prm, goal, 200_000, sim.out,
-        )  # fmt: skip
+            sim.pair_forces,
+            sim.spring_rates,
+            sim.layer(),
+            sim.wall,
+            sim.prm,
+            goal,
+            200_000,
+            sim.out,
+        )
         assert np.isfinite(sim.wall.H)
         if sim.out.status == stepper.STATUS_REBUILD:
             sim.rebuild()

@@ -20,15 +20,19 @@ def run_kernel(sim, goal, lubricated: LubricatedStepper | None, J=1e-2, shear=1.
     sim.prm.P_ext = 1.0 / J
     sim.prm.shear = shear
     sim.prm.dmax = sim.part.displacement_limit
-    lay = sim.layout
     kernel = stepper.advance if lubricated is None else lubricated.advance
     while sim.out.strain < goal:
         sim.out.overlap = 0.0
         kernel(
-            sim.pair_forces, sim.spring_rates, sim.pos, sim.radii, sim.c_t, sim.c_r,
-            lay.n_mobile, lay.top_start, sim.top_base, sim.wall, sim.pairs, sim.top_pairs,
-            sim.xi, sim.na, sim.prm, goal, 200_000, sim.out,
-        )  # fmt: skip
+            sim.pair_forces,
+            sim.spring_rates,
+            sim.layer(),
+            sim.wall,
+            sim.prm,
+            goal,
+            200_000,
+            sim.out,
+        )
         assert np.isfinite(sim.wall.H)
         if sim.out.status in (stepper.STATUS_REBUILD, stepper.STATUS_OVERLAP):
             sim.rebuild()
@@ -70,11 +74,12 @@ def test_lubricated_kernel_without_lubricated_pairs_follows_the_drag_only_kernel
         p, wall = pos.copy(), stepper.record(stepper.WALL_DTYPE, H=H)
         out = stepper.record(stepper.OUT_DTYPE)
         kernel = stepper.advance if lub is None else lub.advance
-        kernel(
-            pf, sr, p, radii, np.array([6 * math.pi]), np.array([8 * math.pi]), 1, 1 + n_wall,
-            xw.copy(), wall, pairs, cells.top_wall_pairs(pairs, 1 + n_wall),
-            np.zeros((len(pairs), 2)), np.zeros((len(p), 2)), prm, 0.05, 10**6, out,
+        layer = stepper.Layer(
+            p, radii, np.array([6 * math.pi]), np.array([8 * math.pi]), 1, 1 + n_wall, xw.copy(),
+            pairs, cells.top_wall_pairs(pairs, 1 + n_wall), np.zeros((len(pairs), 2)),
+            np.zeros((len(p), 2)),
         )  # fmt: skip
+        kernel(pf, sr, layer, wall, prm, 0.05, 10**6, out)
         results.append((p[0].copy(), wall.H))
     np.testing.assert_allclose(results[1][0], results[0][0], rtol=1e-12)
     assert results[1][1] == pytest.approx(results[0][1], rel=1e-12)  # falls at P_ext/kappa
