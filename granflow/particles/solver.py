@@ -65,30 +65,13 @@ GROW_STEP = 0.005
 GROW_RELAX = 5.0
 GROW_FINAL_RELAX = 20.0  # the last increment relaxes this many times longer
 
-#: engine.springs = "auto": the lubricated kernel integrates the springs implicitly when the
-#: explicit contact-time bound (at the "auto" fraction) is below this share of the affine
-#: displacement cap dmax / (gammadot 2 a_max). The implicit (ROS2) step costs 1.7-2.0 explicit
-#: ones at the auto stiffness and 3.1-3.6 with the stiffness raised 10-100 times (N = 600:
-#: three solves instead of two, and a stage-1 matrix whose stiffness part changes with every
-#: contact, refactorised at 0.45-1 steps in 1), and is then set by the displacement limit on the
-#: non-affine velocities, at 0.35, 0.18 and 0.09 of that cap at 1, 10 and 100 times the
-#: stiffness of J = 1.6e-3 (benchmarks/implicit_springs.py, the cost table): below 1/16 of the
-#: cap the implicit scheme was the faster one (1.7x per strain at 10x, 7x at 100x).
-AUTO_IMPLICIT_SHARE = 1.0 / 16.0
-
-#: "auto" stiffness: start at k = AUTO_K0 * P_ext / max_overlap, stiffen by TUNE_UP when an
-#: overlap passes TUNE_HIGH * bound, soften by TUNE_DOWN after TUNE_WINDOW strain below
-#: TUNE_LOW * bound; a kernel call stops early past ABORT * bound (or once the overlap grew
-#: by 10 %); no new stiffening within TUNE_COOLDOWN relaxation times of the last
-AUTO_K0 = 2.0
-TUNE_UP, TUNE_DOWN, TUNE_DOWN_MAX = 1.5, 1.3, 4.0
-TUNE_HIGH, TUNE_LOW, TUNE_ABORT = 0.8, 0.3, 0.9
-TUNE_WINDOW = 0.1
-TUNE_COOLDOWN = 5.0  # in contact relaxation times median(c)/k_n
-#: with lubrication a softening window lasts at least this many relaxation times
-#: (median(c) + 2 X_0)/k_n: a loaded contact's overlap grows on the dashpot time, and a
-#: window shorter than that would soften springs whose overlaps have not yet built up
-LUB_WINDOW_RELAX = 2.0
+#: the kernel records of a state dict (kept as flat float arrays, :func:`stepper.to_array`;
+#: the controller's ``tune`` likewise)
+RECORDS = {
+    "wall": stepper.WALL_DTYPE,
+    "prm": stepper.PARAM_DTYPE,
+    "out": stepper.OUT_DTYPE,
+}
 
 #: slots of :meth:`LubricatedSystem.numba_state` a checkpoint keeps: all of them (the kernels
 #: change the factorisation's row pattern ``li`` and values ``lx, d``, the matrix values, the
@@ -120,9 +103,11 @@ class Simulation:
         self.part, self.opts = part, opts
         self.cutoff = 2.0 * max(radii_pair)
         self.pair_forces, self.spring_rates = forces.make_pair_forces(part.friction > 0)
-        self.auto_stiffness = part.stiffness == "auto"
-        self.bound = part.max_overlap
         self.drag = scene.drag
+        from granflow.particles.controller import StepController
+
+        # the time-step bound, the spring scheme and the stiffness
+        self.control = StepController(self, auto_fraction=LUBRICATED_CONTACT_FRACTION)
         if _state is None:
             width = part.box_width(radii_pair, scene.rheology.phi_c)
             phi_t = min(GROW_PHI_MAX, float(scene.rheology.phi_ss(scene.protocol.J_initial)))
@@ -139,19 +124,15 @@ class Simulation:
             self.shrink = shrink
             radii[: layout.n_mobile] *= shrink  # grown to full size by compress()
             self.layout, self.radii, self.pos, self.top_base = layout, radii, pos, top_base
-            self.wall = np.zeros(stepper.WALL_STATE_SIZE)
-            self.wall[stepper.W_H] = H
-            self.prm = np.zeros(stepper.PARAM_SIZE)
+            self.wall = stepper.record(stepper.WALL_DTYPE, H=H)
+            self.prm = stepper.record(stepper.PARAM_DTYPE)
             self.phase = PHASE_COMPRESS
-            self.out = np.zeros(stepper.OUT_SIZE)
-            # window max overlap, window start, record max, steps and overlap at the last stiffening
-            self.tune = np.zeros(5)
+            self.out = stepper.record(stepper.OUT_DTYPE)
             self.pairs = np.zeros((0, 2), np.int64)
             self.xi = np.zeros((0, 2))
             self._setup_constants()
-            k0 = AUTO_K0 / (scene.protocol.J_initial * self.bound)
             self.c_t, self.c_r = self._drag_coefficients(None)
-            self._set_stiffness(k0 if self.auto_stiffness else float(part.stiffness))
+            self.control.set_stiffness(self.control.initial_stiffness(scene.protocol.J_initial))
             self.rebuild()
         else:
             self._load(_state)
@@ -163,30 +144,17 @@ class Simulation:
         width = lay.width
         r_top = self.radii[lay.top_start :]
         self.kappa = float(self.scene.walls.top.particle_kappa(float(r_top.sum()) / width))
-        self.prm[stepper.P_WIDTH] = width
-        self.prm[stepper.P_MU] = self.part.friction
-        self.prm[stepper.P_KAPPA] = self.kappa
-        self.prm[stepper.P_SKIN] = self.opts.skin
-        self.prm[stepper.P_REACH] = self.cutoff
-        self.prm[stepper.P_ABORT] = TUNE_ABORT * self.bound if self.auto_stiffness else np.inf
+        self.prm.width = width
+        self.prm.mu = self.part.friction
+        self.prm.kappa = self.kappa
+        self.prm.skin = self.opts.skin
+        self.prm.reach = self.cutoff
+        self.prm.abort = self.control.abort_overlap()
 
     def _drag_coefficients(self, local_phi):
         r = self.radii[: self.layout.n_mobile]
         c_t, c_r = self.drag.particle_coefficients(r, local_phi)
         return np.ascontiguousarray(c_t, float), np.ascontiguousarray(c_r, float)
-
-    def _set_stiffness(self, k_n: float):
-        """Set ``k_n`` (``k_t = k_n/2``) and the time-step bound at it. With
-        ``particles.contact_damping = "relaxation_time"`` the contact dashpot ``L_c`` (:meth:`
-        _contact_lub`) is proportional to ``k_n``: it is evaluated from ``prm[P_KN]`` wherever
-        the gap functions are (the kernels at every call, :meth:`lubrication_forces`, the bounds
-        of :meth:`_contact_time` and :meth:`_relaxation_time`), so it follows this change."""
-        old = self.prm[stepper.P_KN]
-        if old > 0 and self.xi.size:
-            self.xi *= old / k_n  # keep the tangential forces continuous
-        self.prm[stepper.P_KN] = k_n
-        self.prm[stepper.P_KT] = 0.5 * k_n
-        self._contact_time()
 
     def _lubricated_steps(self) -> bool:
         """Whether the lubricated kernel runs now (lubrication on, past the preparation)."""
@@ -212,129 +180,48 @@ class Simulation:
 
         return contact_squeeze_function(self.k_n, self._contact_relaxation_time())
 
-    def _contact_time(self):
-        """Time-step bound ``P_DTC = contact_time_fraction * t_c``.
-
-        ``t_c`` is the Heun stability limit of the stiffest isolated contact: ``c_min / k_n``
-        with drag only (two small disks, rate ``2 k_n / c_min``); with lubrication
-        ``2 / (k_n r)`` with ``r`` of
-        :func:`granflow.particles.stepper_lubricated.contact_relaxation_rate` (springs against
-        the contact's frozen-gap lubrication; a bound for the whole packing), about 4 times
-        ``c_min / k_n`` with friction and 500 times without. With the relaxation-time dashpot
-        (``particles.contact_damping``) the rate is that of the springs against it at the
-        present ``k_n`` (the normal modes relax on ``a t_r``, so the normal bound is
-        ``2 min(a) t_r``, whatever ``k_n``), and with ``particles.lubrication_shift = false``
-        against the unshifted gap functions. The fraction is
-        ``engine.contact_time_fraction`` ("auto": 0.25 drag-only, 0.8 lubricated). With
-        implicit springs (``engine.springs``) the tangential springs do not bound the step:
-        ``t_c`` is then ``2 / (k_n r_n)`` with ``r_n`` the rate of the normal spring against
-        its dashpot alone (``friction=False``), about 120 times longer.
-
-        While sheared, the step is also at most ``displacement_limit / (gammadot 2 a_max)``:
-        the displacement limit then caps the affine approach of two touching disks per step as
-        it caps their non-affine motion, so that an overlap grows by at most ``3 dmax`` per
-        step and the kernel's abort at ``TUNE_ABORT`` of the bound (10 % of it, 0.004 a at a
-        2 % bound) stops it before the bound. (Without it, a dilute layer at J ~ 1, whose
-        contact time is long, took steps of 0.01 strain, and binary collisions overshot the
-        bound by up to 0.35 % of the diameter.)
-        """
-        k_n = self.prm[stepper.P_KN]
-        lub = self._lubricated_steps()
-        shear = self.prm[stepper.P_SHEAR]
-        cap = np.inf
-        if shear > 0.0 and self.prm[stepper.P_DMAX] > 0.0:
-            cap = self.prm[stepper.P_DMAX] / (shear * 2.0 * float(self.radii.max()))
-        frac = self.opts.contact_fraction(lub)
-        self.implicit_springs = False
-        # the "auto" springs compare with the affine cap at gammadot = 1 when unsheared
-        ref = self.prm[stepper.P_DMAX] / (max(shear, 1.0) * 2.0 * float(self.radii.max()))
-        if lub:
-            t_c = 2.0 / (k_n * self._lubricated_rate(tangential=self.part.friction > 0))
-            springs = self.opts.springs
-            # (decided on the "auto" fraction: a user's smaller fraction must not switch it)
-            if springs == "implicit" or (
-                springs == "auto"
-                and self.part.friction > 0
-                and LUBRICATED_CONTACT_FRACTION * t_c < AUTO_IMPLICIT_SHARE * ref
-            ):
-                self.implicit_springs = True
-                t_c = 2.0 / (k_n * self._lubricated_rate(tangential=False))
-                frac = self.opts.contact_fraction(lub, implicit=True)
-        else:
-            t_c = float(self.c_t.min()) / k_n
-        dt = min(frac * t_c, cap)
-        self.prm[stepper.P_DTC] = dt
-
-    def _lubricated_rate(self, tangential: bool) -> float:
-        """``max mu_c / k_n`` of the scene's contacts, with or without the tangential springs,
-        against the scene's contact dashpot and gap functions (cached: it depends on the radii,
-        and with the relaxation-time dashpot on ``k_n``)."""
-        cache = self.__dict__.setdefault("_lub_rates", {})
-        shift, contact_lub = self._lubrication_shift(), self._contact_lub()
-        key = (tangential, shift, contact_lub)
-        if key not in cache:
-            from granflow.particles.stepper_lubricated import contact_relaxation_rate
-
-            if len(cache) > 64:  # (one entry per stiffness with the relaxation-time dashpot)
-                cache.clear()
-            cache[key] = contact_relaxation_rate(
-                self.radii, 0.5, tangential, continuous=shift, contact_lub=contact_lub
-            )  # k_t = k_n/2
-        return cache[key]
-
-    def _relaxation_time(self) -> float:
-        """A typical contact relaxation time (strain units): ``median(c) / k_n``, with
-        lubrication ``(median(c) + 2 X_0) / k_n`` (``X_0``: the normal dashpot of two disks of
-        the median radius, :func:`granflow.particles.lubrication.contact_dashpot`, with the
-        scene's contact damping: ``a k_n t_r`` with the relaxation-time dashpot, so the second
-        term is then ``2 a t_r``): twice the time on which a loaded contact's overlap relaxes
-        after a change of ``k_n``."""
-        c = float(np.median(self.c_t))
-        if self._lubricated_steps():
-            from granflow.particles.lubrication import contact_dashpot
-
-            key = (self._lubrication_shift(), self._contact_lub())
-            cached = getattr(self, "_x0_median", None)
-            if cached is None or cached[0] != key:
-                a = float(np.median(self.radii[: self.layout.n_mobile]))
-                x0 = float(contact_dashpot(a, a, continuous=key[0], contact_lub=key[1]))
-                cached = self._x0_median = (key, x0)
-            c += 2.0 * cached[1]
-        return c / self.k_n
-
     @property
     def k_n(self) -> float:
-        return float(self.prm[stepper.P_KN])
+        return float(self.prm.k_n)
 
     @property
     def H(self) -> float:
-        return float(self.wall[stepper.W_H])
+        return float(self.wall.H)
 
     @property
     def strain(self) -> float:
         """Strain (time, in compression) within the current phase."""
-        return float(self.out[stepper.O_STRAIN])
+        return float(self.out.strain)
+
+    def layer(self) -> stepper.Layer:
+        """The kernels' view of the layer (:class:`~granflow.particles.step_loop.Layer`): the
+        present arrays, which a kernel call updates in place."""
+        lay = self.layout
+        return stepper.Layer(
+            self.pos, self.radii, self.c_t, self.c_r, lay.n_mobile, lay.top_start, self.top_base,
+            self.pairs, self.top_pairs, self.xi, self.na,
+        )  # fmt: skip
 
     def rebuild(self):
         """New pair list (springs carried over), reset the displacement tracking, and the
         local-phi drag coefficients when the drag law asks for them."""
         lay = self.layout
         stepper.set_top_wall(
-            self.pos, lay.top_start, self.top_base, self.wall[stepper.W_OFFSET], self.H, lay.width
+            self.pos, lay.top_start, self.top_base, self.wall.offset, self.H, lay.width
         )
         new = cells.neighbour_pairs(self.pos, lay.n_mobile, lay.width, self.cutoff + self.opts.skin)
         self.xi = cells.carry_springs(self.pairs, self.xi, new, lay.n_total)
         self.pairs = new
         self.top_pairs = cells.top_wall_pairs(new, lay.top_start)
         self.na = np.zeros((lay.n_total, 2))
-        self.wall[stepper.W_STRAIN_SINCE_BUILD] = 0.0
-        self.wall[stepper.W_NA_Y] = 0.0
+        self.wall.strain_since_build = 0.0
+        self.wall.na_y = 0.0
         if self.drag.needs_local_phi:
             phi = forces.local_area_fraction(
                 self.pos, self.radii, self.pairs, lay.n_mobile, lay.width, self.cutoff
             )
             self.c_t, self.c_r = self._drag_coefficients(phi)
-            self._contact_time()
+            self.control.contact_time()
 
     def checkpoint_state(self) -> dict[str, np.ndarray]:
         """:meth:`state_dict` at a restart point (the run goes on unchanged: a checkpoint
@@ -355,7 +242,11 @@ class Simulation:
             if st is None:
                 continue
             for i in WARM_SLOTS:
-                out[f"{tag}_{i}"] = np.array(st[i], copy=True)
+                field = st[i]
+                if isinstance(field, np.record):
+                    out[f"{tag}_{i}"] = stepper.to_array(field)
+                else:
+                    out[f"{tag}_{i}"] = np.array(field, copy=True)
         return out
 
     def _restore_warm(self, st) -> None:
@@ -371,6 +262,9 @@ class Simulation:
                 continue
             fresh = list(lub.system.numba_state(self.pairs))
             for i in WARM_SLOTS:
+                if isinstance(fresh[i], np.record):
+                    fresh[i] = stepper.from_array(fresh[i].dtype, st[f"{tag}_{i}"])
+                    continue
                 saved = np.asarray(st[f"{tag}_{i}"], dtype=fresh[i].dtype)
                 if saved.shape != fresh[i].shape:
                     return  # not this pair list's: start cold
@@ -396,10 +290,10 @@ class Simulation:
             "radii": self.radii.copy(),
             "pos": self.pos.copy(),
             "top_base_x": self.top_base.copy(),
-            "wall": self.wall.copy(),
-            "prm": self.prm.copy(),
-            "out": self.out.copy(),
-            "tune": self.tune.copy(),
+            "wall": stepper.to_array(self.wall),
+            "prm": stepper.to_array(self.prm),
+            "out": stepper.to_array(self.out),
+            "tune": stepper.to_array(self.control.tune),
             "pairs": self.pairs.copy(),
             "xi": self.xi.copy(),
             "na": self.na.copy(),
@@ -412,8 +306,13 @@ class Simulation:
         self.phase = int(st["phase"])
         nm, nb, nt = (int(v) for v in st["layout"])
         self.layout = Layout(nm, nb, nt, float(st["width"]))
-        for key in ("radii", "pos", "wall", "prm", "out", "tune", "xi", "na", "c_t", "c_r"):
+        for key in ("radii", "pos", "xi", "na", "c_t", "c_r"):
             setattr(self, key, np.array(st[key], dtype=float))
+        for key, dtype in RECORDS.items():
+            setattr(self, key, stepper.from_array(dtype, st[key]))
+        from granflow.particles.controller import TUNE_DTYPE
+
+        self.control.tune = stepper.from_array(TUNE_DTYPE, st["tune"])
         self.top_base = np.array(st["top_base_x"], dtype=float)
         self.pairs = np.array(st["pairs"], dtype=np.int64).reshape(-1, 2)
         self.xi = self.xi.reshape(-1, 2)
@@ -469,11 +368,11 @@ class Simulation:
             )
         sim.member = int(member)
         sim.events_done = 0
-        sim.prm[stepper.P_MU] = part.friction
+        sim.prm.mu = part.friction
         if part.friction == 0.0:
             sim.xi[...] = 0.0
-        sim.prm[stepper.P_KAPPA] = sim.kappa
-        sim.prm[stepper.P_ABORT] = TUNE_ABORT * sim.bound if sim.auto_stiffness else np.inf
+        sim.prm.kappa = sim.kappa
+        sim.prm.abort = sim.control.abort_overlap()
         if sim.drag.needs_local_phi:
             phi = forces.local_area_fraction(
                 sim.pos, sim.radii, sim.pairs, lay.n_mobile, lay.width, sim.cutoff
@@ -481,12 +380,12 @@ class Simulation:
             sim.c_t, sim.c_r = sim._drag_coefficients(phi)
         else:
             sim.c_t, sim.c_r = sim._drag_coefficients(None)
-        if not sim.auto_stiffness and float(part.stiffness) != sim.k_n:
-            sim._set_stiffness(float(part.stiffness))
+        if not sim.control.auto and float(part.stiffness) != sim.k_n:
+            sim.control.set_stiffness(float(part.stiffness))
         if not part.lubrication:
             sim._lubricated = None
         sim.start_phase(PHASE_PRESHEAR)
-        sim._contact_time()
+        sim.control.contact_time()
         return sim
 
     # ------------------------------------------------------------------ stepping
@@ -494,19 +393,14 @@ class Simulation:
     def advance_to(self, goal: float, J_ext: float, shear: float = 1.0, dmax=None, pressure=None):
         """Advance the current phase to strain (time) ``goal`` at constant ``J_ext``
         (``pressure`` overrides ``P_ext = 1/J_ext`` on the top wall)."""
-        old_P = self.prm[stepper.P_PEXT]
+        old_P = self.prm.P_ext
         new_P = 1.0 / J_ext if pressure is None else pressure
-        self.prm[stepper.P_PEXT] = new_P
-        if self.auto_stiffness and self.phase != PHASE_COMPRESS and 0.0 < old_P < new_P:
-            # a pressure rise (a compaction step): at once at least the stiffness a run starts
-            # with at this pressure, before the loaded wall lands on springs of the old one
-            # (else each kernel call overshoots the abort threshold by a step of wall travel)
-            k_start = AUTO_K0 * new_P / self.bound
-            if k_start > self.k_n:
-                self._set_stiffness(k_start)
-        self.prm[stepper.P_SHEAR] = shear
-        self.prm[stepper.P_DMAX] = self.part.displacement_limit if dmax is None else dmax
-        self._contact_time()  # its affine cap depends on the shear and the limit
+        self.prm.P_ext = new_P
+        if self.phase != PHASE_COMPRESS:
+            self.control.pressure_rise(old_P, new_P)
+        self.prm.shear = shear
+        self.prm.dmax = self.part.displacement_limit if dmax is None else dmax
+        self.control.contact_time()  # its affine cap depends on the shear and the limit
         lay = self.layout
         kernel = stepper.advance
         # issue 4: the lubricated twin, same arguments (the preparation by disk growth stays
@@ -514,8 +408,8 @@ class Simulation:
         # pair-list validity (the kernels' rebuild test): for the contacts (reach 2 a_max,
         # margin engine.skin) or, lubricated, for every pair within the lubrication cut-off
         # (reach 1.25 (a_i + a_j), margin what the list radius 2 a_max + skin leaves beyond it)
-        self.prm[stepper.P_REACH] = self.cutoff
-        self.prm[stepper.P_SKIN] = self.opts.skin
+        self.prm.reach = self.cutoff
+        self.prm.skin = self.opts.skin
         if self.part.lubrication and self.phase != PHASE_COMPRESS:
             from granflow.particles.stepper_lubricated import LubricatedStepper
 
@@ -529,122 +423,42 @@ class Simulation:
             self._lubricated.set_contact_model(shift, t_r)
             kernel = self._lubricated.advance
             reach = LubricatedStepper.required_reach(self.radii)
-            self.prm[stepper.P_REACH] = reach
-            self.prm[stepper.P_SKIN] = self.cutoff + self.opts.skin - reach
+            self.prm.reach = reach
+            self.prm.skin = self.cutoff + self.opts.skin - reach
         stop = self.stop
-        while self.out[stepper.O_STRAIN] < goal:
+        while self.out.strain < goal:
             if stop is not None and stop.is_set():  # another thread took Ctrl-C
                 raise KeyboardInterrupt
-            self.out[stepper.O_OVERLAP] = 0.0
-            if kernel is not stepper.advance:  # the scheme _contact_time chose at this k_n
-                self._lubricated.implicit = self.implicit_springs
+            self.out.overlap = 0.0
+            if kernel is not stepper.advance:  # the scheme contact_time chose at this k_n
+                self._lubricated.implicit = self.control.implicit_springs
             kernel(
                 self.pair_forces,
                 self.spring_rates,
-                self.pos,
-                self.radii,
-                self.c_t,
-                self.c_r,
-                lay.n_mobile,
-                lay.top_start,
-                self.top_base,
+                self.layer(),
                 self.wall,
-                self.pairs,
-                self.top_pairs,
-                self.xi,
-                self.na,
                 self.prm,
                 goal,
                 200_000,
                 self.out,
             )
-            if not (np.isfinite(self.wall[stepper.W_H]) and np.isfinite(self.out[stepper.O_DT])):
+            if not (np.isfinite(self.wall.H) and np.isfinite(self.out.dt)):
                 raise SolverError(
                     f"particle run diverged at strain {self.strain:.6g} (phase {self.phase})"
                 )
-            ov = float(self.out[stepper.O_OVERLAP])
-            self.tune[2] = max(self.tune[2], ov)
-            self._retune(ov)
-            if self.out[stepper.O_STATUS] in (stepper.STATUS_REBUILD, stepper.STATUS_OVERLAP):
+            ov = float(self.out.overlap)
+            tune = self.control.tune
+            tune.record_max = max(tune.record_max, ov)
+            self.control.retune(ov)
+            if self.out.status in (stepper.STATUS_REBUILD, stepper.STATUS_OVERLAP):
                 self.rebuild()
-            if self.on_return is not None and self.out[stepper.O_STRAIN] < goal:
+            if self.on_return is not None and self.out.strain < goal:
                 self.on_return(self)  # between two kernel calls: a state like any other
-
-    def _retune(self, ov: float):
-        """The "auto" stiffness: stiffen when the largest overlap grows past
-        ``TUNE_HIGH * bound`` (at once to the stiffness that holds the present largest force
-        at 60 % of the bound), soften after ``TUNE_WINDOW`` strain below ``TUNE_LOW * bound``.
-        An overlap left over from a softer spring relaxes by itself and is not stiffened
-        again (``tune[4]``: the overlap at the last stiffening)."""
-        if not self.auto_stiffness:
-            return
-        t = self.tune
-        t[0] = max(t[0], ov)
-        now = self.strain
-        high = TUNE_HIGH * self.bound
-        if ov < high:
-            t[4] = 0.0
-        # a typical contact relaxation time (strain units), slowed by the dashpots
-        relax = self._relaxation_time()
-        cool = TUNE_COOLDOWN * relax
-        since = now - t[3] if now >= t[3] else np.inf  # a new phase restarts the clock
-        # stiffen at once while the overlap grows past the last stiffening's; an overlap
-        # that stays high (but does not grow) gets TUNE_COOLDOWN relaxation times first
-        near = ov > TUNE_ABORT * self.bound
-        lub = self._lubricated_steps()
-        # with lubrication a stiffened contact's overlap still creeps on for a dashpot time
-        # (a delayed response, not a new load): only a 2 % growth counts below 98 % of the
-        # bound, and no hard push
-        creep = 1.02 if (not near or (lub and ov < 0.98 * self.bound)) else 1.0
-        growing = ov > creep * t[4] or (near and since >= cool)
-        if lub and ov >= 0.98 * self.bound and self.out[stepper.O_STATUS] == stepper.STATUS_OVERLAP:
-            growing = True  # an overlap still growing at the bound: stiffen whatever t[4] says
-        # drag only: an overlap can grow by 3 dmax per step (two non-affine displacements and
-        # the affine approach, both capped at the displacement limit, see _contact_time); past
-        # ``cap`` one more step could cross the bound: stiffen at once if it still grows, and
-        # stop the kernel there
-        cap = max(
-            TUNE_ABORT * self.bound,
-            self.bound - 3.0 * self.prm[stepper.P_DMAX] / (2.0 * float(self.radii.min())),
-        )
-        critical = not lub and ov >= cap
-        if critical:  # (a loaded overlap that stays past cap: stiffened after the cooldown)
-            growing = ov > t[4] or since >= cool
-        if not lub and since < relax and ov <= min(1.02 * t[4], self.bound):
-            # within a contact relaxation time (of the present k) of the last stiffening only
-            # a 2 % growth counts: the overlaps need that long to answer it; pushes on any
-            # growth ran k away (x4 per one-step kernel call past the cap) to dt ~ 1e-9
-            growing = False
-        window = max(TUNE_WINDOW, LUB_WINDOW_RELAX * relax) if lub else TUNE_WINDOW
-        if ov > high and growing:
-            target = ov
-            if lub and t[4] > 0.0 and 0.0 < since < np.inf:
-                # the overlap the present load would reach: it grows on the dashpot time
-                # relax/2 at the rate seen since the last stiffening
-                target += max(ov - t[4], 0.0) / since * 0.5 * relax
-            factor = min(4.0, max(TUNE_UP, target / (0.6 * self.bound)))
-            if (near or critical) and not lub:  # still growing at the bound: a hard push
-                factor = 4.0
-            self._set_stiffness(self.k_n * factor)
-            t[0], t[1], t[3], t[4] = 0.0, now, now, ov
-        elif self.strain - t[1] >= window:
-            if t[0] < TUNE_LOW * self.bound:
-                # soften towards the stiffness holding the window's largest overlap at 60 %
-                factor = max(1.0 / TUNE_DOWN_MAX, t[0] / (0.6 * self.bound))
-                self._set_stiffness(self.k_n * min(factor, 1.0 / TUNE_DOWN))
-            t[0], t[1] = 0.0, self.strain
-        # stop the kernel early when the overlap nears the bound (or, past it, keeps growing)
-        abort = max(TUNE_ABORT * self.bound, min(0.98 * self.bound, 1.1 * ov), 1.01 * ov)
-        if lub and ov < self.bound:  # the dashpot-delayed growth stops at the bound itself
-            abort = min(abort, self.bound)
-        if not lub:
-            abort = min(abort, cap)
-        self.prm[stepper.P_ABORT] = abort
 
     def start_phase(self, phase: int):
         self.phase = phase
-        self.out[stepper.O_STRAIN] = 0.0
-        self.tune[0], self.tune[1] = 0.0, 0.0
+        self.out.strain = 0.0
+        self.control.new_phase()
 
     def compress(self):
         """Preparation: grow the inserted disks to full size between fixed walls (no shear,
@@ -652,13 +466,14 @@ class Simulation:
         times; the pre-shear that follows frees the top wall under ``P_ext``."""
         lay = self.layout
         r_full = self.radii[: lay.n_mobile] / self.shrink
-        kappa, mu = self.prm[stepper.P_KAPPA], self.prm[stepper.P_MU]
-        self.prm[stepper.P_KAPPA] = 1e300  # the wall stays put while the disks grow,
-        self.prm[stepper.P_MU] = 0.0  # frictionless (no frictional jamming below phi_target)
-        auto, self.auto_stiffness = self.auto_stiffness, False
+        kappa, mu = self.prm.kappa, self.prm.mu
+        self.prm.kappa = 1e300  # the wall stays put while the disks grow,
+        self.prm.mu = 0.0  # frictionless (no frictional jamming below phi_target)
+        control = self.control
+        auto, control.auto = control.auto, False
         J = self.scene.protocol.J_initial
         dmax = min(0.02, COMPRESS_DMAX_FACTOR * self.part.displacement_limit)
-        abort, self.prm[stepper.P_ABORT] = self.prm[stepper.P_ABORT], np.inf
+        abort, self.prm.abort = self.prm.abort, np.inf
         s = self.shrink
         t = 0.0
         while True:
@@ -666,7 +481,7 @@ class Simulation:
             self.grown = s  # (the progress hooks': the size reached)
             self.radii[: lay.n_mobile] = r_full * s
             relax = GROW_RELAX * (GROW_FINAL_RELAX if s == 1.0 else 1.0)
-            t += relax * self.prm[stepper.P_DTC] / self.opts.contact_fraction(False)
+            t += relax * self.prm.dt_c / self.opts.contact_fraction(False)
             self.advance_to(t, J, shear=0.0, dmax=dmax, pressure=0.0)
             if s == 1.0:
                 break
@@ -676,99 +491,39 @@ class Simulation:
             self.rebuild()  # local area fractions of the grown layer
         else:
             self.c_t, self.c_r = self._drag_coefficients(None)
-        self.prm[stepper.P_KAPPA], self.prm[stepper.P_MU] = kappa, mu
-        self.prm[stepper.P_ABORT] = abort
-        self.auto_stiffness = auto
+        self.prm.kappa, self.prm.mu = kappa, mu
+        self.prm.abort = abort
+        control.auto = auto
         self.start_phase(PHASE_PRESHEAR)
-        self._contact_time()  # the lubricated kernel's bound from here on (if lubricated)
+        control.contact_time()  # the lubricated kernel's bound from here on (if lubricated)
 
     # ------------------------------------------------------------------ measurements
 
     def contact_forces(self):
         """``(force, fpair)`` at the current state (springs untouched)."""
-        lay = self.layout
-        n = lay.n_total
-        force = np.zeros((n, 2))
-        torque = np.zeros(n)
-        fpair = np.zeros((self.pairs.shape[0], 2))
-        self.pair_forces(
-            self.pos,
-            self.radii,
-            self.pairs,
-            self.xi.copy(),
-            lay.width,
-            self.prm[stepper.P_KN],
-            self.prm[stepper.P_KT],
-            self.prm[stepper.P_MU],
-            force,
-            torque,
-            fpair,
-        )
+        force, _, fpair = measure.layer_contact_forces(self)
         return force, fpair
 
     def lubrication_forces(self, J_ext: float) -> np.ndarray:
         """Lubrication pair forces at the current state (force on ``j``, ``(m, 2)``).
 
         The velocities are those of the lubricated solve at this configuration, exactly the
-        first Heun stage of the next step (same contact forces, wall load ``P_ext l_x`` with
-        ``P_ext = 1/J_ext``, wall drag ``kappa l_x``): ``-R_lub (U - U_inf) + R_FE : E_inf``.
-        Disk ``i`` then balances contact + lubrication + Stokes drag to solver precision; its
-        velocities are kept in ``self.last_lubricated_solve = (U' (N, 3), v_y)`` and the pairs'
-        hydrodynamic stresslets on their two spheres in ``self.last_lubricated_stresslets``
-        ``(m, 6)`` (:func:`measure.pair_lubrication_stresslets`). A record and a profile at the
-        same state share one solve.
+        first Heun stage of the next step (:func:`measure.lubricated_measurement`):
+        ``-R_lub (U - U_inf) + R_FE : E_inf``. Disk ``i`` then balances contact + lubrication
+        + Stokes drag to solver precision; its velocities are kept in
+        ``self.last_lubricated_solve = (U' (N, 3), v_y)`` and the pairs' hydrodynamic
+        stresslets on their two spheres in ``self.last_lubricated_stresslets`` ``(m, 6)``. A
+        record and a profile at the same state share one solve.
         """
-        from granflow.particles.lubricated_solve import solve_lubricated
-        from granflow.particles.resistance import LubricatedSystem
-        from granflow.particles.step_loop import wall_drag
-
         key = (self.strain, float(J_ext), self.k_n)
         cached = getattr(self, "_lub_cache", None)
         if cached is not None and cached[0] == key and np.array_equal(cached[1], self.pos):
             self.last_lubricated_solve, self.last_lubricated_stresslets = cached[3], cached[4]
             return cached[2]
-        lay = self.layout
-        n = lay.n_total
-        force = np.zeros((n, 2))
-        torque = np.zeros(n)
-        fpair = np.zeros((self.pairs.shape[0], 2))
-        self.pair_forces(
-            self.pos, self.radii, self.pairs, self.xi.copy(), lay.width, self.prm[stepper.P_KN],
-            self.prm[stepper.P_KT], self.prm[stepper.P_MU], force, torque, fpair,
-        )  # fmt: skip
-        # as the lubricated kernels: a wall without resistance gets a negligible drag
-        kappa_lx = float(wall_drag(self.kappa * lay.width, self.c_t, lay.n_mobile))
-        lub = LubricatedSystem(
-            lay.n_mobile, lay.top_start, n, continuous=self._lubrication_shift(),
-            contact_lub=self._contact_lub(),
-        )  # fmt: skip
-        # the time loop's solve (its assembly and numba LDL), on a fresh state: a first-stage
-        # solve of a step from a cold start, so the loop's warm state is left alone
-        state = lub.numba_state(self.pairs)
-        vel, om = np.zeros((n, 2)), np.zeros(n)
-        _, _, status = solve_lubricated(
-            force, torque, self.pos, self.radii, self.pairs, lay.width, self.c_t, self.c_r,
-            lay.n_mobile, lay.top_start, 1.0, self.H,
-            float(fpair[self.top_pairs, 1].sum()) - lay.width / J_ext, kappa_lx, state, vel, om,
-            lub.contact_lub,
-        )  # fmt: skip
-        if status != 0:
-            raise SolverError(
-                "lubricated velocity solve of the measurement failed (resistance matrix not "
-                f"positive definite or residual too large) at strain {self.strain:.6g}"
-            )
-        x = state.x
-        u_na = x[: 3 * lay.n_mobile].reshape(lay.n_mobile, 3).copy()
-        v_y = float(x[-1]) if lub.has_wall else 0.0
-        self.last_lubricated_solve = (u_na, v_y)
-        fl, _ = lub.pair_forces(self.pos, self.radii, lay.width, u_na, v_y, shear=1.0, u_top=self.H)
-        st = measure.pair_lubrication_stresslets(
-            self.pos, self.radii, self.pairs, lay.width, lay.n_mobile, lay.top_start, u_na, v_y,
-            shear=1.0, u_top=self.H, delta=lub.delta, gap_cutoff=lub.gap_cutoff,
-            continuous=lub.continuous, contact_lub=lub.contact_lub,
-        )  # fmt: skip
+        fl, solved, st = measure.lubricated_measurement(self, J_ext)
+        self.last_lubricated_solve = solved
         self.last_lubricated_stresslets = st
-        self._lub_cache = (key, self.pos.copy(), fl, (u_na, v_y), st)
+        self._lub_cache = (key, self.pos.copy(), fl, solved, st)
         return fl
 
     def measure(self, J_ext: float) -> dict[str, float]:
@@ -821,16 +576,16 @@ class Simulation:
             "Pp_bottom_over_Pext": p_bot / P_ext,
             "Pp_mean_over_Pext": syy / area / P_ext,
             "tau_mean_over_Pext": -syx / area / P_ext + J_ext,  # + eta_f gammadot / P_ext
-            "max_overlap": float(self.tune[2]),
-            "dt": float(self.out[stepper.O_DT]),
+            "max_overlap": float(self.control.tune.record_max),
+            "dt": float(self.out.dt),
             "stiffness": self.k_n,
             "Pp_top_over_Pext": p_top / P_ext,
-            "wall_velocity": float(self.wall[stepper.W_VY]),
+            "wall_velocity": float(self.wall.v_y),
             "tau_virial_over_Pext": -syx / area / P_ext,
             "tau_top_pairs_over_Pext": -f_top / lay.width / P_ext,
             "tau_bottom_over_Pext": f_bot / lay.width / P_ext,
         }
-        self.tune[2] = 0.0
+        self.control.tune.record_max = 0.0
         return rec
 
     def profiles(self, J_ext: float):
@@ -1060,7 +815,7 @@ def run_member(
         prog.record(sim)  # the end of the pre-shear: strain 0, at J_initial
         _keep_state(hk, 0.0, sim)
         sim.start_phase(PHASE_RUN)
-        sim.tune[2] = 0.0
+        sim.control.tune.record_max = 0.0
         sim.events_done = 0
         cps.now(sim)  # at the step
     events = _events(scene)
