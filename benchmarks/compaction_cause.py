@@ -220,32 +220,43 @@ def _print(out: dict) -> None:
 
 
 def figure(out: dict, path: Path) -> None:
+    """``H_i - H`` (top) and ``P_p(0)/P_ext`` (bottom) against ``t P_f/eta`` (left) and the
+    strain (right): particles (points), Darcy–Reynolds (lines), darcy-reynolds-load (dashed)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex="col", sharey="row")
     colors = {"0.001": "C0", "0.0001": "C1", "1e-05": "C2"}
-    for ax, kind, label in zip(axes, ("by_time", "by_strain"), ("t P_f / eta", "strain")):
-        for jf, r in out["J_f"].items():
-            c = colors.get(jf, "k")
-            pts = [float(k) for k in r["particles"][kind]]
-            v = np.array([r["particles"][kind][f"{k:g}"]["dH"] for k in pts], float)
-            ok = np.isfinite(v[:, 0])
-            x = np.array(pts)
-            ax.errorbar(x[ok], v[ok, 0], yerr=v[ok, 1], fmt="o", color=c,
-                        label=f"particles J_f = {jf}")  # fmt: skip
-            dr = np.array([r["darcy-reynolds"][kind][f"{k:g}"]["dH"] for k in pts], float)
-            ax.plot(x, dr, "-", color=c, label=f"Darcy–Reynolds J_f = {jf}")
-        ax.set_xscale("log")
-        ax.set_xlabel(label)
-        ax.grid(alpha=0.3)
-    axes[0].set_ylabel("H_i - H  [a]")
-    axes[1].legend(fontsize=7)
-    fig.suptitle(f"compaction from J_i = {out['J_i']:g}, N = 150: does it collapse on t P_f/eta?")
+    for row, (q, qlabel) in enumerate((("dH", "H_i - H  [a]"), ("Pp", "P_p(0) / P_ext"))):
+        for col, (kind, label) in enumerate((("by_time", "t P_f / eta"), ("by_strain", "strain"))):
+            ax = axes[row, col]
+            for jf, r in out["J_f"].items():
+                c = colors.get(jf, "k")
+                pts = list(r["particles"][kind])
+                x = np.array([float(k) for k in pts])
+                v = np.array([r["particles"][kind][k][q] for k in pts], float)
+                ok = np.isfinite(v[:, 0])
+                ax.errorbar(x[ok], v[ok, 0], yerr=v[ok, 1], fmt="o", color=c,
+                            label=f"particles J_f = {jf}")  # fmt: skip
+                for model, style, name in (("darcy-reynolds", "-", "DR 0.28"),
+                                           ("darcy-reynolds-load", "--", "DR-load")):  # fmt: skip
+                    m = np.array([r[model][kind][k][q] for k in pts], float)
+                    ax.plot(x, m, style, color=c, label=f"{name}, J_f = {jf}")
+            ax.set_xscale("log")
+            ax.grid(alpha=0.3)
+            if row == 1:
+                ax.set_xlabel(label)
+            if col == 0:
+                ax.set_ylabel(qlabel)
+    axes[0, 1].legend(fontsize=6, ncol=1)
+    g, a = out["load"]["gamma0"], out["load"]["alpha"]
+    fig.suptitle(f"compaction from J_i = {out['J_i']:g}, N = 150, 10 realisations: particles,\n"
+                 f"Darcy–Reynolds (gamma0 0.28), darcy-reynolds-load (gamma0 {g:g}, alpha {a:g})",
+                 fontsize=10)  # fmt: skip
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=110)
 
 
 if __name__ == "__main__":
