@@ -193,9 +193,9 @@ def own_version() -> str:
 
 def _folder_name(dist) -> str:
     """The distribution name its metadata folder's name gives (``granflow-0.1.0.dist-info``,
-    ``granflow.egg-info``: ``granflow``), without parsing its metadata (about a millisecond
-    per distribution, which over a large environment was most of the start-up of every
-    ``granflow`` command); the metadata's name where the folder gives none."""
+    ``granflow.egg-info``: ``granflow``), without parsing its metadata (a cost per
+    distribution, paid over the whole environment at the start-up of every ``granflow``
+    command); the metadata's name where the folder gives none."""
     name = getattr(dist, "_normalized_name", None)
     return name if isinstance(name, str) and name else _dist_name(dist)
 

@@ -1,4 +1,4 @@
-"""The numba DEM engine: bidisperse disks between frozen-particle walls (issues 3 and 4).
+"""The numba DEM engine: bidisperse disks between frozen-particle walls.
 
 Modules: :mod:`~granflow.particles.config` (scene sections), :mod:`~.packing` (initial
 states), :mod:`~.cells` (pair lists), :mod:`~.forces` (contact kernels),

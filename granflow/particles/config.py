@@ -138,7 +138,7 @@ class ParticleSection(Law):
         ``"auto"`` keeps the largest overlap below 2 % of the pair's mean diameter and retunes
         itself during the run. ``k_t = k_n / 2``.
     lubrication : bool
-        Pairwise regularised lubrication (issue 4, :mod:`granflow.particles.stepper_lubricated`;
+        Pairwise regularised lubrication (:mod:`granflow.particles.stepper_lubricated`;
         the ``particles-*`` scenes set it; ``engine.skin = "auto"`` then lists every pair
         within the lubrication cut-off). False: the drag-only fast path.
     contact_damping : {"lubrication", "relaxation_time"}
@@ -367,7 +367,7 @@ class ParticleOptions(Law):
         ``"auto"`` is 0.8, 1.5 times fewer steps than 0.5 at J = 1.6e-3, the positions then
         drifting from a run at 0.25 by 8e-6 a over 0.05 strain, against 4e-6 a at 0.5,
         ``benchmarks/implicit_springs.py``). With implicit springs (below)
-        the tangential springs no longer bound the step and ``t_c`` is that of the normal spring
+        the tangential springs do not bound the step and ``t_c`` is that of the normal spring
         against its dashpot, ``2 / (k_n mu_n)`` (``"auto"``: 0.8; fractions above 1 are
         allowed with ``springs = "implicit"`` only, up to 20: the implicit step is stable
         beyond 1, at a cost in accuracy, see ``benchmarks/implicit_springs.py``; an explicit

@@ -403,7 +403,7 @@ class Simulation:
         self.control.contact_time()  # its affine cap depends on the shear and the limit
         lay = self.layout
         kernel = stepper.advance
-        # issue 4: the lubricated twin, same arguments (the preparation by disk growth stays
+        # the lubricated twin, same arguments (the preparation by disk growth stays
         # drag-only: it is not the physics and the dashpots would only slow its relaxation)
         # pair-list validity (the kernels' rebuild test): for the contacts (reach 2 a_max,
         # margin engine.skin) or, lubricated, for every pair within the lubrication cut-off
@@ -548,8 +548,8 @@ class Simulation:
 
         Approximation: the virial keeps the contact part unsymmetrised (``r_y F_x``) and the
         couple the rotational drag passes to the fluid out; against the stress that balances
-        the dissipated power this is 1 % low at J = 0.1 and 0.1 % at 1e-2 (time averages,
-        drag-only; the helper review of this session), below the statistical error of mu.
+        the dissipated power it is low by a share that grows with ``J`` and stays below the
+        statistical error of mu (the drag-only comparison: CHANGELOG.md).
         """
         lay = self.layout
         P_ext = 1.0 / J_ext
@@ -850,7 +850,7 @@ def run_member(
 
 
 class ParticleSolver(Solver):
-    """The numba DEM engine of the paper's pressure-imposed sheared layer (issue 3)."""
+    """The numba DEM engine of the paper's pressure-imposed sheared layer."""
 
     name = "particles"
     Options = ParticleOptions
@@ -887,7 +887,7 @@ class ParticleSolver(Solver):
                 f"{width:.4g} a wide (here {H_c:.3g} a at phi_c)",
                 part.count,
             )
-        if part.lubrication:  # issue 4: the pair list must reach the lubrication cut-off
+        if part.lubrication:  # the pair list must reach the lubrication cut-off
             from granflow.particles.config import MIN_LUBRICATION_MARGIN, lubrication_skin
 
             need = lubrication_skin(max(radii), MIN_LUBRICATION_MARGIN)

@@ -1,4 +1,4 @@
-"""Shear stress at the walls and the drag moment of the particle layer (issue 3, mu(J)).
+"""Shear stress at the walls and the drag moment of the particle layer (for mu(J)).
 
 Conventions as :mod:`granflow.particles.measure` (engine units: lengths in ``a``, 2D stresses
 as forces per length in ``eta_f gammadot a``). A pair ``(i, j)`` of the pair list has

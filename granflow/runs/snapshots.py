@@ -133,7 +133,7 @@ def read_snapshot(group, strain: float, where: str = "<run>", members: int = 0) 
         for name in g.array_keys():
             a = g[name]
             out[name] = a[...]
-            # (the engine unit: a store from issue 13 on keeps it beside pint's "1")
+            # (the engine unit, kept beside pint's "1"; an older store has ``units`` only)
             units[name] = str(a.attrs.get("granflow_units", a.attrs.get("units", "")))
     except Exception as exc:
         raise StoreError(f"snapshot {near:g} of {where!r} cannot be read: {exc}") from None

@@ -22,11 +22,11 @@ Every array has ``dimension_names``, a ``units`` attribute that pint parses (``d
 ``units`` is ``1`` and ``granflow_units`` names the scale (``1/shear_rate``, the scene's
 quantities), which :meth:`Run.to_xarray` (``si=True``) applies. The series' dimension is
 ``strain`` (``series/strain`` is its coordinate for xarray), the profiles' ``strain`` and
-``cell`` (stores written before issue 13 name them ``record`` and ``profile``).
+``cell`` (older stores name them ``record`` and ``profile``).
 
-``preshear/`` (particle runs from issue 13 on) holds the records of the pre-shear, before the
-step, with strains relative to the step (negative, the last one 0): the approach to the
-steady state the step starts from. :attr:`Run.series` never includes them
+``preshear/`` (particle runs; absent from older stores) holds the records of the pre-shear,
+before the step, with strains relative to the step (negative, the last one 0): the approach
+to the steady state the step starts from. :attr:`Run.series` never includes them
 (:attr:`Run.preshear`, ``to_xarray(preshear=True)``).
 
 Consolidated metadata: ``series/`` and ``profiles/`` carry their arrays' shapes in the group's
@@ -172,7 +172,7 @@ def _unreadable(where: str, name: str, exc: BaseException) -> StoreError:
     )
 
 
-# the writer's names, importable from here as before the writer had its own module
+# the writer's names (defined in granflow.runs.writer), also importable from here
 _WRITER_NAMES = (
     "StoreWriter",
     "write_member_mean",
@@ -537,7 +537,7 @@ class Run:
 
     @property
     def preshear(self) -> dict[str, np.ndarray]:
-        """The records of the pre-shear (``preshear/``; particle runs from issue 13 on): the
+        """The records of the pre-shear (``preshear/``; particle runs, not older stores): the
         same names as :attr:`series`, ``strain`` relative to the step (negative, the last one
         0, at ``J_initial``). Empty for a run without one. Never part of :attr:`series`."""
         if self._preshear is None:
