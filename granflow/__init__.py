@@ -4,9 +4,9 @@ Public API: :func:`load_scene`, :func:`run`, :func:`open_run`, :func:`sweep`,
 :func:`open_sweep`, and the base classes
 :class:`SteadyRheology`, :class:`Closure`, :class:`Drag`, :class:`Wall`, :class:`Solver`.
 
-The public names are imported on first use (module ``__getattr__``): ``import granflow`` costs
-a few milliseconds and imports no numpy, pint, zarr, numba or matplotlib, so the ``granflow``
-command pays only for what it runs (``benchmarks/startup.py``).
+The public names are imported on first use (module ``__getattr__``): ``import granflow``
+imports no numpy, pint, zarr, numba or matplotlib, so the ``granflow`` command pays only for
+what it runs (``benchmarks/startup.py``).
 
 Run as the ``granflow`` command, Ctrl-C while granflow is still importing exits at once with
 status 130 and one line, not a traceback; the CLI's :func:`granflow.cli.main` then takes

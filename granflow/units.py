@@ -31,10 +31,11 @@ CACHE_ENV = "GRANFLOW_UNIT_CACHE"
 def make_registry(cache_folder: str | os.PathLike | None = ":auto:") -> pint.UnitRegistry:
     """pint's default registry, its parsed definitions cached on disk.
 
-    Parsing pint's definition files takes about 0.3 s in every process; pint caches the
-    parsed result (keyed by the files' content and pint's version, so an upgrade or an edited
-    file is parsed again) in ``cache_folder`` (``":auto:"``: pint's folder in the user cache,
-    ``~/.cache/pint`` on Linux), and a process that finds it loads it in a few milliseconds.
+    Parsing pint's definition files is a fixed cost of every process; pint caches the parsed
+    result (keyed by the files' content and pint's version, so an upgrade or an edited file is
+    parsed again) in ``cache_folder`` (``":auto:"``: pint's folder in the user cache,
+    ``~/.cache/pint`` on Linux), and a process that finds it loads it instead of parsing
+    (``benchmarks/startup.py``).
     A folder that cannot be created or written (a read-only home, a full disk) falls back to
     parsing the files, with the same registry; ``None`` does not use the cache.
     """

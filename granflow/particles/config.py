@@ -241,7 +241,7 @@ class ParticleSection(Law):
 
     @staticmethod
     def quick_overrides() -> dict[str, float]:
-        """``--set`` overrides giving the ``--quick`` size (about a minute on one core)."""
+        """``--set`` overrides giving the ``--quick`` size (a small layer, short strains)."""
         return {
             "particles.count": QUICK["count"],
             "particles.width_over_a": QUICK["width_over_a"],
@@ -362,11 +362,10 @@ class ParticleOptions(Law):
         of the stiffest isolated contact: ``c_min / k_n`` with drag only (a packing's
         multi-contact modes relax up to 3 times faster: ``"auto"`` is 0.25), with lubrication
         ``2 / (k_n max mu_c)`` (:func:`granflow.particles.stepper_lubricated.
-        contact_relaxation_rate`, a proven bound for every linearised mode of the packing, its
-        stiffest mode measured at 0.76 of it; the Heun step is stable for fractions below 1:
-        ``"auto"`` is 0.8, 1.5 times fewer steps than 0.5 at J = 1.6e-3, the positions then
-        drifting from a run at 0.25 by 8e-6 a over 0.05 strain, against 4e-6 a at 0.5,
-        ``benchmarks/implicit_springs.py``). With implicit springs (below)
+        contact_relaxation_rate`, a proven bound for every linearised mode of the packing;
+        the Heun step is stable for fractions below 1: ``"auto"`` is 0.8, its steps and
+        accuracy against smaller fractions in ``benchmarks/README.md``). With implicit
+        springs (below)
         the tangential springs do not bound the step and ``t_c`` is that of the normal spring
         against its dashpot, ``2 / (k_n mu_n)`` (``"auto"``: 0.8; fractions above 1 are
         allowed with ``springs = "implicit"`` only, up to 20: the implicit step is stable

@@ -18,13 +18,12 @@ from granflow.particles import step_loop
 
 #: engine.springs = "auto": the lubricated kernel integrates the springs implicitly when the
 #: explicit contact-time bound (at the "auto" fraction) is below this share of the affine
-#: displacement cap dmax / (gammadot 2 a_max). The implicit (ROS2) step costs 1.7-2.0 explicit
-#: ones at the auto stiffness and 3.1-3.6 with the stiffness raised 10-100 times (N = 600:
-#: three solves instead of two, and a stage-1 matrix whose stiffness part changes with every
-#: contact, refactorised at 0.45-1 steps in 1), and is then set by the displacement limit on the
-#: non-affine velocities, at 0.35, 0.18 and 0.09 of that cap at 1, 10 and 100 times the
-#: stiffness of J = 1.6e-3 (benchmarks/implicit_springs.py, the cost table): below 1/16 of the
-#: cap the implicit scheme was the faster one (1.7x per strain at 10x, 7x at 100x).
+#: displacement cap dmax / (gammadot 2 a_max). An implicit (ROS2) step costs several explicit
+#: ones (three solves instead of two, and a stage-1 matrix whose stiffness part changes with
+#: every contact, so it is refactorised often) and its length is then set by the displacement
+#: limit on the non-affine velocities, a share of that cap: it pays only where the explicit
+#: bound is a small share of the cap (the threshold's costs: benchmarks/README.md,
+#: implicit_springs.py).
 AUTO_IMPLICIT_SHARE = 1.0 / 16.0
 
 #: "auto" stiffness: start at k = AUTO_K0 * P_ext / max_overlap, stiffen by TUNE_UP when an
@@ -155,8 +154,8 @@ class StepController:
         it caps their non-affine motion, so that an overlap grows by at most ``3 dmax`` per
         step and the kernel's abort at ``TUNE_ABORT`` of the bound (10 % of it, 0.004 a at a
         2 % bound) stops it before the bound. (Without it, a dilute layer at J ~ 1, whose
-        contact time is long, took steps of 0.01 strain, and binary collisions overshot the
-        bound by up to 0.35 % of the diameter.)
+        contact time is long, would take long steps, and the affine approach of a binary
+        collision within one step would overshoot the bound.)
         """
         sim = self.sim
         prm = sim.prm

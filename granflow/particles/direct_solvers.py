@@ -55,8 +55,8 @@ class _DirectSolver:
 class CholmodSolver(_DirectSolver):
     """Sparse Cholesky through CHOLMOD (scikit-sparse): symbolic analysis once per pattern.
 
-    ``mode`` is CHOLMOD's ``"simplicial"`` (no BLAS threads; the default, fastest measured
-    here on these matrices) or ``"supernodal"``.
+    ``mode`` is CHOLMOD's ``"simplicial"`` (no BLAS threads; the default) or
+    ``"supernodal"``.
     """
 
     name = "cholmod"
@@ -236,8 +236,8 @@ class NumbaLDLSolver(_DirectSolver):
 def make_direct_solver(name: str = "auto") -> _DirectSolver:
     """A direct solver by name: ``"cholmod"``, ``"superlu"``, ``"ldl"``, ``"cholespy"``, ``"auto"``.
 
-    ``"auto"`` is CHOLMOD when scikit-sparse is installed, the numba LDL otherwise (faster than
-    SuperLU here: ``benchmarks/lubrication_solver.py``).
+    ``"auto"`` is CHOLMOD when scikit-sparse is installed, the numba LDL otherwise (no
+    dependency; its cost against SuperLU's: ``benchmarks/README.md``).
     """
     if name == "auto":
         name = "cholmod" if cholmod_available() else "ldl"

@@ -19,13 +19,12 @@ fallback without scikit-sparse),
 SciPy's SuperLU (fill-reducing permutation reused) or a block-Jacobi preconditioned conjugate
 gradient warm-started from the last solution that falls back to a direct solve when it stalls.
 By default the direct solvers also reuse their last numerical factorisation as the
-preconditioner of a warm-started CG (the matrix changes little from one step to the next) and
-refactorise only when that CG needs more than 6 iterations to a relative residual of 1e-9: at
-N = 600 this halves the cost of a step at the same accuracy (``benchmarks/lubrication_solver.py``;
-6 iterations to 1e-9 instead of 12 to 1e-12: 0.76 (N = 600) and 0.69 (N = 150) times the time
-per strain of a lubricated layer at J = 1.6e-3, one pair of runs each with about 15 % timing
-noise, ``benchmarks/implicit_springs.py``; a direct solve is accepted at a relative residual of
-1e-8).
+preconditioner of a warm-started CG (the matrix changes little from one step to the next, so
+a few iterations on the old factor cost less than a new factorisation) and refactorise only
+when that CG needs more than ``refactor_iterations`` (default 6) iterations to a relative
+residual of ``reuse_tol`` (default 1e-9); a direct solve is accepted at a relative residual of
+``check_tol`` (default 1e-8). The costs of these choices: ``benchmarks/README.md``
+(``lubrication_solver.py``, ``implicit_springs.py``).
 
 Where the pieces are: the assembly of ``A x = b`` (the particle layout, the unknowns) in
 :mod:`granflow.particles.assembly`; the CSR product, the ``L D L^T`` and the one conjugate
@@ -279,9 +278,9 @@ class LubricatedSystem:
         """The arrays :func:`solve_lubricated` needs, for ``pairs`` (or the current pair list).
 
         Build it again after every pair-list rebuild (cost: the pattern, SuperLU's ordering of
-        a surrogate SPD matrix with the same pattern, and the elimination tree: a few ms at
-        N = 600). Its ``prm`` is the parameter record (:data:`LUB_DTYPE`), where
-        ``solve_lubricated`` also counts iterations and factorisations.
+        a surrogate SPD matrix with the same pattern, and the elimination tree). Its ``prm`` is
+        the parameter record (:data:`LUB_DTYPE`), where ``solve_lubricated`` also counts
+        iterations and factorisations.
         """
         if pairs is not None:
             self.set_pairs(pairs)

@@ -543,8 +543,8 @@ class Simulation:
         moving at ``gammadot H`` apart, whatever its profile; ``J_ext`` in units of ``P_ext``,
         the ``+ J`` term of the steady ``mu(J)``). ``tau_top_pairs`` is the pair (contact and
         lubrication) forces of the mobile disks on the top-wall disks alone: it misses what the
-        fluid passes on to the layers next to the walls, where the disks slip (0.60 where the
-        total is 0.82 at ``J = 0.1``, benchmarks/particles_mu_of_J.py).
+        fluid passes on to the layers next to the walls, where the disks slip, and so falls
+        short of the total (``benchmarks/particles_mu_of_J.py``; CHANGELOG.md).
 
         Approximation: the virial keeps the contact part unsymmetrised (``r_y F_x``) and the
         couple the rotational drag passes to the fluid out; against the stress that balances
@@ -979,7 +979,7 @@ def start_state(scene, member: int) -> tuple[dict | None, str]:
 
 
 def quick_scene(scene):
-    """The ``--quick`` size of a particle scene (well under a minute on one core).
+    """The ``--quick`` size of a particle scene (a short check of a scene, not a result).
 
     :meth:`ParticleSection.quick_overrides` (N = 150 in a box 20 a wide, pre-shear 2, strain
     2), with the strain after the step shortened by ``sqrt(J_min / 1.6e-3)`` when the
@@ -1065,8 +1065,8 @@ def _run_info(scene, length: int | None = None) -> RunInfo:
         extra_series=EXTRA_SERIES,
         profile_strains=tuple(p.record_profiles_at),
         extra_units=dict(EXTRA_UNITS),
-        # the preparation is short (not predicted); the pre-shear and the run cost about
-        # alike per strain (the --quick dilation scene: 22 and 15 s per strain)
+        # the preparation is short (not predicted); the pre-shear and the run are weighted
+        # alike per strain (both are sheared layers of the same disks)
         phases=(
             ("prepare", 1.0, 0.0),
             ("pre-shear", float(scene.particles.preshear_strain), 1.0),

@@ -33,14 +33,10 @@ contacts (``V_w`` of :func:`add_contact_stiffness`): without it the method is on
 (L-stable) for both roots of ``g^2 - 2 g + 1/2 = 0``. Verwer et al.'s ``1 + 1/sqrt(2)``
 (:data:`GAMMA`, the default) keeps the stage value ``y_n + h k1`` between ``y_n`` and the stiff
 limit; with ``1 - 1/sqrt(2)`` (:data:`GAMMA_SMALL`) it overshoots that limit 2.4 times (a
-spring stretched the other way, a contact opened). Measured side by side
-(``benchmarks/implicit_springs.py``, the ``gamma`` table: the error of a stiffened layer's
-height change after 0.01 strain against a resolved run): at up to 10 explicit bounds the small
-root errs 2 to 10 times less (both under 0.5 %); at 30 bounds Verwer's errs 7 % against 13 %
-(k_n = 5e5) and 0.9 % against 19 % (5e6); at 100 bounds it depends on the case (one step over
-the whole transient at 5e5: 30 % against 4 %; eight steps at 5e6: 1.3 % against 16 %). The
-engine's ``"auto"`` choice runs the implicit path at many bounds, hence Verwer's. Both stay
-stable at every step tried (up to 100 bounds).
+spring stretched the other way, a contact opened). Which root is the more accurate depends
+on how many explicit bounds a step spans (``benchmarks/README.md``, the ``gamma`` table of
+``implicit_springs.py``: the small root at a few bounds, Verwer's at tens); the engine's
+``"auto"`` choice runs the implicit path at many bounds, hence Verwer's.
 
 Time step: ``dt <= prm.dt_c`` (the engine's bound, :meth:`StepController.contact_time`), and
 the displacement limit on the stage-1 velocities ``k1`` (which depend on ``dt``: a step whose

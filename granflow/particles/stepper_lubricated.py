@@ -75,8 +75,7 @@ def contact_relaxation_rate(
     layer is at least the sum of its contact blocks (drag and the other pairs only add to it)
     and ``K`` is the sum of the ``K_c``, every linearised contact mode of the packing relaxes
     at most at ``max_c mu_c`` (Rayleigh quotients), a bound of the stiffest mode with any
-    number of contacts per disk (measured at 0.76 of it in sheared layers at J = 1e-3 and
-    1e-2). The Heun step is then stable for ``dt < 2 / max mu_c``.
+    number of contacts per disk. The Heun step is then stable for ``dt < 2 / max mu_c``.
 
     Returns ``max mu_c / k_n`` over every pair of the distinct radii in ``radii`` (walls
     included). With friction the tangential spring against the ``ln(1/delta)`` shear and

@@ -823,8 +823,8 @@ DEFAULT_P_REL, DEFAULT_P_ABS, DEFAULT_HEIGHT = 0.02, 0.01, 0.005
 ERROR_FLOOR = 0.1
 #: the paper reports nothing before strain 0.01 (earlier values depend on the stiffness)
 MIN_STRAIN = 0.01
-#: relative step of the finite-difference Jacobian (in ln x for positive parameters): well
-#: above the continuum engine's tolerance noise, measured at 0.15 % of the difference
+#: relative step of the finite-difference Jacobian (in ln x for positive parameters): large
+#: enough that the difference stands well above the continuum engine's tolerance noise
 DIFF_STEP = 1e-3
 
 

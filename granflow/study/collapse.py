@@ -17,16 +17,15 @@ How the particle points are made (one *source* per ``J_i`` and size, branches pe
 - a source is one lubricated pre-shear at ``J_i`` of ``settle + (n - 1) spacing`` strain that
   keeps a restart state every ``spacing`` strain (``particles.keep_states_every``); its last
   ``n`` states seed the ``n`` realisations of every branch from it. States ``spacing`` = 2
-  strain apart are several correlation times apart (the rigid-limit study measured a lag-1
-  correlation of neighbouring realisations of P_p(0) at 0.01 within its error of 0);
+  strain apart are several correlation times apart (the lag-1 correlation of neighbouring
+  realisations: ``benchmarks/README.md``, the rigid-limit study);
 - a branch (``particles.start_from``, one store with the ``n`` realisations) re-equilibrates
   ``reeq`` strain at ``J_i`` at the branch's stiffness, then steps to ``J_f`` and records to
   ``strain`` (0.01, plus 0.03 if asked). A dilation's branches take a fixed stiffness
   ``factor k_ref`` (``k_ref``: the source's auto stiffness at its kept states, median); a
   compaction's, whose pressure rises ``J_i/J_f`` times, the auto stiffness with the overlap
-  bound ``2 %/factor``. ``benchmarks/rigid_limit.py`` measured the cost of the choice: at
-  N = 600 the dilation's P_p(0)/P_ext at 0.01 is 44 at k_ref, 32 at 4 k_ref and 28 +- 5 in the
-  rigid limit (Darcy–Reynolds 24.1); a compaction showed no stiffness dependence. The default
+  bound ``2 %/factor``. A stiffer branch is closer to the rigid limit and costs more steps
+  (the stiffness dependence: ``benchmarks/README.md``, ``rigid_limit.py``). The default
   ``factor`` is 4.
 - the continuum models run on each branch's twin (:func:`granflow.study.twin.continuum_scene`:
   the particles' ``H_i`` and top-wall ``kappa`` at the step), with the scene's rheology and the
