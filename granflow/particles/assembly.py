@@ -298,12 +298,13 @@ def lubrication_pair_forces(
     """Hydrodynamic pair forces ``-R_lub V' + R_FE : E_inf`` once the velocities are known.
 
     ``u_na (N, 3)`` are the mobile disks' non-affine velocities and ``v_y`` the top wall's
-    vertical velocity (as returned by :meth:`LubricatedSystem.solve`). Writes ``fpair (m, 2)``,
-    the lubrication force on ``j`` exerted through the pair (on ``i`` it is the opposite, the
-    engine's contact convention), and ``tpair (m, 2)``, the lubrication torques on ``i`` and
-    ``j``. Inactive pairs get zeros. For the method of planes, and for the stresses: the pair's
-    leading-order hydrodynamic stresslet is the dipole ``-(a_i + a_j) sym(n (x) fpair)``
-    (branch vector at contact distance; :mod:`granflow.particles.lubrication`).
+    vertical velocity (as returned by
+    :meth:`~granflow.particles.resistance.LubricatedSystem.solve`). Writes ``fpair (m, 2)``, the
+    lubrication force on ``j`` exerted through the pair (on ``i`` it is the opposite, the engine's
+    contact convention), and ``tpair (m, 2)``, the lubrication torques on ``i`` and ``j``. Inactive
+    pairs get zeros. For the method of planes, and for the stresses: the pair's leading-order
+    hydrodynamic stresslet is the dipole ``-(a_i + a_j) sym(n (x) fpair)`` (branch vector at contact
+    distance; :mod:`granflow.particles.lubrication`).
     """
     exy = 0.5 * shear
     omega_inf = -0.5 * shear

@@ -2,9 +2,9 @@
 resistance.LubricatedSystem`, ``method = "cholmod" | "ldl" | "superlu" | "cholespy"``).
 
 The time loop uses none of them but :class:`NumbaLDLSolver`'s ordering and symbolic analysis
-(:meth:`LubricatedSystem.numba_state`); the others serve the object layer's ``method`` choice,
-its tests (``tests/particles/test_resistance.py``) and the solver comparison of
-``benchmarks/lubrication_solver.py``.
+(:meth:`~granflow.particles.resistance.LubricatedSystem.numba_state`); the others serve the object
+layer's ``method`` choice, its tests (``tests/particles/test_resistance.py``) and the solver
+comparison of ``benchmarks/lubrication_solver.py``.
 """
 
 from __future__ import annotations

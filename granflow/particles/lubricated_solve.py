@@ -44,7 +44,8 @@ class SolveState(NamedTuple):
     prm: np.record  #: parameters and counters (:data:`LUB_DTYPE`)
 
 
-#: the parameters and counters of a numba solve state (:meth:`LubricatedSystem.numba_state`)
+#: the parameters and counters of a numba solve state
+#: (:meth:`~granflow.particles.resistance.LubricatedSystem.numba_state`)
 LUB_DTYPE = np.dtype(
     [
         ("delta", np.float64),  #: lubrication regularisation
@@ -70,7 +71,8 @@ def cold_copy(state: SolveState, continuous: bool) -> SolveState:
     """A solve state on ``state``'s pattern and ordering (shared, read only) with its own
     numerical arrays, no factorisation held and the gap functions ``continuous``: its first
     solve factorises afresh, exactly as that of a new state for the same pair list
-    (:meth:`LubricatedSystem.numba_state`), and ``state`` is left as it was."""
+    (:meth:`~granflow.particles.resistance.LubricatedSystem.numba_state`), and ``state`` is left as
+    it was."""
     src = state.prm
     prm = record(
         LUB_DTYPE,
@@ -257,13 +259,13 @@ def solve_lubricated(
     contact_lub=-1.0,
 ):
     """Lubricated velocity solve callable from a numba time loop (the drop-in for
-    :func:`solve_drag_only`, plus the top wall).
+    :func:`~granflow.particles.resistance.solve_drag_only`, plus the top wall).
 
-    ``state`` is :meth:`LubricatedSystem.numba_state` for the current pair list (its numba LDL
-    factorisation is reused as a CG preconditioner while that converges within
-    ``refactor_iterations``). Writes the full velocities ``vel (>=N, 2)`` and ``omega (>=N,)``
-    of the mobile disks. Returns ``(vmax, v_y, status)``: the largest non-affine speed, the top
-    wall's vertical velocity, and 0 (solved), 1 (matrix not positive definite) or 2 (residual
+    ``state`` is :meth:`~granflow.particles.resistance.LubricatedSystem.numba_state` for the current
+    pair list (its numba LDL factorisation is reused as a CG preconditioner while that converges
+    within ``refactor_iterations``). Writes the full velocities ``vel (>=N, 2)`` and ``omega
+    (>=N,)`` of the mobile disks. Returns ``(vmax, v_y, status)``: the largest non-affine speed, the
+    top wall's vertical velocity, and 0 (solved), 1 (matrix not positive definite) or 2 (residual
     above ``check_tol``): on a non-zero status nothing is written and the caller must stop.
     ``contact_lub``: the squeeze function in contact (:func:`assemble_state`).
     """

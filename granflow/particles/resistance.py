@@ -113,7 +113,7 @@ class LubricatedSystem:
         (:func:`granflow.particles.lubrication.contact_squeeze_function`, proportional to
         ``k_n``: set it again when the stiffness changes); negative (the default) for the
         lubrication frozen at zero gap. The numba solve of :meth:`numba_state` takes it as an
-        argument instead (:func:`solve_lubricated`).
+        argument instead (:func:`~granflow.particles.lubricated_solve.solve_lubricated`).
     cg_tol, cg_maxiter, cg_stall :
         CG relative-residual tolerance, iteration cap and stall window.
     check_tol : float
@@ -275,7 +275,8 @@ class LubricatedSystem:
         return fpair, tpair
 
     def numba_state(self, pairs=None) -> SolveState:
-        """The arrays :func:`solve_lubricated` needs, for ``pairs`` (or the current pair list).
+        """The arrays :func:`~granflow.particles.lubricated_solve.solve_lubricated` needs, for
+        ``pairs`` (or the current pair list).
 
         Build it again after every pair-list rebuild (cost: the pattern, SuperLU's ordering of
         a surrogate SPD matrix with the same pattern, and the elimination tree). Its ``prm`` is

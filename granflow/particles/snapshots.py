@@ -9,8 +9,9 @@ trajectory):
 - velocities: drag only, the diagonal solve of the step
   (:func:`granflow.particles.resistance.solve_drag_only`: ``U_i = U_inf(y_i) + F_i / c_i``),
   the top wall moving with ``(gammadot H, v_y)`` (``v_y`` of the last step); lubricated, the
-  lubricated solve at this configuration (:meth:`Simulation.lubrication_forces`, which a record
-  and a profile at the same state share) and its top-wall velocity;
+  lubricated solve at this configuration
+  (:meth:`~granflow.particles.solver.Simulation.lubrication_forces`, which a record and a profile at
+  the same state share) and its top-wall velocity;
 - lubrication forces (lubricated scenes only): that solve's pair forces, ``+F`` on ``j`` and
   ``-F`` on ``i`` of every pair (the engine's convention), summed per disk.
 

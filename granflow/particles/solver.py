@@ -73,9 +73,10 @@ RECORDS = {
     "out": stepper.OUT_DTYPE,
 }
 
-#: slots of :meth:`LubricatedSystem.numba_state` a checkpoint keeps: all of them (the kernels
-#: change the factorisation's row pattern ``li`` and values ``lx, d``, the matrix values, the
-#: right-hand side, the last solution and the counters; the rest is checked for its shape)
+#: slots of :meth:`~granflow.particles.resistance.LubricatedSystem.numba_state` a checkpoint keeps:
+#: all of them (the kernels change the factorisation's row pattern ``li`` and values ``lx, d``, the
+#: matrix values, the right-hand side, the last solution and the counters; the rest is checked for
+#: its shape)
 WARM_SLOTS = tuple(range(15))
 
 

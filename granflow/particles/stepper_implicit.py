@@ -38,13 +38,13 @@ on how many explicit bounds a step spans (``benchmarks/README.md``, the ``gamma`
 ``implicit_springs.py``: the small root at a few bounds, Verwer's at tens); the engine's
 ``"auto"`` choice runs the implicit path at many bounds, hence Verwer's.
 
-Time step: ``dt <= prm.dt_c`` (the engine's bound, :meth:`StepController.contact_time`), and
-the displacement limit on the stage-1 velocities ``k1`` (which depend on ``dt``: a step whose
-``k1`` moves a disk, or a resisted top wall, by more than the limit is shortened and its stage 1
-solved again; the step is chosen from the last one's velocities, with a 10 % slack on the
-limit so that a step is rarely solved twice, ``out.retries`` counts those). The next step
-is at most 1.25 times the last one, and stays the same when the last velocities would not
-allow that.
+Time step: ``dt <= prm.dt_c`` (the engine's bound,
+:meth:`~granflow.particles.controller.StepController.contact_time`), and the displacement limit on
+the stage-1 velocities ``k1`` (which depend on ``dt``: a step whose ``k1`` moves a disk, or a
+resisted top wall, by more than the limit is shortened and its stage 1 solved again; the step is
+chosen from the last one's velocities, with a 10 % slack on the limit so that a step is rarely
+solved twice, ``out.retries`` counts those). The next step is at most 1.25 times the last one, and
+stays the same when the last velocities would not allow that.
 """
 
 from __future__ import annotations

@@ -186,10 +186,10 @@ def advance_lubricated_frictional(
 ):
     """Lubricated Heun steps (:func:`~granflow.particles.step_loop.run_steps`) with
     Cundall–Strack friction; arguments as the drag-only kernel's, plus ``lub_state``
-    (:meth:`LubricatedSystem.numba_state` of ``pairs``) and ``contact_lub``, the squeeze
-    function in contact at this call's ``k_n`` (negative: the lubrication frozen at zero gap;
-    :func:`granflow.particles.lubrication.gap_functions`). A failed solve stops the loop with
-    ``out.status = STATUS_SOLVE_FAILED``."""
+    (:meth:`~granflow.particles.resistance.LubricatedSystem.numba_state` of the layer's pair
+    list) and ``contact_lub``, the squeeze function in contact at this call's ``k_n`` (negative:
+    the lubrication frozen at zero gap; :func:`granflow.particles.lubrication.gap_functions`). A
+    failed solve stops the loop with ``out.status = STATUS_SOLVE_FAILED``."""
     run_steps(
         first_stage, second_stage, no_correction,
         forces.pair_forces_frictional, forces.spring_rates_frictional,

@@ -181,8 +181,8 @@ def read_lock(store) -> LockInfo | None:
 
 
 def _read(path: Path) -> LockInfo | None:
-    """The lock file at ``path`` (None when there is none; :class:`StoreError` when the name
-    is taken by something that is not a readable file)."""
+    """The lock file at ``path`` (None when there is none; :class:`~granflow.runs.store.StoreError`
+    when the name is taken by something that is not a readable file)."""
     try:
         with open(path, "rb") as f:
             raw = f.read(65536)
@@ -256,8 +256,8 @@ class StoreLock:
     # -- taking it
     @classmethod
     def acquire(cls, store, *, busy: str = "") -> StoreLock:
-        """Take the lock of ``store`` (a live owner: :class:`StoreError` naming it; a dead or
-        stale one: taken over)."""
+        """Take the lock of ``store`` (a live owner: :class:`~granflow.runs.store.StoreError` naming
+        it; a dead or stale one: taken over)."""
         path = lock_path(store)
         token = secrets.token_hex(16)
         data = {
@@ -353,7 +353,8 @@ class StoreLock:
         return f"the store is now locked by {info.owner()}"
 
     def check(self) -> None:
-        """Raise :class:`StoreError` when this lock is no longer held; else beat."""
+        """Raise :class:`~granflow.runs.store.StoreError` when this lock is no longer held; else
+        beat."""
         why = self.lost()
         if why:
             raise _store_error(

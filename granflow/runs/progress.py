@@ -15,14 +15,14 @@ class ProgressClock:
     """How far a run of named phases is, and when it will end (the logic of
     :class:`ProgressHook`, fed wall times so that it can be tested).
 
-    The run is its phases (:attr:`RunInfo.phases`: ``(name, amount, weight)``), the last one
-    the records' (strain since the step). Its *work* is ``sum(amount * weight)``; a phase's
-    progress is ``done / amount``, the records' phase's that of :attr:`RunInfo.progress_by`
-    (the share of the record strains passed, or its mean with the share of strain). The rate
-    (wall seconds per unit of work) is measured from the first progress report on, so the
-    set-up before it (compiling kernels, building the layer) does not count; the ETA is the
-    work left at that rate. No ETA until there is work done to measure (a phase of weight 0
-    such as the particle preparation is not predicted).
+    The run is its phases (:attr:`~granflow.hooks.RunInfo.phases`: ``(name, amount, weight)``), the
+    last one the records' (strain since the step). Its *work* is ``sum(amount * weight)``; a phase's
+    progress is ``done / amount``, the records' phase's that of
+    :attr:`~granflow.hooks.RunInfo.progress_by` (the share of the record strains passed, or its mean
+    with the share of strain). The rate (wall seconds per unit of work) is measured from the first
+    progress report on, so the set-up before it (compiling kernels, building the layer) does not
+    count; the ETA is the work left at that rate. No ETA until there is work done to measure (a
+    phase of weight 0 such as the particle preparation is not predicted).
     """
 
     def __init__(self, phases=(), total_strain: float = 0.0, record_strains=(), by="records"):

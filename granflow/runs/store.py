@@ -5,10 +5,10 @@ Layout of a store (zarr v3, readable with plain ``zarr`` or ``xarray.open_zarr``
     RUN.zarr/                  group attrs: schema, granflow_version, solver, scene (resolved,
                                plain JSON), scene_digest, status, message, started, finished,
                                n_records, n_profiles, pid, host, writer_token, ...
-      series/<name>  [record]  one entry per record: the SERIES of granflow.hooks, the
+      series/<name>  [strain]  one entry per record: the SERIES of granflow.hooks, the
                                solver's extra series, and P_ext (force per length in 2D, N/m;
                                pressure in 3D, Pa)
-      profiles/strain [profile], y_over_a / phi / Pp_over_Pext [profile, cell] (NaN-padded)
+      profiles/strain [strain], y_over_a / phi / Pp_over_Pext [strain, cell] (NaN-padded)
       checkpoint/              two slots ``a`` and ``b``; attr ``current`` names the last
                                complete one (a kill while writing leaves the other usable)
       members/<k>/             realisations, each a run store of the same schema; the root's
