@@ -150,7 +150,7 @@ class ParticleSection(Law):
         normal dashpot, the squeeze function replaced in contact by ``L_c = 4 k_n t_r / (6 pi)``
         (a pair of radius ``a`` relaxes its overlap in ``a t_r``, ``t_r`` =
         ``contact_relaxation_time``; it follows the auto stiffness), the shear and rotation
-        terms frozen at contact as before (:mod:`granflow.particles.lubrication`).
+        terms frozen at contact as with ``"lubrication"`` (:mod:`granflow.particles.lubrication`).
     contact_relaxation_time : float
         ``t_r`` of ``contact_damping = "relaxation_time"`` in strain units (``1/gammadot``), > 0;
         default 1e-3, LF_DEM's. Not used with ``"lubrication"``.

@@ -10,8 +10,8 @@ contact with branch vector ``r = x_j - x_i`` and force ``F`` on ``j`` by ``i`` (
   :func:`granflow.particles.lubrication.lubrication_stresslets`): ``P_p`` gains
   ``-sum S_yy / (l_x H)`` and ``tau`` gains ``sum S_xy / (l_x H)`` (:func:`stresslet_sums`).
   At this order each pair's ``S_i + S_j`` equals the symmetric force dipole of its lubrication
-  force ``F^L`` at contact distance, ``-(a_i + a_j) sym(n (x) F^L)`` (the former approximation,
-  kept as :func:`dipole_sums` and :func:`contact_distance_forces`): ``P_p`` and ``tau`` are the
+  force ``F^L`` at contact distance, ``-(a_i + a_j) sym(n (x) F^L)`` (computed by
+  :func:`dipole_sums` and :func:`contact_distance_forces`): ``P_p`` and ``tau`` are the
   same to round-off, the profiles differ by how the pair's stresslet is split between its two
   spheres;
 - method of planes: ``P(y) = (1/l_x) sum F_y`` over the pairs crossing the line ``y``, with
