@@ -138,7 +138,7 @@ class ParticleSection(Law):
         ``"auto"`` keeps the largest overlap below 2 % of the pair's mean diameter and retunes
         itself during the run. ``k_t = k_n / 2``.
     lubrication : bool
-        Pairwise regularised lubrication (issue 4, :mod:`granflow.particles.stepper_lubricated`;
+        Pairwise regularised lubrication (:mod:`granflow.particles.stepper_lubricated`;
         the ``particles-*`` scenes set it; ``engine.skin = "auto"`` then lists every pair
         within the lubrication cut-off). False: the drag-only fast path.
     contact_damping : {"lubrication", "relaxation_time"}
@@ -150,7 +150,7 @@ class ParticleSection(Law):
         normal dashpot, the squeeze function replaced in contact by ``L_c = 4 k_n t_r / (6 pi)``
         (a pair of radius ``a`` relaxes its overlap in ``a t_r``, ``t_r`` =
         ``contact_relaxation_time``; it follows the auto stiffness), the shear and rotation
-        terms frozen at contact as before (:mod:`granflow.particles.lubrication`).
+        terms frozen at contact as with ``"lubrication"`` (:mod:`granflow.particles.lubrication`).
     contact_relaxation_time : float
         ``t_r`` of ``contact_damping = "relaxation_time"`` in strain units (``1/gammadot``), > 0;
         default 1e-3, LF_DEM's. Not used with ``"lubrication"``.
@@ -241,7 +241,7 @@ class ParticleSection(Law):
 
     @staticmethod
     def quick_overrides() -> dict[str, float]:
-        """``--set`` overrides giving the ``--quick`` size (about a minute on one core)."""
+        """``--set`` overrides giving the ``--quick`` size (a small layer, short strains)."""
         return {
             "particles.count": QUICK["count"],
             "particles.width_over_a": QUICK["width_over_a"],
@@ -362,12 +362,11 @@ class ParticleOptions(Law):
         of the stiffest isolated contact: ``c_min / k_n`` with drag only (a packing's
         multi-contact modes relax up to 3 times faster: ``"auto"`` is 0.25), with lubrication
         ``2 / (k_n max mu_c)`` (:func:`granflow.particles.stepper_lubricated.
-        contact_relaxation_rate`, a proven bound for every linearised mode of the packing, its
-        stiffest mode measured at 0.76 of it; the Heun step is stable for fractions below 1:
-        ``"auto"`` is 0.8, 1.5 times fewer steps than 0.5 at J = 1.6e-3, the positions then
-        drifting from a run at 0.25 by 8e-6 a over 0.05 strain, against 4e-6 a at 0.5,
-        ``benchmarks/implicit_springs.py``). With implicit springs (below)
-        the tangential springs no longer bound the step and ``t_c`` is that of the normal spring
+        contact_relaxation_rate`, a proven bound for every linearised mode of the packing;
+        the Heun step is stable for fractions below 1: ``"auto"`` is 0.8, its steps and
+        accuracy against smaller fractions in ``benchmarks/README.md``). With implicit
+        springs (below)
+        the tangential springs do not bound the step and ``t_c`` is that of the normal spring
         against its dashpot, ``2 / (k_n mu_n)`` (``"auto"``: 0.8; fractions above 1 are
         allowed with ``springs = "implicit"`` only, up to 20: the implicit step is stable
         beyond 1, at a cost in accuracy, see ``benchmarks/implicit_springs.py``; an explicit

@@ -2,9 +2,9 @@
 resistance.LubricatedSystem`, ``method = "cholmod" | "ldl" | "superlu" | "cholespy"``).
 
 The time loop uses none of them but :class:`NumbaLDLSolver`'s ordering and symbolic analysis
-(:meth:`LubricatedSystem.numba_state`); the others serve the object layer's ``method`` choice,
-its tests (``tests/particles/test_resistance.py``) and the solver comparison of
-``benchmarks/lubrication_solver.py``.
+(:meth:`~granflow.particles.resistance.LubricatedSystem.numba_state`); the others serve the object
+layer's ``method`` choice, its tests (``tests/particles/test_resistance.py``) and the solver
+comparison of ``benchmarks/lubrication_solver.py``.
 """
 
 from __future__ import annotations
@@ -55,8 +55,8 @@ class _DirectSolver:
 class CholmodSolver(_DirectSolver):
     """Sparse Cholesky through CHOLMOD (scikit-sparse): symbolic analysis once per pattern.
 
-    ``mode`` is CHOLMOD's ``"simplicial"`` (no BLAS threads; the default, fastest measured
-    here on these matrices) or ``"supernodal"``.
+    ``mode`` is CHOLMOD's ``"simplicial"`` (no BLAS threads; the default) or
+    ``"supernodal"``.
     """
 
     name = "cholmod"
@@ -236,8 +236,8 @@ class NumbaLDLSolver(_DirectSolver):
 def make_direct_solver(name: str = "auto") -> _DirectSolver:
     """A direct solver by name: ``"cholmod"``, ``"superlu"``, ``"ldl"``, ``"cholespy"``, ``"auto"``.
 
-    ``"auto"`` is CHOLMOD when scikit-sparse is installed, the numba LDL otherwise (faster than
-    SuperLU here: ``benchmarks/lubrication_solver.py``).
+    ``"auto"`` is CHOLMOD when scikit-sparse is installed, the numba LDL otherwise (no
+    dependency; its cost against SuperLU's: ``benchmarks/README.md``).
     """
     if name == "auto":
         name = "cholmod" if cholmod_available() else "ldl"

@@ -73,9 +73,10 @@ RECORDS = {
     "out": stepper.OUT_DTYPE,
 }
 
-#: slots of :meth:`LubricatedSystem.numba_state` a checkpoint keeps: all of them (the kernels
-#: change the factorisation's row pattern ``li`` and values ``lx, d``, the matrix values, the
-#: right-hand side, the last solution and the counters; the rest is checked for its shape)
+#: slots of :meth:`~granflow.particles.resistance.LubricatedSystem.numba_state` a checkpoint keeps:
+#: all of them (the kernels change the factorisation's row pattern ``li`` and values ``lx, d``, the
+#: matrix values, the right-hand side, the last solution and the counters; the rest is checked for
+#: its shape)
 WARM_SLOTS = tuple(range(15))
 
 
@@ -403,7 +404,7 @@ class Simulation:
         self.control.contact_time()  # its affine cap depends on the shear and the limit
         lay = self.layout
         kernel = stepper.advance
-        # issue 4: the lubricated twin, same arguments (the preparation by disk growth stays
+        # the lubricated twin, same arguments (the preparation by disk growth stays
         # drag-only: it is not the physics and the dashpots would only slow its relaxation)
         # pair-list validity (the kernels' rebuild test): for the contacts (reach 2 a_max,
         # margin engine.skin) or, lubricated, for every pair within the lubrication cut-off
@@ -543,13 +544,13 @@ class Simulation:
         moving at ``gammadot H`` apart, whatever its profile; ``J_ext`` in units of ``P_ext``,
         the ``+ J`` term of the steady ``mu(J)``). ``tau_top_pairs`` is the pair (contact and
         lubrication) forces of the mobile disks on the top-wall disks alone: it misses what the
-        fluid passes on to the layers next to the walls, where the disks slip (0.60 where the
-        total is 0.82 at ``J = 0.1``, benchmarks/particles_mu_of_J.py).
+        fluid passes on to the layers next to the walls, where the disks slip, and so falls
+        short of the total (``benchmarks/particles_mu_of_J.py``; CHANGELOG.md).
 
         Approximation: the virial keeps the contact part unsymmetrised (``r_y F_x``) and the
         couple the rotational drag passes to the fluid out; against the stress that balances
-        the dissipated power this is 1 % low at J = 0.1 and 0.1 % at 1e-2 (time averages,
-        drag-only; the helper review of this session), below the statistical error of mu.
+        the dissipated power it is low by a share that grows with ``J`` and stays below the
+        statistical error of mu (the drag-only comparison: CHANGELOG.md).
         """
         lay = self.layout
         P_ext = 1.0 / J_ext
@@ -850,7 +851,7 @@ def run_member(
 
 
 class ParticleSolver(Solver):
-    """The numba DEM engine of the paper's pressure-imposed sheared layer (issue 3)."""
+    """The numba DEM engine of the paper's pressure-imposed sheared layer."""
 
     name = "particles"
     Options = ParticleOptions
@@ -887,7 +888,7 @@ class ParticleSolver(Solver):
                 f"{width:.4g} a wide (here {H_c:.3g} a at phi_c)",
                 part.count,
             )
-        if part.lubrication:  # issue 4: the pair list must reach the lubrication cut-off
+        if part.lubrication:  # the pair list must reach the lubrication cut-off
             from granflow.particles.config import MIN_LUBRICATION_MARGIN, lubrication_skin
 
             need = lubrication_skin(max(radii), MIN_LUBRICATION_MARGIN)
@@ -979,7 +980,7 @@ def start_state(scene, member: int) -> tuple[dict | None, str]:
 
 
 def quick_scene(scene):
-    """The ``--quick`` size of a particle scene (well under a minute on one core).
+    """The ``--quick`` size of a particle scene (a short check of a scene, not a result).
 
     :meth:`ParticleSection.quick_overrides` (N = 150 in a box 20 a wide, pre-shear 2, strain
     2), with the strain after the step shortened by ``sqrt(J_min / 1.6e-3)`` when the
@@ -1065,8 +1066,8 @@ def _run_info(scene, length: int | None = None) -> RunInfo:
         extra_series=EXTRA_SERIES,
         profile_strains=tuple(p.record_profiles_at),
         extra_units=dict(EXTRA_UNITS),
-        # the preparation is short (not predicted); the pre-shear and the run cost about
-        # alike per strain (the --quick dilation scene: 22 and 15 s per strain)
+        # the preparation is short (not predicted); the pre-shear and the run are weighted
+        # alike per strain (both are sheared layers of the same disks)
         phases=(
             ("prepare", 1.0, 0.0),
             ("pre-shear", float(scene.particles.preshear_strain), 1.0),

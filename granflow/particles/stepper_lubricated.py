@@ -75,8 +75,7 @@ def contact_relaxation_rate(
     layer is at least the sum of its contact blocks (drag and the other pairs only add to it)
     and ``K`` is the sum of the ``K_c``, every linearised contact mode of the packing relaxes
     at most at ``max_c mu_c`` (Rayleigh quotients), a bound of the stiffest mode with any
-    number of contacts per disk (measured at 0.76 of it in sheared layers at J = 1e-3 and
-    1e-2). The Heun step is then stable for ``dt < 2 / max mu_c``.
+    number of contacts per disk. The Heun step is then stable for ``dt < 2 / max mu_c``.
 
     Returns ``max mu_c / k_n`` over every pair of the distinct radii in ``radii`` (walls
     included). With friction the tangential spring against the ``ln(1/delta)`` shear and
@@ -187,10 +186,10 @@ def advance_lubricated_frictional(
 ):
     """Lubricated Heun steps (:func:`~granflow.particles.step_loop.run_steps`) with
     Cundall–Strack friction; arguments as the drag-only kernel's, plus ``lub_state``
-    (:meth:`LubricatedSystem.numba_state` of ``pairs``) and ``contact_lub``, the squeeze
-    function in contact at this call's ``k_n`` (negative: the lubrication frozen at zero gap;
-    :func:`granflow.particles.lubrication.gap_functions`). A failed solve stops the loop with
-    ``out.status = STATUS_SOLVE_FAILED``."""
+    (:meth:`~granflow.particles.resistance.LubricatedSystem.numba_state` of the layer's pair
+    list) and ``contact_lub``, the squeeze function in contact at this call's ``k_n`` (negative:
+    the lubrication frozen at zero gap; :func:`granflow.particles.lubrication.gap_functions`). A
+    failed solve stops the loop with ``out.status = STATUS_SOLVE_FAILED``."""
     run_steps(
         first_stage, second_stage, no_correction,
         forces.pair_forces_frictional, forces.spring_rates_frictional,
