@@ -77,16 +77,92 @@ def particles(store: Path) -> dict:
     run = rl._Pooled([store])
     out: dict = {"members": len(run.members), "by_time": {}, "by_strain": {}}
     jf = float(run.scene["protocol"]["J_final"])
+    strain = run.members[0].series["strain"]
+    first = float(strain[strain > 0].min())
     for kind, pts, to_strain in (
         ("by_time", TIMES, lambda t: t * jf),
         ("by_strain", STRAINS, lambda s: s),
     ):
         for p in pts:
             g = to_strain(p)
-            dH = [m.at_strain("H_over_a", 0.0) - m.at_strain("H_over_a", g) for m in run.members]
-            pp = [m.at_strain("Pp_bottom_over_Pext", g) for m in run.members]
+            if g < first * (1 - 1e-9):  # between the step and the first record: not measured
+                dH = pp = [math.nan]
+            else:
+                dH = [
+                    m.at_strain("H_over_a", 0.0) - m.at_strain("H_over_a", g) for m in run.members
+                ]
+                pp = [m.at_strain("Pp_bottom_over_Pext", g) for m in run.members]
             out[kind][f"{p:g}"] = {"dH": _mean_se(dH), "Pp": _mean_se(pp)}
     return out
+
+
+#: the same step J 1e-2 -> 1e-3 in layers of two heights (the narrow Figs. 5/7 branches of
+#: paper_figures.py, 5 realisations each, 0.5 % overlap bound): drainage from the top gives an
+#: early compaction independent of H, a compaction spread through the layer one that grows as H
+HEIGHTS = {36: "branch-J0.01-0.001-H36.zarr", 72: "branch-J0.01-0.001-H72.zarr"}
+HEIGHT_TIMES = (1.0, 2.0, 5.0, 10.0)
+
+
+def heights() -> dict:
+    """``H_i - H`` at ``t P_f/eta`` (J_f = 1e-3) for the two layer heights, particles and
+    Darcy–Reynolds (gamma0 = 0.28) on each layer's mean pre-step height."""
+    d = rl.RESULTS / "paper_figures" / "narrow"
+    out = {}
+    for h, name in HEIGHTS.items():
+        if not (d / name).exists():
+            continue
+        run = rl._Pooled([d / name])
+        H0 = [m.at_strain("H_over_a", 0.0) for m in run.members]
+        row = {"store": name, "members": len(run.members), "H_i": float(np.mean(H0)), "t": {}}
+        dr = rl.continuum_run("darcy-reynolds", J_I, 1e-3, row["H_i"], KAPPA, 0.01,
+                              extra=("protocol.first_record=1e-4",))  # fmt: skip
+        for t in HEIGHT_TIMES:
+            g = t * 1e-3
+            dH = [m.at_strain("H_over_a", 0.0) - m.at_strain("H_over_a", g) for m in run.members]
+            row["t"][f"{t:g}"] = {
+                "dH": _mean_se(dH),
+                "dH_darcy_reynolds": dr.at_strain("H_over_a", 0.0) - dr.at_strain("H_over_a", g),
+            }
+        out[str(h)] = row
+    return out
+
+
+#: drag resistance of the bidisperse mix (3 abar (1/a_s + 1/a_l) at size ratio 1.4) and the
+#: top wall's kappa of these layers (state_summary of the source's kept states)
+R_MIX, KAPPA = 6.17, 9.14
+
+
+def paired_ratio(a: Path, b: Path, t: float) -> list[float]:
+    """Mean and standard error over members of ``dH_b / dH_a`` at ``t P_f/eta``, member k of
+    each store from the same pre-step state."""
+    ra, rb = rl._Pooled([a]), rl._Pooled([b])
+    ja, jb = (float(r.scene["protocol"]["J_final"]) for r in (ra, rb))
+    out = []
+    for ma, mb in zip(ra.members, rb.members):
+        da = ma.at_strain("H_over_a", 0.0) - ma.at_strain("H_over_a", t * ja)
+        db = mb.at_strain("H_over_a", 0.0) - mb.at_strain("H_over_a", t * jb)
+        out.append(db / da)
+    return _mean_se(out)
+
+
+def drainage(store: Path, t: float) -> dict:
+    """The share of the new load the drag carries, ``1 - P_p(0)/P_ext``, measured, against
+    the drag a compaction at the measured rate ``dH/dt`` needs if it were spread uniformly
+    through the layer (``u(y) = (dH/dt) y/H``: ``phi R |dH/dt| H/2`` on the disks plus
+    ``kappa |dH/dt|`` on the top wall, over ``P_f``); a larger estimate than the measured
+    share means the compaction is concentrated near the top wall."""
+    run = rl._Pooled([store])
+    jf = float(run.scene["protocol"]["J_final"])
+    g = t * jf
+    meas, est = [], []
+    for m in run.members:
+        s, H = m.series["strain"], m.series["H_over_a"]
+        phi = m.at_strain("phi_mean", g)
+        v = float(np.interp(g, s[1:], np.gradient(H, s)[1:]))  # a per unit strain
+        Hg = m.at_strain("H_over_a", g)
+        est.append((phi * R_MIX * abs(v) * Hg / 2 + KAPPA * abs(v)) * jf)
+        meas.append(1.0 - m.at_strain("Pp_bottom_over_Pext", g))
+    return {"measured": _mean_se(meas), "uniform_estimate": _mean_se(est)}
 
 
 def continuum(law: str, J_f: float, H_i: float, kappa: float, params=()) -> dict:
@@ -168,6 +244,19 @@ def main(load=LOAD) -> dict:
     for label, name in VARIANTS.items():
         if (d / name).exists():
             out["variants"][label] = {"store": name, "particles": particles(d / name)}
+    out["paired"] = {}
+    for jf in (1e-3, 1e-5):
+        if (d / STORES[jf]).exists():
+            out["paired"][f"{jf:g}/1e-4"] = {
+                f"{t:g}": paired_ratio(d / STORES[1e-4], d / STORES[jf], t)
+                for t in (10.0, 30.0, 100.0)
+            }
+    out["drainage"] = {
+        f"{jf:g}": {f"{t:g}": drainage(d / STORES[jf], t) for t in (10.0, 100.0, 300.0)}
+        for jf in (1e-4, 1e-5)
+        if (d / STORES[jf]).exists()
+    }
+    out["heights"] = heights()
     out["fits"] = fits(d)
     _print(out)
     path = rl.RESULTS / "compaction_cause.json"
@@ -195,6 +284,24 @@ def _print(out: dict) -> None:
                     f"| {jf} | {p['members']} | {pt} | {_fmt(v['dH'])} | {dH} "
                     f"| {_fmt(v['Pp'])} | {Pp} |"
                 )
+    print("\nH_i - H paired member by member against J_f = 1e-4, at t P_f/eta = 10, 30, 100")
+    for key, r in out.get("paired", {}).items():
+        print(f"  {key}: " + ", ".join(f"{v[0]:.3f} ± {v[1]:.3f}" for v in r.values()))
+    print("\nthe drag's share of the new load, measured / if the compaction were uniform")
+    for jf, r in out.get("drainage", {}).items():
+        cells = [f"t {t}: {_fmt(v['measured'])} / {_fmt(v['uniform_estimate'])}"
+                 for t, v in r.items()]  # fmt: skip
+        print(f"  J_f = {jf}: " + "; ".join(cells))
+    hs = out.get("heights", {})
+    if hs:
+        print("\nJ 1e-2 -> 1e-3 in two layer heights: H_i - H at t P_f/eta (particles / DR 0.28)")
+        print("| H/a (N) | n | " + " | ".join(f"{t:g}" for t in HEIGHT_TIMES) + " |")
+        print("|---|---|" + "---|" * len(HEIGHT_TIMES))
+        for r in hs.values():
+            cells = [r["t"][f"{t:g}"] for t in HEIGHT_TIMES]
+            cells = [f"{c['dH'][0]:.3f} ± {c['dH'][1]:.3f} / {c['dH_darcy_reynolds']:.3f}"
+                     for c in cells]  # fmt: skip
+            print(f"| {r['H_i']:.1f} | {r['members']} | " + " | ".join(cells) + " |")
     print("\nclosures fitted (calibrate gamma0; N = 600 dilation at 8 k_ref + the compactions)")
     print("| closure | from strain | fit | gamma0 | alpha | chi2/dof | points |")
     print("|---|---|---|---|---|---|---|")
@@ -215,7 +322,12 @@ def _print(out: dict) -> None:
         if p is None:
             continue
         cells = [p["by_time"][f"{t:g}"] for t in pts]
-        cells = [f"{c['dH'][0]:.2f} ± {c['dH'][1]:.2f} / {c['Pp'][0]:.2f}" for c in cells]
+        cells = [
+            f"{c['dH'][0]:.2f} ± {c['dH'][1]:.2f} / {c['Pp'][0]:.2f}"
+            if np.isfinite(c["dH"][0])
+            else "–"
+            for c in cells
+        ]
         print(f"| {label} | {p['members']} | " + " | ".join(cells) + " |")
 
 

@@ -2,17 +2,18 @@
 under its own pressure.
 
 The paper's closure ties every change of phi to the shear, ``gamma0 Dphi/Dgamma = -(phi -
-phi_SS(J))``: at rate ``gammadot/gamma0``. A loose packing under a pressure much larger than
-its viscous stress also compacts without shear, on the viscous time of the load ``eta/P``
-(``benchmarks/compaction_cause.py``: after a compaction step granflow's particles compact on
-``t P_f/eta``, whatever the shear rate). With both,
+phi_SS(J))``: at rate ``gammadot/gamma0``. After a large compaction step granflow's particles
+compact as fast as the fluid drains, on a time proportional to ``eta a/P_f`` whatever the
+shear rate (``benchmarks/compaction_cause.py``), far faster than one gamma0 of shear allows: the
+packing's rearrangement rate grows with its pressure. With a rate proportional to ``P`` added,
 
-    Dphi/Dt = -(gammadot + alpha P/eta) (phi - phi_SS(J)) / gamma0,
+    Dphi/Dt = -(gammadot + alpha P/(eta a)) (phi - phi_SS(J)) / gamma0
 
-which per unit strain (engine units, ``J = 1/P``) reads ``F = g(P) phidot + phi - phi_SS(1/P)``
-with ``g(P) = gamma0 / (1 + alpha P)``. ``alpha = 0`` is the ``darcy-reynolds`` closure; the
-load term matters where ``alpha/J`` is not small: after large compaction steps (``J_f`` below
-about ``alpha``), not in the paper's dilations.
+(``a`` the mean radius; in 2-D a pressure is a force per length), which per unit strain, in
+engine units (``J = 1/P``), reads ``F = g(P) phidot + phi - phi_SS(1/P)`` with ``g(P) = gamma0 /
+(1 + alpha P)``. ``alpha = 0`` is the ``darcy-reynolds`` closure, a large ``alpha`` tends to the
+steady-state closure; the load term matters where ``alpha/J`` is not small: after large
+compaction steps (``J_f`` below about ``alpha``), hardly in the paper's dilations.
 """
 
 from __future__ import annotations
@@ -45,15 +46,15 @@ def load_driven_kernel(p, c):
 
 @attrs.frozen
 class LoadDrivenDarcyReynolds(DarcyReynolds):
-    """Darcy–Reynolds whose relaxation runs at ``(gammadot + alpha P/eta)/gamma0``.
+    """Darcy–Reynolds whose relaxation runs at ``(gammadot + alpha P/(eta a))/gamma0``.
 
     Parameters
     ----------
     gamma0 : float
         Relaxation strain of the shear-driven part (> 0), as in ``darcy-reynolds``.
     alpha : float
-        Weight of the load-driven part (>= 0, dimensionless): the packing relaxes by one
-        ``gamma0`` in the time ``gamma0 eta/(alpha P)`` without shear. 0 is ``darcy-reynolds``.
+        Weight of the load-driven part (>= 0, dimensionless): without shear the packing
+        relaxes in the time ``gamma0 eta a/(alpha P)``. 0 is ``darcy-reynolds``.
     """
 
     name = "darcy-reynolds-load"
