@@ -239,6 +239,19 @@ def admissible(v, q, phi_c):
 
 
 @njit(cache=True, error_model="numpy")
+def copy_into(dst, src):
+    """``dst[:] = src`` for two 1-d arrays of one size, element by element (an array
+    assignment would compile numba's shape-mismatch error message into the loop)."""
+    for i in range(dst.size):
+        dst[i] = src[i]
+
+
+#: the two-point (linear) interpolation of :func:`dense_record`, an ``int64`` rather than a
+#: literal so that :func:`interpolate` has one specialisation
+TWO = np.int64(2)
+
+
+@njit(cache=True, error_model="numpy")
 def P_work(Cp):
     """An (N,) work view inside the (N, 2, 2) block work array."""
     return Cp[:, 0, 0]
@@ -794,7 +807,7 @@ def advance(t, target, h, hist, nh, f_n, logJ_a, logJ_b, model, opts, counters, 
             if dense_record(done, records, hist, k + 1, model, opts, w, out) < 0:
                 return LAWS_FAILED, t, h, nh, last_h, done
             out.h[done] = h_try
-            out.counters[done] = counters
+            copy_into(out.counters[done], counters)
             done += 1
     return REACHED, t, h, nh, last_h, done
 
@@ -893,18 +906,18 @@ def dense_record(k, records, hist, npts, model, opts, w, out):
     s = records.t[k]
     hv, hq, hW, ht = hist
     if s == ht[0]:
-        out.v[k] = hv[0]
-        out.q[k] = hq[0]
+        copy_into(out.v[k], hv[0])
+        copy_into(out.q[k], hq[0])
         out.W[k] = hW[0]
         return 0
     psi, qi, v, q = w.psi, w.qp, w.v, w.q
     wts = np.empty(npts)
     W = interpolate(hist, npts, s, wts, psi, qi)
     if not admissible(psi, qi, model.phi_c):
-        W = interpolate(hist, 2, s, wts, psi, qi)
+        W = interpolate(hist, TWO, s, wts, psi, qi)
     if not opts.record_constraint:
-        out.v[k] = psi
-        out.q[k] = qi
+        copy_into(out.v[k], psi)
+        copy_into(out.q[k], qi)
         out.W[k] = W
         return 0
     for i in range(v.size):
@@ -914,8 +927,8 @@ def dense_record(k, records, hist, npts, model, opts, w, out):
     res = constraint_correction(Pext, model, w)
     if res != LAW_OK and res != LAW_NONFINITE:
         return -1
-    out.v[k] = psi
-    out.q[k] = q if res == LAW_OK else qi
+    copy_into(out.v[k], psi)
+    copy_into(out.q[k], q if res == LAW_OK else qi)
     out.W[k] = W
     return 0
 
@@ -933,7 +946,7 @@ def advance_targets(t, records, h, hist, nh, f_n, model, opts, counters, out, w,
     Returns ``(status, done, t, h, nh)``: ``done`` records were filled; with :data:`PAUSED`
     the state is on the way to record ``done`` (call again from there).
     """
-    done = 0
+    done = np.int64(0)  # typed int64 from the start: one specialisation of advance
     last_h = 0.0
     m = records.t.size
     while done < m:
@@ -949,10 +962,10 @@ def advance_targets(t, records, h, hist, nh, f_n, model, opts, counters, out, w,
         if status != REACHED:
             return status, done, t, h, nh
         t = records.t[e]
-        out.v[e] = hist.v[0]
-        out.q[e] = hist.q[0]
+        copy_into(out.v[e], hist.v[0])
+        copy_into(out.q[e], hist.q[0])
         out.W[e] = hist.W[0]
         out.h[e] = last_h
-        out.counters[e] = counters
+        copy_into(out.counters[e], counters)
         done = e + 1
     return REACHED, done, t, h, nh
