@@ -358,7 +358,7 @@ def rates(model, w, Pext):
     return LAW_OK, ut
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def newton(psi, c, Pext, iwq, model, opts, w, ns):
     """Newton for ``v - psi - c f = 0, F = 0`` from the predictor in ``(w.v, w.q)``
     (overwritten); ``w.iw`` holds the error weights of ``v``.
@@ -624,7 +624,7 @@ def bdf_setup(ht, nh, t_new, max_order, cpsi, cpred):
     return k, c, mp, e
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def advance(t, target, h, hist, nh, f_n, logJ_a, logJ_b, model, opts, counters, w, ostate, ns,
             budget, records, done, out):  # fmt: skip
     """Advance the BDF history from ``t`` to ``target`` (landed on exactly), or until the
@@ -883,7 +883,7 @@ def constraint_correction(Pext, model, w):
     return LAW_OK
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def dense_record(k, records, hist, npts, model, opts, w, out):
     """Fill record ``k`` of ``out`` at a strain inside the last accepted step, from the BDF
     interpolating polynomial of that step (its order ``npts - 1``, through the newest
