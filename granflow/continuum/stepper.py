@@ -13,6 +13,12 @@ own module's file. A law without a kernel is called back in Python through
 :attr:`Model.python` (the documented fallback; its exceptions come back as
 :data:`LAW_FAILED`).
 
+Only :func:`advance_targets` is called from Python: the functions it calls are compiled
+without the Python and C wrappers of an entry point (``no_cpython_wrapper``,
+``no_cfunc_wrapper``), and those with a single call site (:func:`advance`, :func:`newton`,
+:func:`dense_record`) are inlined there, so that their callees are not optimised again in a
+module of their own; every function is compiled for one set of argument types.
+
 Numba code cannot read the clock: a call of :func:`advance_targets` is bounded by a budget of
 step attempts, after which it returns :data:`PAUSED` with the whole state in its arguments and
 results, so that the Python loop can call its hooks (and Ctrl-C can act) and resume exactly
@@ -214,7 +220,7 @@ STALL_STEP = 1e3
 STALL_CUTS = 100
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def smallest_step(t):
     """The smallest strain step allowed at strain ``t`` (a step cut below it fails)."""
     return H_MIN * max(H_FLOOR, t)
@@ -225,7 +231,7 @@ Q_MIN = -708.0
 Q_MAX = 709.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def admissible(v, q, phi_c):
     """Whether every cell has a finite ``v = 1/phi > 0`` with ``phi < phi_c`` (``v phi_c > 1``)
     and ``P = e^q`` positive and finite (``Q_MIN < q < Q_MAX``)."""
@@ -238,7 +244,7 @@ def admissible(v, q, phi_c):
     return True
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def copy_into(dst, src):
     """``dst[:] = src`` for two 1-d arrays of one size, element by element (an array
     assignment would compile numba's shape-mismatch error message into the loop)."""
@@ -251,7 +257,7 @@ def copy_into(dst, src):
 TWO = np.int64(2)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def P_work(Cp):
     """An (N,) work view inside the (N, 2, 2) block work array."""
     return Cp[:, 0, 0]
@@ -261,7 +267,7 @@ def P_work(Cp):
 NEWTON_REFRESH = 10
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def newton_accepts(ns, it, nrm, prev, s, newton_tol):
     """Whether Newton stops after iteration ``it`` with an update of weighted norm ``nrm``
     (``prev``: the previous update's, ``s``: the damping of this one).
@@ -286,7 +292,7 @@ def newton_accepts(ns, it, nrm, prev, s, newton_tol):
     return False
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def mobility_terms(model, w):
     """``m = 1/R(phi)`` and ``dm/dv`` at the iterate ``w.v`` (a phi-dependent drag): the
     drag's kernel, or the Python fallback. Returns a ``LAW_*`` result."""
@@ -308,7 +314,7 @@ def mobility_terms(model, w):
     return LAW_OK
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def law_terms(model, w):
     """The closure's ``F`` and partials at ``phi = 1/v``, ``phidot = -phi^2 f``, ``P = e^q``
     of the iterate (``w.cells.P`` already holds ``e^q``): the rheology's kernel, then the
@@ -338,7 +344,7 @@ def law_terms(model, w):
     return LAW_OK
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def rates(model, w, Pext):
     """``P = e^q``, the mobility (a phi-dependent drag) and the volume rate ``f`` with its
     partials at the iterate ``(w.v, w.q)``. Returns ``(result, u_top)``: a ``LAW_*`` result
@@ -450,7 +456,7 @@ GROWTH = (2.0, 2.0, 1.5, 1.25, 1.12)
 SAFETY = (0.9, 0.9, 0.9, 0.8, 0.7)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def step_factor(err, p):
     """The step ratio ``SAFETY_p err^(-1/(p + 1))`` an error ``err`` of order ``p`` allows
     (``inf`` for a zero error)."""
@@ -459,13 +465,13 @@ def step_factor(err, p):
     return np.inf
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def growth(k):
     """Largest step ratio after a step at order ``k``."""
     return GROWTH[k - 1]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def lagrange_weights(ht, npts, t, out):
     """Weights of the polynomial through the history points ``ht[:npts]`` evaluated at ``t``:
     ``y(t) = sum_j out[j] y_j`` (the predictors of :func:`bdf_setup` and the order selection)."""
@@ -479,7 +485,7 @@ def lagrange_weights(ht, npts, t, out):
         out[j] = num / den
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _predictor_difference(hv, hq, ht, nh, t_new, npts, v, q, iw, iwq):
     """Weighted RMS norm of ``e_p (y - y_pred)`` for the polynomial predictor through the last
     ``npts`` points (order ``p = npts - 1`` BDF error constant ``e_p``, as in
@@ -513,7 +519,7 @@ def _predictor_difference(hv, hq, ht, nh, t_new, npts, v, q, iw, iwq):
     return math.sqrt(acc / (2 * n))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def next_step(hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, max_order, ostate):
     """The step after an accepted adaptive step of order ``k`` and scaled error ``err`` (the
     history ``hv, hq, ht`` not yet shifted), with order selection.
@@ -548,7 +554,7 @@ def next_step(hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, max_order, os
     return h_try * min(growth(best), max(0.2, fac))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def drop_order(ostate):
     """After a Newton failure: one order lower, the count at constant order restarts."""
     if ostate.order > 1:
@@ -556,7 +562,7 @@ def drop_order(ostate):
     ostate.steps = 0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def retry_step(hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, ostate):
     """The retried step after the error test of an order-``k`` step failed (``err > 1``).
 
@@ -575,7 +581,7 @@ def retry_step(hv, hq, ht, nh, t_new, k, err, h_try, v, q, iw, iwq, ostate):
     return h_try * min(1.0, max(0.1, fac))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def bdf_setup(ht, nh, t_new, max_order, cpsi, cpred):
     """Coefficients of one variable-step BDF step to ``t_new`` from the history strains ``ht``
     (row 0 newest, ``nh`` valid rows).
@@ -812,7 +818,7 @@ def advance(t, target, h, hist, nh, f_n, logJ_a, logJ_b, model, opts, counters, 
     return REACHED, t, h, nh, last_h, done
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def interpolate(hist, npts, s, wts, v, q):
     """The history's polynomial through its newest ``npts`` points at strain ``s``: ``v, q``
     written, ``W`` returned."""
@@ -832,7 +838,7 @@ def interpolate(hist, npts, s, wts, v, q):
     return W
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def constraint_correction(Pext, model, w):
     """One Newton iteration on the constraint ``G(v, q) = 0`` for ``q`` at fixed ``v``, from
     ``(w.v, w.q)`` (``w.q`` updated; the update damped to ``|dq| <= 2``).
