@@ -5,6 +5,7 @@ Each measurement is a new Python process importing granflow from one tree, with 
 
 - ``empty``: an empty cache (a fresh install, or CI from a fresh venv: everything compiles);
 - ``warm``: a second process on the same cache (everything loads);
+- ``second run``: the same run again in the process of the ``empty`` measurement;
 - ``new law``: the cache already holds what the built-in Darcy–Reynolds run needs (one
   untimed run first), then the law's first run (what a user pays the first time a law is
   used; for the built-in steady-state closure too).
@@ -14,13 +15,15 @@ scene's), ``steady-state``, the ``granflow-gamma0-phi`` plugin closure (``alpha 
 ``granflow-hindered-drag`` plugin (``n = 3``). Particles: ``particles-dilation`` at a tiny
 size (the ``--quick`` scene with N = 40, a box 12 a wide, pre-shear and strain 0.05), so that
 the compile is what is measured. Wall and CPU seconds of the run itself (the solver call, after
-the imports) and of the whole process.
+the imports) and of the whole process; ``compiled``: the outermost numba compilations of the
+first run (numba's ``numba:compile`` events; a callee compiled inside its caller's is not
+listed, so a warm cache lists none).
 
-``--before REV`` (default: the commit before the one-loop change) is checked out with
-``git worktree add`` under /tmp; ``--after REV`` likewise (default: this working tree). The
-trees alternate for every measurement.
+``--before REV`` (default: the commit before the continuum loop compiled each function once)
+is checked out with ``git worktree add`` under /tmp; ``--after REV`` likewise (default: this
+working tree). The trees alternate for every measurement.
 
-    python benchmarks/cold_start.py [--before 02d0058] [--after REV] [--only continuum]
+    python benchmarks/cold_start.py [--before a70c7d05] [--after REV] [--only continuum]
 
 Writes ``benchmarks/results/cold_start.json``.
 """
@@ -40,7 +43,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-BEFORE = "02d0058"
+BEFORE = "a70c7d05"
 
 LAWS = {
     "darcy-reynolds": [],
@@ -62,6 +65,17 @@ import json, resource, sys, time
 def cpu():
     r = resource.getrusage(resource.RUSAGE_SELF)
     return r.ru_utime + r.ru_stime
+from numba.core import event
+compiles = []
+class Compiles(event.Listener):  # the outermost compilations (a callee's is inside its caller's)
+    depth = 0
+    def on_start(self, ev):
+        self.depth += 1
+    def on_end(self, ev):
+        self.depth -= 1
+        if self.depth == 0:
+            compiles.append(ev.data["dispatcher"].py_func.__qualname__)
+event.register("numba:compile", Compiles())
 import granflow
 from granflow.hooks import MemoryHook
 kind, over = sys.argv[1], json.loads(sys.argv[2])
@@ -76,7 +90,12 @@ else:
 c0, t0 = cpu(), time.perf_counter()
 go()
 wall, used = time.perf_counter() - t0, cpu() - c0
-print(json.dumps({"run_s": wall, "run_cpu_s": used, "process_cpu_s": cpu()}))
+first = list(compiles)
+c1, t1 = cpu(), time.perf_counter()
+go()
+again_s, again_cpu = time.perf_counter() - t1, cpu() - c1
+print(json.dumps({"run_s": wall, "run_cpu_s": used, "process_cpu_s": c1,
+                  "second_run_s": again_s, "second_run_cpu_s": again_cpu, "compiled": first}))
 """
 
 
@@ -183,20 +202,27 @@ def main():
                     print(f"{law:28s} {tag:6s} new law {r['run_s']:7.2f} s "
                           f"({r['run_cpu_s']:6.2f} CPU)", flush=True)  # fmt: skip
 
-    cols = [("empty", "empty cache"), ("warm", "warm cache"), ("new_law", "built-ins cached")]
-    print("\nfirst run in a fresh process: wall s (CPU s) of the run, before -> after")
-    print(f"{'case':28s}" + "".join(f"{c:>30s}" for _, c in cols))
+    cols = [
+        ("empty", "run_s", "empty cache"),
+        ("empty", "second_run_s", "second run"),
+        ("warm", "run_s", "warm cache"),
+        ("new_law", "run_s", "built-ins cached"),
+    ]
+    print("\nfirst run in a fresh process: CPU s (wall s) of the run, before -> after")
+    print(f"{'case':26s}" + "".join(f"{c:>30s}" for *_, c in cols) + f"{'compiled':>12s}")
     for name, by in res.items():
-        line = f"{name:28s}"
-        for key, _ in cols:
+        line = f"{name:26s}"
+        for key, wall, _ in cols:
+            cpu = wall.replace("_s", "_cpu_s")
             if key in by["after"]:
                 b, a = by["before"][key], by["after"][key]
-                cell = (f"{b['run_s']:.1f} ({b['run_cpu_s']:.1f}) -> "
-                        f"{a['run_s']:.1f} ({a['run_cpu_s']:.1f})")  # fmt: skip
+                cell = (f"{b[cpu]:.1f} ({b[wall]:.1f}) -> "
+                        f"{a[cpu]:.1f} ({a[wall]:.1f})")  # fmt: skip
             else:
                 cell = "-"
             line += f"{cell:>30s}"
-        print(line)
+        n = [len(by[t]["empty"].get("compiled", [])) for t in ("before", "after")]
+        print(line + f"{n[0]:>6d} -> {n[1]:<3d}")
     write(args.out, args, res)
     print(f"wrote {args.out}")
 
