@@ -247,6 +247,16 @@ def _groups(d: Path) -> list[list[Path]]:
     return list(groups.values())
 
 
+#: scene keys that may differ between the stores of one ensemble: which states seed the
+#: members, how many, and how the run is executed (not what it computes)
+POOLABLE = (
+    "particles.start_from",
+    "particles.realizations",
+    "engine.workers",
+    "engine.checkpoint_wall",
+)
+
+
 class _Pooled:
     """The members of one or several stores of one stiffness and ingredient as one ensemble:
     ``members``, the scene of the first, and the series' mean and standard error over all
@@ -266,7 +276,7 @@ class _Pooled:
         for r in self.runs[1:]:  # keys of an older store's scene missing: their defaults
             other = flatten(r.scene)
             diff = [k for k in set(ref) & set(other) if ref[k] != other[k]]
-            diff = [k for k in diff if k not in ("particles.start_from", "particles.realizations")]
+            diff = [k for k in diff if k not in POOLABLE]
             if diff:
                 raise SystemExit(f"{self.name}: the stores' scenes differ in {sorted(diff)}")
 
