@@ -79,7 +79,7 @@ flow double precision cannot represent on its grid is refused with a one-line
 :class:`SolverError` naming the keys: ``phi_c - phi_SS(J_ext)`` below a million round-offs, or,
 for a rate closure, pressure differences between cells that drive the flow below the round-off
 of ``P`` (near jamming ``P = 1/J_ext`` is large and the pressure differences are tiny: at
-``J_ext = 1e-12`` on 200 cells they are a relative 1e-17, and the profiles used to come out as
+``J_ext = 1e-12`` on 200 cells they are a relative 1e-17, and the profiles would come out as
 round-off noise, past ``phi_c``).
 
 The step loop is one numba function for every scene (:mod:`granflow.continuum.stepper`):
@@ -1172,7 +1172,7 @@ _LOOP = None
 class _KernelPointer:
     """A compiled kernel as the step loop receives it: the address of its C wrapper, found
     once (numba's protocol for first-class function objects; handing the loop the dispatcher
-    itself would look the compiled version up again at every call of the loop, ~1 ms).
+    itself would look the compiled version up again at every call of the loop).
 
     The kernel is compiled for ``(ParametersType(cls), Cells)``, whose machine types are
     those of ``(float64[::1], Cells)``: the pointer has the loop's one kernel type."""

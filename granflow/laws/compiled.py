@@ -2,8 +2,8 @@
 
 Each is ``kernel(p, c)``: ``p`` the law's :class:`typing.NamedTuple` of parameters, ``c`` the
 :class:`~granflow.laws.kernels.Cells`. They are the same formulas as the laws' Python
-methods, written per cell in the order of floating-point operations the step loop used
-before the kernels moved here (so trajectories are unchanged bit for bit).
+methods, written per cell (:func:`granflow.laws.kernels.check_kernel` compares the two); the
+order of their floating-point operations fixes the engine's trajectories to the last bit.
 """
 
 from __future__ import annotations
