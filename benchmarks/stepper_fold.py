@@ -52,17 +52,7 @@ def run(sim, kernel, goal, J):
     sim.prm.shear = 1.0
     sim.prm.dmax = sim.part.displacement_limit
     while sim.out.strain < goal:
-        sim.out.overlap = 0.0
-        kernel(
-            sim.pair_forces,
-            sim.spring_rates,
-            sim.layer(),
-            sim.wall,
-            sim.prm,
-            goal,
-            200_000,
-            sim.out,
-        )
+        sim.call_kernel(kernel, goal)
         sim.control.retune(float(sim.out.overlap))
         if sim.out.status in (stepper.STATUS_REBUILD, stepper.STATUS_OVERLAP):
             sim.rebuild()

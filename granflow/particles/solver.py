@@ -65,6 +65,10 @@ GROW_STEP = 0.005
 GROW_RELAX = 5.0
 GROW_FINAL_RELAX = 20.0  # the last increment relaxes this many times longer
 
+#: steps of one kernel call at most (between calls the Python loop checks the stop flag,
+#: retunes the stiffness and rebuilds the pair list)
+STEPS_PER_CALL = 200_000
+
 #: the kernel records of a state dict (kept as flat float arrays, :func:`stepper.to_array`;
 #: the controller's ``tune`` likewise)
 RECORDS = {
@@ -430,19 +434,9 @@ class Simulation:
         while self.out.strain < goal:
             if stop is not None and stop.is_set():  # another thread took Ctrl-C
                 raise KeyboardInterrupt
-            self.out.overlap = 0.0
             if kernel is not stepper.advance:  # the scheme contact_time chose at this k_n
                 self._lubricated.implicit = self.control.implicit_springs
-            kernel(
-                self.pair_forces,
-                self.spring_rates,
-                self.layer(),
-                self.wall,
-                self.prm,
-                goal,
-                200_000,
-                self.out,
-            )
+            self.call_kernel(kernel, goal)
             if not (np.isfinite(self.wall.H) and np.isfinite(self.out.dt)):
                 raise SolverError(
                     f"particle run diverged at strain {self.strain:.6g} (phase {self.phase})"
@@ -455,6 +449,23 @@ class Simulation:
                 self.rebuild()
             if self.on_return is not None and self.out.strain < goal:
                 self.on_return(self)  # between two kernel calls: a state like any other
+
+    def call_kernel(self, kernel, goal: float) -> None:
+        """One call of a step kernel (``stepper.advance`` or a lubricated stepper's
+        ``advance``) on this layer towards strain ``goal``, at most :data:`STEPS_PER_CALL`
+        steps; ``out.status`` says why it returned (goal, pair-list rebuild, overlap abort,
+        step budget) and ``out.overlap`` holds the largest overlap of this call."""
+        self.out.overlap = 0.0
+        kernel(
+            self.pair_forces,
+            self.spring_rates,
+            self.layer(),
+            self.wall,
+            self.prm,
+            goal,
+            STEPS_PER_CALL,
+            self.out,
+        )
 
     def start_phase(self, phase: int):
         self.phase = phase

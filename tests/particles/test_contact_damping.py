@@ -357,17 +357,7 @@ def _run_kernel(sim, goal, J):
     sim.prm.P_ext = 1.0 / J
     worst = 0.0
     while sim.out.strain < goal:
-        sim.out.overlap = 0.0
-        sim._lubricated.advance(
-            sim.pair_forces,
-            sim.spring_rates,
-            sim.layer(),
-            sim.wall,
-            sim.prm,
-            goal,
-            200_000,
-            sim.out,
-        )
+        sim.call_kernel(sim._lubricated.advance, goal)
         worst = max(worst, sim.out.overlap)
         assert np.all(np.isfinite(sim.pos)) and np.isfinite(sim.H)
         if sim.out.status in (stepper.STATUS_REBUILD, stepper.STATUS_OVERLAP):

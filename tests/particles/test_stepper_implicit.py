@@ -57,17 +57,7 @@ def fixed_steps(sim, strain, dt, implicit, J=1e-2, gamma=None):
     goal = sim.strain + strain
     n0 = sim.out.steps
     while sim.out.strain < goal:
-        sim.out.overlap = 0.0
-        lub.advance(
-            sim.pair_forces,
-            sim.spring_rates,
-            sim.layer(),
-            sim.wall,
-            sim.prm,
-            goal,
-            200_000,
-            sim.out,
-        )
+        sim.call_kernel(lub.advance, goal)
         assert np.isfinite(sim.wall.H)
         if sim.out.status == stepper.STATUS_REBUILD:
             sim.rebuild()

@@ -22,17 +22,7 @@ def run_kernel(sim, goal, lubricated: LubricatedStepper | None, J=1e-2, shear=1.
     sim.prm.dmax = sim.part.displacement_limit
     kernel = stepper.advance if lubricated is None else lubricated.advance
     while sim.out.strain < goal:
-        sim.out.overlap = 0.0
-        kernel(
-            sim.pair_forces,
-            sim.spring_rates,
-            sim.layer(),
-            sim.wall,
-            sim.prm,
-            goal,
-            200_000,
-            sim.out,
-        )
+        sim.call_kernel(kernel, goal)
         assert np.isfinite(sim.wall.H)
         if sim.out.status in (stepper.STATUS_REBUILD, stepper.STATUS_OVERLAP):
             sim.rebuild()
