@@ -62,13 +62,9 @@ TIMES = (1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1000.0)
 STRAINS = (1e-3, 3e-3, 1e-2, 3e-2, 1e-1)
 
 
-def _mean_se(v) -> list[float]:
-    v = np.asarray(v, float)
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return [math.nan, math.nan, 0]
-    se = float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else math.nan
-    return [float(v.mean()), se, int(v.size)]
+def _compaction(run, strain: float) -> float:
+    """``H_i - H`` of a run or member at ``strain`` (``H_i`` its height at the step)."""
+    return run.at_strain("H_over_a", 0.0) - run.at_strain("H_over_a", strain)
 
 
 def particles(store: Path) -> dict:
@@ -88,11 +84,9 @@ def particles(store: Path) -> dict:
             if g < first * (1 - 1e-9):  # between the step and the first record: not measured
                 dH = pp = [math.nan]
             else:
-                dH = [
-                    m.at_strain("H_over_a", 0.0) - m.at_strain("H_over_a", g) for m in run.members
-                ]
+                dH = [_compaction(m, g) for m in run.members]
                 pp = [m.at_strain("Pp_bottom_over_Pext", g) for m in run.members]
-            out[kind][f"{p:g}"] = {"dH": _mean_se(dH), "Pp": _mean_se(pp)}
+            out[kind][f"{p:g}"] = {"dH": rl.mean_se(dH), "Pp": rl.mean_se(pp)}
     return out
 
 
@@ -118,10 +112,10 @@ def heights() -> dict:
                               extra=("protocol.first_record=1e-4",))  # fmt: skip
         for t in HEIGHT_TIMES:
             g = t * 1e-3
-            dH = [m.at_strain("H_over_a", 0.0) - m.at_strain("H_over_a", g) for m in run.members]
+            dH = [_compaction(m, g) for m in run.members]
             row["t"][f"{t:g}"] = {
-                "dH": _mean_se(dH),
-                "dH_darcy_reynolds": dr.at_strain("H_over_a", 0.0) - dr.at_strain("H_over_a", g),
+                "dH": rl.mean_se(dH),
+                "dH_darcy_reynolds": _compaction(dr, g),
             }
         out[str(h)] = row
     return out
@@ -139,10 +133,8 @@ def paired_ratio(a: Path, b: Path, t: float) -> list[float]:
     ja, jb = (float(r.scene["protocol"]["J_final"]) for r in (ra, rb))
     out = []
     for ma, mb in zip(ra.members, rb.members):
-        da = ma.at_strain("H_over_a", 0.0) - ma.at_strain("H_over_a", t * ja)
-        db = mb.at_strain("H_over_a", 0.0) - mb.at_strain("H_over_a", t * jb)
-        out.append(db / da)
-    return _mean_se(out)
+        out.append(_compaction(mb, t * jb) / _compaction(ma, t * ja))
+    return rl.mean_se(out)
 
 
 def drainage(store: Path, t: float) -> dict:
@@ -162,20 +154,19 @@ def drainage(store: Path, t: float) -> dict:
         Hg = m.at_strain("H_over_a", g)
         est.append((phi * R_MIX * abs(v) * Hg / 2 + KAPPA * abs(v)) * jf)
         meas.append(1.0 - m.at_strain("Pp_bottom_over_Pext", g))
-    return {"measured": _mean_se(meas), "uniform_estimate": _mean_se(est)}
+    return {"measured": rl.mean_se(meas), "uniform_estimate": rl.mean_se(est)}
 
 
 def continuum(law: str, J_f: float, H_i: float, kappa: float, params=()) -> dict:
     """The same points from one continuum run on the layer's pre-step state."""
     extra = (f"protocol.first_record={min(TIMES) * J_f / 2:g}", *params)
     run = rl.continuum_run(law, J_I, J_f, H_i, kappa, 0.1, extra=extra)
-    H0 = run.at_strain("H_over_a", 0.0)
     out: dict = {"by_time": {}, "by_strain": {}}
     for kind, pts, scale in (("by_time", TIMES, J_f), ("by_strain", STRAINS, 1.0)):
         for p in pts:
             g = p * scale
             out[kind][f"{p:g}"] = {
-                "dH": H0 - run.at_strain("H_over_a", g),
+                "dH": _compaction(run, g),
                 "Pp": run.at_strain("Pp_bottom_over_Pext", g),
             }
     return out

@@ -192,6 +192,15 @@ def branch(args) -> None:
         _run(scene, d / f"{tag}.zarr")
 
 
+def mean_se(v) -> list:
+    """``[mean, standard error, n]`` over the finite values of ``v`` (NaN where undefined)."""
+    from granflow.runs.statistics import mean_stderr
+
+    v = np.asarray(v, float)
+    mean, se = mean_stderr(v)
+    return [float(mean), float(se), int(np.isfinite(v).sum())]
+
+
 def _member_values(run, name: str, strain: float) -> np.ndarray:
     return np.array([m.at_strain(name, strain) for m in run.members])
 
@@ -347,12 +356,9 @@ def analyse(args) -> dict:
         row["max_overlap_after_step"] = max(over) if over else math.nan
         for name in ("Pp_bottom_over_Pext", "Pp_mean_over_Pext", "H_over_a"):
             for s in (0.0, *STRAINS):
-                v = _member_values(run, name, s)
-                v = v[np.isfinite(v)]
-                key = f"{name}@{s:g}"
-                if v.size:
-                    err = float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else math.nan
-                    row[key] = [float(v.mean()), err, int(v.size)]
+                ms = mean_se(_member_values(run, name, s))
+                if ms[2]:
+                    row[f"{name}@{s:g}"] = ms
         row["profiles"] = {f"{s:g}": member_profiles(run, s) for s in STRAINS}
         row["bottom_slab"] = {}
         for s in STRAINS:
