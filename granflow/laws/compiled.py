@@ -44,6 +44,17 @@ def darcy_reynolds(p, c):
 
 
 @njit(cache=True, error_model="numpy")
+def load_driven_darcy_reynolds(p, c):
+    """``F = gamma0/(1 + alpha P) phidot + phi - phi_SS(1/P)`` and its partials per cell."""
+    for i in range(c.phi.size):
+        g = p.gamma0 / (1.0 + p.alpha * c.P[i])
+        c.F[i] = c.phi[i] - c.phi_ss[i] + g * c.phidot[i]
+        c.F_phi[i] = 1.0
+        c.F_phidot[i] = g
+        c.F_P[i] = -(p.alpha * g * g / p.gamma0) * c.phidot[i] - c.dphi_ss_dlogP[i] / c.P[i]
+
+
+@njit(cache=True, error_model="numpy")
 def constant_resistance(p, c):
     """``R = resistance``, ``dR/dphi = 0`` (Stokes drag)."""
     for i in range(c.phi.size):

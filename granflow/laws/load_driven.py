@@ -22,7 +22,6 @@ from typing import NamedTuple
 
 import attrs
 import numpy as np
-from numba import njit
 
 from granflow.laws.base import non_negative, positive
 from granflow.laws.closures import DarcyReynolds
@@ -31,17 +30,6 @@ from granflow.laws.closures import DarcyReynolds
 class LoadDrivenParameters(NamedTuple):
     gamma0: float
     alpha: float
-
-
-@njit(cache=True, error_model="numpy")
-def load_driven_kernel(p, c):
-    """``F = gamma0/(1 + alpha P) phidot + phi - phi_SS(1/P)`` and its partials per cell."""
-    for i in range(c.phi.size):
-        g = p.gamma0 / (1.0 + p.alpha * c.P[i])
-        c.F[i] = c.phi[i] - c.phi_ss[i] + g * c.phidot[i]
-        c.F_phi[i] = 1.0
-        c.F_phidot[i] = g
-        c.F_P[i] = -(p.alpha * g * g / p.gamma0) * c.phidot[i] - c.dphi_ss_dlogP[i] / c.P[i]
 
 
 @attrs.frozen
@@ -58,7 +46,7 @@ class LoadDrivenDarcyReynolds(DarcyReynolds):
     """
 
     name = "darcy-reynolds-load"
-    kernel = load_driven_kernel
+    kernel = "granflow.laws.compiled:load_driven_darcy_reynolds"
     Parameters = LoadDrivenParameters
 
     gamma0: float = attrs.field(default=0.28, validator=positive)
