@@ -8,16 +8,8 @@ import sys
 
 import pytest
 
-import granflow
-from granflow.continuum.solver import ContinuumEngine
-from granflow.hooks import MemoryHook
-
 SHORT = ["protocol.strain=0.5", "protocol.record_profiles_at=[0, 0.5]", "engine.cells=20"]
 PLUGIN = ["closure.law=darcy-reynolds-phi", "closure.alpha=1"]
-
-
-def run(overrides):
-    ContinuumEngine(granflow.load_scene("dilation", SHORT + overrides)).run(MemoryHook())
 
 
 COUNT_COMPILES = """
@@ -42,10 +34,15 @@ print(" ".join(compiled))
 def test_a_second_fresh_process_compiles_nothing(overrides):
     if overrides:
         pytest.importorskip("granflow_gamma0_phi")
-    run(overrides)  # compiled (or loaded) and cached everything the run needs
     code = COUNT_COMPILES.format(overrides=SHORT + overrides)
     env = dict(os.environ, PYTHONWARNINGS="ignore")
-    out = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True
-    )
-    assert out.stdout.strip() == "", f"compiled in a fresh process: {out.stdout}"
+
+    def fresh_process() -> str:
+        out = subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True
+        )
+        return out.stdout.strip()
+
+    fresh_process()  # compiles (or loads) and caches everything the run needs
+    compiled = fresh_process()
+    assert compiled == "", f"compiled in a fresh process: {compiled}"
