@@ -22,9 +22,11 @@ By default the direct solvers also reuse their last numerical factorisation as t
 preconditioner of a warm-started CG (the matrix changes little from one step to the next, so
 a few iterations on the old factor cost less than a new factorisation) and refactorise only
 when that CG needs more than ``refactor_iterations`` (default 6) iterations to a relative
-residual of ``reuse_tol`` (default 1e-9); a direct solve is accepted at a relative residual of
+residual of ``reuse_tol`` (default 1e-6: the trajectories then differ from those of a 1e-12
+solve by 1-2e-8 a after 0.02 strain, a few % of the difference between two step sizes, at
+0.70-0.76 times the cost of 1e-9); a direct solve is accepted at a relative residual of
 ``check_tol`` (default 1e-8). The costs of these choices: ``benchmarks/README.md``
-(``lubrication_solver.py``, ``implicit_springs.py``).
+(``lubrication_solver.py``, ``implicit_springs.py``, ``solver_tolerance.py``).
 
 Where the pieces are: the assembly of ``A x = b`` (the particle layout, the unknowns) in
 :mod:`granflow.particles.assembly`; the CSR product, the ``L D L^T`` and the one conjugate
@@ -137,7 +139,7 @@ class LubricatedSystem:
         check_tol: float = 1e-8,
         reuse_factor: bool = True,
         refactor_iterations: int = 6,
-        reuse_tol: float = 1e-9,
+        reuse_tol: float = 1e-6,
     ):
         if not (0 <= n_mobile <= top_start <= n_total):
             raise ValueError("need 0 <= n_mobile <= top_start <= n_total")

@@ -19,7 +19,7 @@ def run_kernel(sim, goal, lubricated: LubricatedStepper | None, J=1e-2, shear=1.
     """``Simulation.advance_to`` with either kernel (the call site the engine would switch)."""
     sim.prm.P_ext = 1.0 / J
     sim.prm.shear = shear
-    sim.prm.dmax = sim.part.displacement_limit
+    sim.prm.dmax = sim.part.limit()
     kernel = stepper.advance if lubricated is None else lubricated.advance
     while sim.out.strain < goal:
         sim.call_kernel(kernel, goal)
@@ -83,8 +83,10 @@ def test_lubricated_shear_keeps_overlaps_bounded_and_the_wall_balanced(prepared)
     run_kernel(sim, start + 0.02, lub)
     assert sim.out.overlap < 0.02
     assert np.all(np.isfinite(sim.pos)) and sim.H > 0
-    # the wall velocity of the last stage balances load, contacts and lubrication exactly
-    assert lub.state.prm.residual < 1e-8  # of the last solve
+    # the wall velocity of the last stage balances load, contacts and lubrication to the
+    # solve's tolerance (the relative residual of the last solve: CG, or a direct one)
+    prm = lub.state.prm
+    assert prm.residual <= max(prm.reuse_tol, prm.check_tol)
 
 
 def test_lubrication_slows_the_compaction_of_a_loaded_layer(prepared):
