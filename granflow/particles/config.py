@@ -60,10 +60,6 @@ def _at_most(hi: float):
 
 
 _stiffness = auto_or(positive, "a finite spring constant > 0 (units eta_f gammadot)")
-_displacement = auto_or(positive, "a displacement per step > 0 (units a)")
-#: particles.displacement_limit = "auto": the explicit steps' limit and the implicit springs'
-EXPLICIT_DISPLACEMENT_LIMIT = 1e-3
-IMPLICIT_DISPLACEMENT_LIMIT = 2e-3
 
 
 def _spec_list(value):
@@ -163,14 +159,8 @@ class ParticleSection(Law):
         (``1/(xi+delta) - 1/(xi_c+delta)``, ``ln((xi_c+delta)/(xi+delta))``: no force jumps at
         the cut-off). False: the unshifted forms of Mari et al. 2014 and LF_DEM, cut abruptly
         at ``xi_c``.
-    displacement_limit : float or "auto"
-        Largest non-affine displacement of a particle per time step, in ``a``. ``"auto"`` (the
-        default): :data:`EXPLICIT_DISPLACEMENT_LIMIT` (1e-3) for the explicit steps (drag only,
-        and the lubricated Heun step) and :data:`IMPLICIT_DISPLACEMENT_LIMIT` (2e-3) for the
-        implicit springs (``engine.springs``), whose step it sets alone: their error is second
-        order in it, 1.7e-4 a in position and 5e-4 of P_p(0) after 0.01 strain at 2e-3, steady
-        means within their statistical error, at half the steps of 1e-3
-        (``benchmarks/particles_step_accuracy.py``). A number applies to both.
+    displacement_limit : float
+        Largest non-affine displacement of a particle per time step, in ``a``.
     max_overlap : float
         Overlap bound of the ``"auto"`` stiffness, as a fraction of the pair's mean diameter.
     start_from : str or list of str
@@ -202,17 +192,10 @@ class ParticleSection(Law):
     contact_damping: str = attrs.field(default="lubrication", validator=_contact_damping)
     contact_relaxation_time: float = attrs.field(default=1e-3, validator=_relaxation_time)
     lubrication_shift: bool = attrs.field(default=True, validator=_lubrication)
-    displacement_limit: float | str = attrs.field(default="auto", validator=_displacement)
+    displacement_limit: float = attrs.field(default=1e-3, validator=positive)
     max_overlap: float = attrs.field(default=0.02, validator=unit_interval)
     start_from: str | list = attrs.field(default="", validator=_start_from, converter=_spec_list)
     keep_states_every: float = attrs.field(default=0.0, validator=non_negative)
-
-    def limit(self, implicit: bool = False) -> float:
-        """The displacement limit of a step (``displacement_limit``, "auto" resolved): of the
-        implicit springs' step if ``implicit``, else of an explicit one."""
-        if self.displacement_limit != "auto":
-            return float(self.displacement_limit)
-        return IMPLICIT_DISPLACEMENT_LIMIT if implicit else EXPLICIT_DISPLACEMENT_LIMIT
 
     def start_specs(self) -> list[str]:
         """One state spec per realisation (empty: no branch). A single spec for several
@@ -233,7 +216,7 @@ class ParticleSection(Law):
                 "periodic cell list need at least a few diameters)",
                 self.width_over_a,
             )
-        if self.displacement_limit != "auto" and self.displacement_limit > 0.05:
+        if self.displacement_limit > 0.05:
             raise SceneError(
                 "displacement_limit", "a displacement per step <= 0.05 a", self.displacement_limit
             )

@@ -149,12 +149,7 @@ class StepController:
         ``t_c`` is then ``2 / (k_n r_n)`` with ``r_n`` the rate of the normal spring against
         its dashpot alone (``friction=False``), about 120 times longer.
 
-        It also sets the kernels' displacement limit ``prm.dmax``: the phase's
-        (``Simulation.dmax_request``) or the scene's ``particles.displacement_limit`` for the
-        scheme picked (:meth:`~granflow.particles.config.ParticleSection.limit`: "auto" is
-        larger for the implicit springs; the "auto" choice of the scheme compares with the
-        explicit steps' limit). While sheared, the step is also at most
-        ``displacement_limit / (gammadot 2 a_max)``:
+        While sheared, the step is also at most ``displacement_limit / (gammadot 2 a_max)``:
         the displacement limit then caps the affine approach of two touching disks per step as
         it caps their non-affine motion, so that an overlap grows by at most ``3 dmax`` per
         step and the kernel's abort at ``TUNE_ABORT`` of the bound (10 % of it, 0.004 a at a
@@ -168,14 +163,13 @@ class StepController:
         k_n = prm.k_n
         lub = sim._lubricated_steps()
         shear = prm.shear
-        request = getattr(sim, "dmax_request", None)
-        dmax = part.limit() if request is None else request
+        cap = np.inf
+        if shear > 0.0 and prm.dmax > 0.0:
+            cap = prm.dmax / (shear * 2.0 * float(sim.radii.max()))
         frac = opts.contact_fraction(lub)
         self.implicit_springs = False
-        # the "auto" springs compare with the affine cap at gammadot = 1 when unsheared, at
-        # the explicit steps' limit
-        two_a = 2.0 * float(sim.radii.max())
-        ref = dmax / (max(shear, 1.0) * two_a)
+        # the "auto" springs compare with the affine cap at gammadot = 1 when unsheared
+        ref = prm.dmax / (max(shear, 1.0) * 2.0 * float(sim.radii.max()))
         if lub:
             t_c = 2.0 / (k_n * self.lubricated_rate(tangential=part.friction > 0))
             springs = opts.springs
@@ -188,13 +182,10 @@ class StepController:
                 self.implicit_springs = True
                 t_c = 2.0 / (k_n * self.lubricated_rate(tangential=False))
                 frac = opts.contact_fraction(lub, implicit=True)
-                if request is None:
-                    dmax = part.limit(implicit=True)
         else:
             t_c = float(sim.c_t.min()) / k_n
-        prm.dmax = dmax
-        cap = dmax / (shear * two_a) if shear > 0.0 and dmax > 0.0 else np.inf
-        prm.dt_c = min(frac * t_c, cap)
+        dt = min(frac * t_c, cap)
+        prm.dt_c = dt
 
     def lubricated_rate(self, tangential: bool) -> float:
         """``max mu_c / k_n`` of the scene's contacts, with or without the tangential springs,

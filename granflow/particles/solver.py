@@ -113,9 +113,6 @@ class Simulation:
 
         # the time-step bound, the spring scheme and the stiffness
         self.control = StepController(self, auto_fraction=LUBRICATED_CONTACT_FRACTION)
-        #: the displacement limit asked of the present phase (None: the scene's, resolved by
-        #: the controller for the scheme it picks, :meth:`StepController.contact_time`)
-        self.dmax_request = None
         if _state is None:
             width = part.box_width(radii_pair, scene.rheology.phi_c)
             phi_t = min(GROW_PHI_MAX, float(scene.rheology.phi_ss(scene.protocol.J_initial)))
@@ -407,8 +404,8 @@ class Simulation:
         if self.phase != PHASE_COMPRESS:
             self.control.pressure_rise(old_P, new_P)
         self.prm.shear = shear
-        self.dmax_request = dmax
-        self.control.contact_time()  # sets the limit; its affine cap depends on it and the shear
+        self.prm.dmax = self.part.displacement_limit if dmax is None else dmax
+        self.control.contact_time()  # its affine cap depends on the shear and the limit
         lay = self.layout
         kernel = stepper.advance
         # the lubricated twin, same arguments (the preparation by disk growth stays
@@ -487,7 +484,7 @@ class Simulation:
         control = self.control
         auto, control.auto = control.auto, False
         J = self.scene.protocol.J_initial
-        dmax = min(0.02, COMPRESS_DMAX_FACTOR * self.part.limit())
+        dmax = min(0.02, COMPRESS_DMAX_FACTOR * self.part.displacement_limit)
         abort, self.prm.abort = self.prm.abort, np.inf
         s = self.shrink
         t = 0.0

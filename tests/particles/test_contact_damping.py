@@ -271,7 +271,7 @@ def _bound_sim(**over):
     sim = Simulation(small_scene(**{"particles.lubrication": True, **over}))
     sim.start_phase(PHASE_PRESHEAR)  # the lubricated kernel's bound (no preparation needed)
     sim.prm.shear = 1.0
-    sim.prm.dmax = sim.part.limit()
+    sim.prm.dmax = sim.part.displacement_limit
     return sim
 
 

@@ -180,7 +180,6 @@ def test_extreme_scenes_run_without_nan_escape_or_excess_overlap(case, full_chec
         ({"particles.width_over_a": 30.0, "particles.aspect_ratio": 2.0},
          "particles.aspect_ratio"),
         ({"particles.displacement_limit": 0.5}, "particles.displacement_limit"),
-        ({"particles.displacement_limit": "fast"}, "particles.displacement_limit"),
         ({"protocol.J_initial": 0.0}, "protocol.J_initial"),
         ({"engine.skin": 0.0}, "engine.skin"),
     ],

@@ -217,20 +217,16 @@ def test_each_root_of_gamma_is_the_more_accurate_in_its_range_of_steps(sheared):
 
 def test_auto_springs_are_implicit_only_where_the_explicit_contact_bound_is_short(sheared):
     sim = copy_sim(sheared)
-    sim.prm.dmax = sim.part.limit()
+    sim.prm.dmax = sim.part.displacement_limit
     sim.prm.shear = 1.0
-    cap = sim.part.limit() / (2.0 * sim.radii.max())
+    cap = sim.part.displacement_limit / (2.0 * sim.radii.max())
     f = sim.opts.contact_fraction(True)
     soft = f * explicit_bound(sim) * sim.k_n / (10 * cap)  # the explicit bound: 10 cap
     for k, implicit in ((soft, False), (soft * 1000, True)):
         sim.control.set_stiffness(k)
         assert sim.control.implicit_springs is implicit
         rate = contact_relaxation_rate(sim.radii, 0.5, not implicit)
-        # the "auto" displacement limit of the scheme picked: 1e-3, 2e-3 for the implicit one
-        limit = 2e-3 if implicit else 1e-3
-        assert sim.prm.dmax == limit
-        cap_here = limit / (2.0 * sim.radii.max())
-        assert sim.prm.dt_c == pytest.approx(min(f * 2 / (k * rate), cap_here), rel=1e-12)
+        assert sim.prm.dt_c == pytest.approx(min(f * 2 / (k * rate), cap), rel=1e-12)
     for springs, implicit in (("explicit", False), ("implicit", True)):
         forced = copy_sim(sheared)
         forced.opts = attrs.evolve(forced.opts, springs=springs)
@@ -238,30 +234,12 @@ def test_auto_springs_are_implicit_only_where_the_explicit_contact_bound_is_shor
         assert forced.control.implicit_springs is implicit
 
 
-def test_a_numeric_displacement_limit_holds_for_both_schemes_and_a_phases_request_wins(sheared):
-    sim = copy_sim(sheared)
-    sim.part = attrs.evolve(sim.part, displacement_limit=5e-4)
-    sim.prm.shear = 1.0
-    for k in (sim.k_n, sim.k_n * 1e4):  # explicit, then implicit under "auto"
-        sim.control.set_stiffness(k)
-        assert sim.prm.dmax == 5e-4
-    assert sim.control.implicit_springs
-    sim.part = attrs.evolve(sim.part, displacement_limit="auto")
-    sim.dmax_request = 3e-3  # (the preparation's growth asks for its own limit)
-    sim.control.contact_time()
-    assert sim.control.implicit_springs and sim.prm.dmax == 3e-3
-    sim.dmax_request = None
-    sim.control.contact_time()
-    assert sim.prm.dmax == 2e-3
-    assert sim.prm.dt_c <= 2e-3 / (2.0 * sim.radii.max())
-
-
 def test_the_auto_choice_does_not_follow_the_users_fraction(sheared):
     # a smaller fraction asks for shorter steps: it must not switch to the implicit springs
     sim = copy_sim(sheared)
-    sim.prm.dmax = sim.part.limit()
+    sim.prm.dmax = sim.part.displacement_limit
     sim.prm.shear = 1.0
-    cap = sim.part.limit() / (2.0 * sim.radii.max())
+    cap = sim.part.displacement_limit / (2.0 * sim.radii.max())
     # the explicit bound at the auto fraction: 1/8 of the cap (explicit under "auto")
     k = 0.8 * explicit_bound(sim) * sim.k_n / (cap / 8)
     sim.control.set_stiffness(k)
@@ -291,14 +269,13 @@ def test_a_frictionless_auto_scene_keeps_explicit_springs():
 
 def test_a_dilation_with_implicit_springs_follows_the_explicit_one_with_longer_steps():
     # through the engine (pre-shear at J = 1e-3, stiff springs; step to 1e-2): the same H(t)
-    # to a few % of its change at the same displacement limit, within the overlap bound, with
-    # longer steps at the end (the recorded dt of both kernels is their last full step)
+    # to a few % of its change, within the overlap bound, with longer steps at the end (the
+    # recorded dt of both kernels is their last full step)
     from .test_solver import run
 
     series = {}
     for springs in ("explicit", "implicit"):
         sc = small_scene(**{"particles.lubrication": True, "engine.springs": springs,
-                            "particles.displacement_limit": 1e-3,
                             "protocol.J_initial": 1e-3, "protocol.J_final": 1e-2,
                             "particles.preshear_strain": 0.3, "protocol.strain": 0.1,
                             "protocol.record_profiles_at": [0.0, 0.1]})  # fmt: skip

@@ -19,7 +19,7 @@ def run_kernel(sim, goal, lubricated: LubricatedStepper | None, J=1e-2, shear=1.
     """``Simulation.advance_to`` with either kernel (the call site the engine would switch)."""
     sim.prm.P_ext = 1.0 / J
     sim.prm.shear = shear
-    sim.prm.dmax = sim.part.limit()
+    sim.prm.dmax = sim.part.displacement_limit
     kernel = stepper.advance if lubricated is None else lubricated.advance
     while sim.out.strain < goal:
         sim.call_kernel(kernel, goal)
