@@ -1,16 +1,19 @@
-"""Does the implicit springs' "auto" displacement limit (2e-3) change the paper's quantities?
+"""Does a longer step of the implicit springs change the paper's quantities?
 
-``particles.displacement_limit = "auto"`` gives the implicit springs 2e-3 a per step (1e-3
-before). Single trajectories differ (the error of one realisation after 0.01 strain is
+The accuracy-for-steps table (``particles_step_accuracy.py``, one realisation per setting)
+suggested a displacement limit of 2e-3 a for the implicit springs (1e-3 is the default), at
+half the steps. Single trajectories differ (the error of one realisation after 0.01 strain is
 ~1e-3 a in position at 8 k_ref: ``stiff_springs.py``); what matters for the paper's question is
 the ensemble. On the N = 150 dilation of ``rigid_limit.py`` (J 1.6e-3 -> 0.1, 8 k_ref: the
-implicit springs, the same 10 pre-step states for each store), two branches differ only in the
-limit::
+implicit springs, the same 10 pre-step states for each store), the branches differ only in the
+limit (a third at 5e-4, if present, is compared with 1e-3 the same way)::
 
     python benchmarks/rigid_limit.py branch --case dilation --count 150 --factor 8 \\
         --tag dmax1 --set particles.displacement_limit=1e-3
     python benchmarks/rigid_limit.py branch --case dilation --count 150 --factor 8 \\
         --tag dmax2 --set particles.displacement_limit=2e-3
+    python benchmarks/rigid_limit.py branch --case dilation --count 150 --factor 8 \\
+        --tag dmax05 --set particles.displacement_limit=5e-4
     python benchmarks/displacement_limit_ensemble.py
 
 Per strain after the step (0.01, 0.03, 0.1, 1): the mean and standard error over the
@@ -43,30 +46,39 @@ def values(store: Path, name: str, strain: float) -> np.ndarray:
 
 
 def main() -> None:
-    a, b = STORES / "k8_dmax1.zarr", STORES / "k8_dmax2.zarr"
-    out = {"stores": [str(a.relative_to(RESULTS)), str(b.relative_to(RESULTS))], "rows": []}
-    print(f"N = 150 dilation, 8 k_ref, implicit springs: displacement limit 1e-3 vs 2e-3 "
-          f"({len(open_run(a).members)} / {len(open_run(b).members)} realisations)")  # fmt: skip
-    print(f"{'quantity':>20} {'strain':>6} {'1e-3':>16} {'2e-3':>16} {'paired 2e-3 - 1e-3':>22} "
-          f"{'sigma':>6}")  # fmt: skip
-    for name in NAMES:
-        for s in STRAINS:
-            x, y = values(a, name, s), values(b, name, s)
-            mx, ex = mean_stderr(x)
-            my, ey = mean_stderr(y)
-            md, ed = mean_stderr(y - x)
-            row = {
-                "quantity": name,
-                "strain": s,
-                "dmax_1e-3": [float(mx), float(ex)],
-                "dmax_2e-3": [float(my), float(ey)],
-                "paired_difference": [float(md), float(ed)],
-                "sigma": float(md / ed) if ed > 0 else float("nan"),
-                "n": int(min(x.size, y.size)),
-            }
-            out["rows"].append(row)
-            print(f"{name:>20} {s:6g} {mx:9.4g} +- {ex:<5.2g} {my:9.4g} +- {ey:<5.2g} "
-                  f"{md:+12.3g} +- {ed:<7.2g} {row['sigma']:+6.1f}")  # fmt: skip
+    base = STORES / "k8_dmax1.zarr"
+    others = [
+        (lim, STORES / f"k8_{tag}.zarr") for lim, tag in (("2e-3", "dmax2"), ("5e-4", "dmax05"))
+    ]
+    others = [(lim, p) for lim, p in others if (p / "zarr.json").exists()]
+    out = {"stores": [str(p.relative_to(RESULTS)) for p in (base, *(p for _, p in others))],
+           "rows": []}  # fmt: skip
+    print(
+        "N = 150 dilation, 8 k_ref, implicit springs: each limit against 1e-3, paired member "
+        "by member (mean +- standard error over the realisations)"
+    )
+    print(f"{'limit':>5} {'quantity':>20} {'strain':>6} {'1e-3':>16} {'this limit':>16} "
+          f"{'paired difference':>20} {'sigma':>6}")  # fmt: skip
+    for lim, store in others:
+        for name in NAMES:
+            for s in (0.0, *STRAINS):
+                x, y = values(base, name, s), values(store, name, s)
+                mx, ex = mean_stderr(x)
+                my, ey = mean_stderr(y)
+                md, ed = mean_stderr(y - x)
+                row = {
+                    "limit": float(lim),
+                    "quantity": name,
+                    "strain": s,
+                    "dmax_1e-3": [float(mx), float(ex)],
+                    "this_limit": [float(my), float(ey)],
+                    "paired_difference": [float(md), float(ed)],
+                    "sigma": float(md / ed) if ed > 0 else float("nan"),
+                    "n": int(min(x.size, y.size)),
+                }
+                out["rows"].append(row)
+                print(f"{lim:>5} {name:>20} {s:6g} {mx:9.4g} +- {ex:<5.2g} {my:9.4g} +- "
+                      f"{ey:<5.2g} {md:+10.3g} +- {ed:<7.2g} {row['sigma']:+6.1f}")  # fmt: skip
     path = RESULTS / "displacement_limit_ensemble.json"
     path.write_text(json.dumps(out, indent=1))
     print(f"wrote {path}")

@@ -7,10 +7,10 @@ in one process, from one sheared state per N at J = 1.5e-3 (grown, 1 strain drag
 strain lubricated), the stiffness frozen at f times that state's auto stiffness:
 
 1. ``cost`` (N = 600, ``--quick``: 150): per f in 1, 2, 4, 8 and per ``engine.springs`` (the
-   "auto" choice, explicit, implicit; displacement limit "auto"), steps and CPU per strain over
+   "auto" choice, explicit, implicit; displacement limit 1e-3), steps and CPU per strain over
    ``--strain`` (0.02), relative to "auto" at f = 1.
 2. ``accuracy`` (N = 150, f = 8): the trajectory error after 0.01 strain (RMS position, H,
-   P_p(0)/P_ext) of "auto" (implicit, displacement limit 2e-3), implicit at 1e-3 and explicit
+   P_p(0)/P_ext) of "auto" (implicit, displacement limit 1e-3), implicit at 5e-4 and explicit
    (fraction 0.8) against an explicit run at a small step (fraction 0.2), and the steady means of
    P_p(0)/P_ext, phi and mu over ``--window`` (1.5) strain after 0.2 strain, in units of the
    combined block standard error against the explicit run at fraction 0.8.
@@ -41,7 +41,7 @@ J = 1.5e-3
 KEYS = ("Pp_bottom_over_Pext", "phi_mean", "tau_mean_over_Pext")
 
 
-def scene(N, springs="auto", frac="auto", dmax="auto"):
+def scene(N, springs="auto", frac="auto", dmax=1e-3):
     return granflow.load_scene(
         "particles-dilation",
         {
@@ -68,7 +68,7 @@ def prepared_state(N):
     return sim.state_dict()
 
 
-def start(N, state, f, springs="auto", frac="auto", dmax="auto"):
+def start(N, state, f, springs="auto", frac="auto", dmax=1e-3):
     sim = Simulation.from_state(scene(N, springs, frac, dmax), state)
     sim.control.auto = False
     sim.control.set_stiffness(sim.k_n * f)
@@ -165,10 +165,10 @@ def accuracy_row(task):
 def accuracy_table(N, f, traj, settle, window, workers):
     state = prepared_state(N)
     tasks = [
-        (N, state, f, "explicit", 0.2, "auto", traj, 0, 0),  # the reference
-        (N, state, f, "explicit", "auto", "auto", traj, settle, window),
-        (N, state, f, "auto", "auto", "auto", traj, settle, window),
-        (N, state, f, "implicit", "auto", 1e-3, traj, settle, window),
+        (N, state, f, "explicit", 0.2, 1e-3, traj, 0, 0),  # the reference
+        (N, state, f, "explicit", "auto", 1e-3, traj, settle, window),
+        (N, state, f, "auto", "auto", 1e-3, traj, settle, window),
+        (N, state, f, "implicit", "auto", 5e-4, traj, settle, window),
     ]
     with ProcessPoolExecutor(workers) as pool:
         rows = list(pool.map(accuracy_row, tasks))
