@@ -18,6 +18,7 @@ This module reads and writes zarr only; it imports neither engine nor the run st
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 from pathlib import Path
@@ -59,15 +60,32 @@ def write_state(group, strain: float, state: dict[str, Any], meta: dict[str, Any
 
 def fresh_group(group, parent: str, name: str):
     """An empty ``group/parent/name`` (``parent`` created if missing, even by another writer in
-    between; an existing ``name`` replaced): where a kept state or a snapshot is written, its
-    ``complete`` attribute last."""
+    between; an existing ``name`` replaced, or what a killed writer left of it): where a kept
+    state or a snapshot is written, its ``complete`` attribute last."""
     try:
         pg = group.require_group(parent)
     except Exception:  # created by another writer in between
         pg = group[parent]
-    if name in pg:
-        del pg[name]
+    remove_node(pg, name)
     return pg.create_group(name)
+
+
+def remove_node(group, name: str) -> None:
+    """Remove ``group/name`` and everything below it, whether or not zarr still sees a node
+    there.
+
+    A local store deletes a node file by file (``shutil.rmtree``), which takes tens of
+    milliseconds for a checkpoint slot: a writer killed in the middle leaves arrays below a
+    directory whose own ``zarr.json`` may already be gone. ``name in group`` does not see
+    that remnant, and a new node of the same name would collide with its arrays
+    (``ContainsArrayError``); so the whole prefix is removed every time (nothing there: a
+    no-op)."""
+    with contextlib.suppress(Exception):  # (what zarr cannot read is removed below)
+        if name in group:
+            del group[name]  # (zarr's way: the parent's consolidated metadata follows)
+    from zarr.core.sync import sync
+
+    sync((group.store_path / name).delete_dir())
 
 
 def write_arrays(group, state, error=StateError, what: str = "state") -> dict[str, Any]:

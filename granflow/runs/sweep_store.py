@@ -63,6 +63,7 @@ from granflow.runs.store import (
     scene_digest,
 )
 from granflow.runs.writer import StoreWriter
+from granflow.states import remove_node
 
 SCHEMA = "granflow-sweep/1"
 RUN_SCHEMA = "granflow-run/1"
@@ -106,8 +107,7 @@ def _write_statistics(g, stats: MemberStatistics) -> None:
     from granflow.runs.writer import _consolidate
 
     for name in ("series", "series_stderr", "profiles", "profiles_stderr"):
-        if name in g:
-            del g[name]
+        remove_node(g, name)  # (or what a driver killed while deleting it left of it)
     for group_name, values in (("series", stats.series), ("series_stderr", stats.series_stderr)):
         sg = g.create_group(group_name)
         for name, v in values.items():

@@ -110,6 +110,7 @@ from granflow.runs.store import (
     is_store,
     scene_digest,
 )
+from granflow.states import remove_node
 
 _DEFERRED = (signal.SIGINT, signal.SIGTERM)
 #: longest wall time between two writes of the root's ``phase`` attribute (seconds)
@@ -703,8 +704,7 @@ class StoreWriter(Hook):
                 g = members[name]
             else:
                 resume = False
-                if name in members:
-                    del members[name]
+                remove_node(members, name)  # (or what a killed writer left of it)
                 g = members.create_group(name)
         elif resume:
             self._lock.check()
@@ -1041,8 +1041,10 @@ class StoreWriter(Hook):
 
         The new state goes to the slot not in use; only when it is complete does the
         ``checkpoint`` group's ``current`` attribute switch to it, so a kill at any moment
-        leaves the previous checkpoint readable. The numbers of records and profiles written
-        so far are kept with it (a resumed run writes again from there).
+        leaves the previous checkpoint readable (and what a kill left in the other slot, even
+        half of a deletion, is removed before the next checkpoint goes there). The numbers
+        of records and profiles written so far are kept with it (a resumed run writes again
+        from there).
         """
         self._flush()
         self._check()
@@ -1055,8 +1057,7 @@ class StoreWriter(Hook):
         ck = self._group.require_group("checkpoint")
         cur = ck.attrs.get("current")
         slot = "b" if cur == "a" else "a"
-        if slot in ck:
-            del ck[slot]
+        remove_node(ck, slot)  # (the slot not in use, or what a killed writer left of it)
         sg = ck.create_group(slot)
         from granflow import states
 
@@ -1352,8 +1353,7 @@ def write_member_mean(path) -> int:
         return len(runs)
     ref, stacked = aligned
     for group_name in ("series", "series_stderr"):
-        if group_name in g:
-            del g[group_name]
+        remove_node(g, group_name)
     sg = g.create_group("series")
     eg = g.create_group("series_stderr")
     a = _create_series(sg, "strain", "dimensionless")
@@ -1393,8 +1393,7 @@ def _write_profile_mean(g, runs: list[Run]) -> None:
     (:func:`granflow.runs.statistics.profile_statistics`: at the strains every member has,
     interpolated onto the first member's ``y_over_a``)."""
     for name in ("profiles", "profiles_stderr"):
-        if name in g:
-            del g[name]
+        remove_node(g, name)
     stats = profile_statistics([r.profiles for r in runs])
     if stats is None:
         return

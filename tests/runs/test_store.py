@@ -428,3 +428,26 @@ def test_a_particle_run_is_labelled_without_a_closure():
     assert Run({"solver": "particles", "scene": scene}).label == "particles"
     scene.pop("particles")
     assert Run({"solver": "continuum", "scene": scene}).label == "continuum, darcy-reynolds"
+
+
+def test_a_snapshot_or_kept_state_left_half_deleted_by_a_kill_is_written_again(tmp_path):
+    """A resumed run writes its snapshots and kept states again at the same strains, deleting
+    the old ones first; a kill in the middle of that deletion (file by file) leaves their
+    arrays under a group without its ``zarr.json``: the next write replaces that remnant
+    (it once failed on it with ``ContainsArrayError``)."""
+    from granflow import states
+    from granflow.runs import snapshots
+
+    path = tmp_path / "g.zarr"
+    g = zarr.open_group(str(path), mode="w", zarr_format=3)
+    data = {"position": np.zeros((3, 2)), "radius": np.ones(3)}
+    snapshots.write_snapshot(g, 0.5, data, {"J_ext": 0.1})
+    states.write_state(g, 0.0, {"pos": np.zeros(3), "phase": 2})
+    (path / "snapshots" / "0.5" / "zarr.json").unlink()
+    (path / "states" / "0" / "zarr.json").unlink()
+    g = zarr.open_group(str(path), mode="r+")
+    assert snapshots.snapshot_strains(g) == []  # (the remnant is no snapshot)
+    snapshots.write_snapshot(g, 0.5, {k: v + 1 for k, v in data.items()}, {"J_ext": 0.1})
+    states.write_state(g, 0.0, {"pos": np.ones(3), "phase": 2})
+    assert np.array_equal(snapshots.read_snapshot(g, 0.5)["position"], np.ones((3, 2)))
+    assert np.array_equal(states.read_state(f"{path}:0")[0]["pos"], np.ones(3))

@@ -579,6 +579,64 @@ def case_a_full_disk_fails_the_run_and_the_store_does_not_say_running(tmp: Path)
         bad("silent-wrong", "after a full disk the store reads 'running' with no writer left")
 
 
+class _QuickCheckpoints(fake_solvers.SlowSolver):
+    """52 records at once, a checkpoint (two arrays and a scalar) every 10."""
+
+    sleep = 0.0
+
+
+def _run_killed_while_a_checkpoint_slot_is_deleted(out) -> int:
+    """(in a forked child) a run SIGKILLed in the middle of its first deletion of the old
+    checkpoint slot (the third checkpoint), after the slot's ``zarr.json`` and one of its
+    arrays are gone: what ``shutil.rmtree``, file by file, leaves of it at that moment."""
+    from granflow.runs.run import run
+
+    real = shutil.rmtree
+
+    def cut(path, *args, **kwargs):
+        p = Path(path)
+        if p.parent.name == "checkpoint":
+            (p / "zarr.json").unlink()
+            real(p / "strain")
+            os.kill(os.getpid(), signal.SIGKILL)
+        return real(path, *args, **kwargs)
+
+    shutil.rmtree = cut
+    run(_scene("fake-slow"), out, progress=False, solver=_QuickCheckpoints())
+    return 0
+
+
+def case_kill_while_an_old_checkpoint_slot_is_deleted_resumes(tmp: Path) -> None:
+    from granflow.runs.run import run
+    from granflow.runs.store import read_checkpoint
+
+    out = tmp / "X.zarr"
+    child = _Child(tmp, _run_killed_while_a_checkpoint_slot_is_deleted, out)
+    try:
+        rc = child.wait("the run killed in a checkpoint")
+    finally:
+        _stop(child)
+    if rc != -signal.SIGKILL:
+        bad("silent-wrong", f"the run was not killed in its checkpoint ({rc}): {child.stderr()}")
+    slot = out / "checkpoint" / "a"
+    if (slot / "zarr.json").exists() or not (slot / "positions").exists():
+        bad("silent-wrong", "the kill did not leave a half-deleted checkpoint slot")
+    scene = _scene("fake-slow")
+    try:
+        r = run(scene, out, resume=True, progress=False, solver=_QuickCheckpoints())
+    except Exception as exc:
+        bad("traceback", f"the resume after the kill: {type(exc).__name__}: {exc}")
+    if _stored_status(r) != "complete":
+        bad("silent-wrong", f"the resumed run ended {_stored_status(r)!r}: {r.attrs['message']}")
+    strains = fake_solvers.record_strains(scene)
+    _same(_open(out).series, _expected(scene, strains), len(strains), "the resumed run")
+    import zarr
+
+    ck = read_checkpoint(zarr.open_group(str(out), mode="r"))
+    if ck is None or ck["next_record"] != 50 or ck["positions"][-1] != strains[49]:
+        bad("silent-wrong", f"the last checkpoint is not the one at record 50: {ck}")
+
+
 # ----------------------------------------------------------------------------- corrupt stores
 
 
