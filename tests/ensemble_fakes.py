@@ -4,8 +4,15 @@ the small scenes the tests sweep."""
 
 from __future__ import annotations
 
+import json
+import os
+import shutil
+import signal
+from pathlib import Path
+
 import granflow
 from granflow.continuum.solver import ContinuumSolver
+from granflow.particles.solver import ParticleSolver
 
 #: a continuum scene that runs in a fraction of a second
 TINY = ["engine.cells=16", "protocol.strain=0.5", "protocol.record_profiles_at=[0, 0.5]"]
@@ -40,3 +47,35 @@ def particle_scene(**over):
     }
     base.update(over)
     return granflow.load_scene("particles-dilation", base)
+
+
+class KilledInACheckpointSolver(ParticleSolver):
+    """The particle engine, except that the first start of a member (no ``resume``, no
+    ``marker`` file yet) SIGKILLs its own process in the middle of deleting an old checkpoint
+    slot in the run (after the slot's ``zarr.json`` and half of its arrays are gone: what
+    ``shutil.rmtree``, file by file, leaves at that moment), writing ``marker`` first."""
+
+    def __init__(self, marker: str = ""):
+        self.marker = str(marker)
+
+    def run(self, scene, hooks=(), **options):
+        if options.get("resume") is None and not os.path.exists(self.marker):
+            real = shutil.rmtree
+
+            def cut(path, *args, **kwargs):
+                p = Path(path)
+                if p.parent.name == "checkpoint" and _n_records(p.parent.parent) > 2:
+                    (p / "zarr.json").unlink()
+                    arrays = sorted(q for q in p.iterdir() if q.is_dir())
+                    for q in arrays[: len(arrays) // 2]:
+                        real(q)
+                    Path(self.marker).write_text(str(p))
+                    os.kill(os.getpid(), signal.SIGKILL)
+                return real(path, *args, **kwargs)
+
+            shutil.rmtree = cut
+        return super().run(scene, hooks, **options)
+
+
+def _n_records(member: Path) -> int:
+    return json.loads((member / "zarr.json").read_bytes())["attributes"].get("n_records", 0)

@@ -29,7 +29,12 @@ from granflow.runs.sweep_store import grid_axes, open_sweep
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 
-from ensemble_fakes import TINY, FlakySolver, particle_scene  # noqa: E402
+from ensemble_fakes import (  # noqa: E402
+    TINY,
+    FlakySolver,
+    KilledInACheckpointSolver,
+    particle_scene,
+)
 
 
 @pytest.fixture
@@ -229,6 +234,23 @@ def test_rerunning_a_sweep_runs_only_its_missing_and_failed_members(tiny, tmp_pa
         sweep(tiny, product({"layer.height_over_a": [5, 9]}), out, workers=1, progress=False)
 
 
+def test_a_rerun_replaces_what_a_kill_in_the_middle_of_a_delete_left(tiny, tmp_path):
+    """A member written again from its start deletes its old group first, and the driver
+    deletes a point's mean before it writes it again; a kill in the middle of either deletion
+    (file by file) leaves arrays under a group whose ``zarr.json`` is gone. The rerun
+    replaces them (the member once failed, and the driver raised, on ``ContainsArrayError``
+    or ``ContainsGroupError``)."""
+    out = tmp_path / "sweep.zarr"
+    pts = product({"layer.height_over_a": [5, 8]})
+    first = sweep(tiny, pts, out, workers=1, progress=False)
+    (out / "points" / "1" / "members" / "0" / "zarr.json").unlink()
+    (out / "points" / "1" / "series" / "zarr.json").unlink()
+    again = sweep(tiny, pts, out, workers=1, progress=False)
+    assert again.stored_status == "complete", again.manifest[1]["message"]
+    assert [e["attempts"] for e in again.manifest] == [1, 2]
+    assert np.array_equal(again[1].run.series["H_over_a"], first[1].run.series["H_over_a"])
+
+
 # ----------------------------------------------------------------------------- kills
 
 
@@ -278,6 +300,34 @@ def test_a_worker_process_killed_mid_member_is_replaced_and_the_member_continues
     ParticleSolver().run(
         scene.with_overrides({"particles.realizations": 2}), [alone], member=killed["member"]
     )
+    for name in ("strain", "H_over_a", "Pp_bottom_over_Pext"):
+        assert np.array_equal(m.series[name], alone.series[name]), name
+
+
+def test_a_worker_killed_while_it_deletes_an_old_checkpoint_slot_resumes_its_member(
+    tmp_path, workers_import_fakes
+):
+    """The kill of the test above at its most dangerous moment, every time: in the middle of
+    deleting the old checkpoint slot (file by file: its ``zarr.json`` gone, half its arrays
+    left). The member continues from the checkpoint in use, and its next checkpoint goes
+    into that slot whatever the kill left there (the resumed member once failed on it with
+    ``ContainsArrayError``, and the sweep ended ``failed``)."""
+    from granflow.hooks import MemoryHook
+    from granflow.particles.solver import ParticleSolver
+
+    scene = particle_scene()
+    out = tmp_path / "cut.zarr"
+    marker = tmp_path / "killed"
+    solver = KilledInACheckpointSolver(marker)
+    res = sweep(scene, [{"protocol.J_final": 1e-2}], out, workers=2, progress=False, solver=solver)
+    assert marker.exists(), "the worker was not killed in a checkpoint"
+    (e,) = res.manifest
+    assert res.stored_status == "complete", e["message"]
+    assert e["resumed"] and e["attempts"] == 2 and "SIGKILL" in e["restarted_after"]
+    m = granflow.open_run(out / "points" / "0").members[0]
+    assert m.attrs["resumed"] == 1
+    alone = MemoryHook()
+    ParticleSolver().run(scene, [alone])
     for name in ("strain", "H_over_a", "Pp_bottom_over_Pext"):
         assert np.array_equal(m.series[name], alone.series[name]), name
 
