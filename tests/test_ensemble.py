@@ -234,6 +234,7 @@ def test_rerunning_a_sweep_runs_only_its_missing_and_failed_members(tiny, tmp_pa
         sweep(tiny, product({"layer.height_over_a": [5, 9]}), out, workers=1, progress=False)
 
 
+@pytest.mark.filterwarnings("ignore:Object at .* is not recognized")
 def test_a_rerun_replaces_what_a_kill_in_the_middle_of_a_delete_left(tiny, tmp_path):
     """A member written again from its start deletes its old group first, and the driver
     deletes a point's mean before it writes it again; a kill in the middle of either deletion

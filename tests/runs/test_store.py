@@ -430,6 +430,7 @@ def test_a_particle_run_is_labelled_without_a_closure():
     assert Run({"solver": "continuum", "scene": scene}).label == "continuum, darcy-reynolds"
 
 
+@pytest.mark.filterwarnings("ignore:Object at .* is not recognized")
 def test_a_snapshot_or_kept_state_left_half_deleted_by_a_kill_is_written_again(tmp_path):
     """A resumed run writes its snapshots and kept states again at the same strains, deleting
     the old ones first; a kill in the middle of that deletion (file by file) leaves their
