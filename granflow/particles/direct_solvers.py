@@ -2,19 +2,29 @@
 resistance.LubricatedSystem`, ``method = "cholmod" | "ldl" | "superlu" | "cholespy"``).
 
 The time loop uses none of them but :class:`NumbaLDLSolver`'s ordering and symbolic analysis
-(:meth:`~granflow.particles.resistance.LubricatedSystem.numba_state`); the others serve the object
-layer's ``method`` choice, its tests (``tests/particles/test_resistance.py``) and the solver
-comparison of ``benchmarks/lubrication_solver.py``.
+(:func:`block_ldl_setup`, in :meth:`~granflow.particles.resistance.LubricatedSystem.
+numba_state`); the others serve the object layer's ``method`` choice, its tests
+(``tests/particles/test_resistance.py``) and the solver comparison of
+``benchmarks/lubrication_solver.py``.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from granflow.errors import SolverError
-from granflow.particles.sparse_linalg import ldl_numeric, ldl_solve, ldl_symbolic
+from granflow.particles.sparse_linalg import (
+    block_ldl_numeric,
+    block_ldl_solve,
+    block_pattern,
+    ldl_numeric,
+    ldl_solve,
+    ldl_symbolic,
+)
 
 
 def cholmod_available() -> bool:
@@ -174,15 +184,112 @@ class CholespySolver(_DirectSolver):
         return x
 
 
-class NumbaLDLSolver(_DirectSolver):
-    """Sparse ``L D L^T`` in numba (Davis' up-looking LDL): no dependency beyond SciPy.
+def block_ordering(bptr, bidx, keep_last):
+    """Fill-reducing order of a block graph (:func:`~granflow.particles.sparse_linalg.
+    block_pattern`): SuperLU's minimum degree on ``A + A^T`` of a surrogate SPD matrix with the
+    graph's pattern, the last block kept last when ``keep_last`` (the top wall: coupled to every
+    disk that touches it, it would be eliminated late anyway). Returns ``(perm, iperm)``
+    (``perm[k]``: the block eliminated ``k``-th)."""
+    nb = bptr.shape[0] - 1
+    m = nb - 1 if keep_last else nb
+    perm = np.arange(nb, dtype=np.int64)
+    if m > 1:
+        rows = np.repeat(np.arange(nb), np.diff(bptr))
+        keep = (rows < m) & (bidx < m)
+        r, c = rows[keep], bidx[keep]
+        lengths = np.bincount(r, minlength=m)
+        vals = np.where(r == c, lengths[r] + 1.0, -1.0)  # diagonally dominant: SPD
+        a = sp.csc_matrix((vals, (r, c)), shape=(m, m))
+        lu = spla.splu(
+            a, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True}
+        )
+        # SuperLU factorises A[:, q] with q[perm_c] = arange: the k-th eliminated is q[k]
+        perm[np.asarray(lu.perm_c)] = np.arange(m)
+    iperm = np.empty_like(perm)
+    iperm[perm] = np.arange(nb)
+    return perm, iperm
 
-    The fill-reducing ordering is SuperLU's minimum degree on ``A + A^T`` (computed once per
-    pattern, from the first matrix), then the elimination tree; each step is one numerical
-    factorisation (:func:`ldl_numeric`), whose kernels can also be called from a numba loop.
+
+class BlockLDL(NamedTuple):
+    """The arrays of a 3x3-block ``L D L^T`` (:func:`~granflow.particles.sparse_linalg.
+    block_ldl_numeric`) of a pattern: its block graph, ordering, elimination tree and the
+    numerical factor (``li, lx, dinv``: rewritten by every factorisation)."""
+
+    bptr: np.ndarray  #: block graph of ``A`` (:func:`block_pattern`)
+    bidx: np.ndarray
+    bslot: np.ndarray
+    perm: np.ndarray  #: block ordering and its inverse
+    iperm: np.ndarray
+    lp: np.ndarray  #: block column pointers and elimination tree of ``L``
+    parent: np.ndarray
+    li: np.ndarray  #: block rows, 3x3 blocks of ``L``, inverses of ``D``'s blocks
+    lx: np.ndarray
+    dinv: np.ndarray
+
+
+def block_ldl_setup(indptr, indices, n) -> BlockLDL:
+    """The symbolic analysis of the block ``L D L^T`` of a symmetric CSR pattern (both
+    triangles) of size ``n``: block graph, :func:`block_ordering` (a last partial block, the
+    padded top wall, kept last), elimination tree and column counts; the numerical arrays
+    allocated."""
+    bptr, bidx, bslot = block_pattern(n, indptr, indices)
+    nb = bptr.shape[0] - 1
+    perm, iperm = block_ordering(bptr, bidx, keep_last=n % 3 != 0)
+    lp, parent = ldl_symbolic(nb, bptr, bidx, perm, iperm)
+    nnz = int(lp[-1])
+    return BlockLDL(
+        bptr, bidx, bslot, perm, iperm, lp, parent,
+        np.zeros(nnz, dtype=np.int32), np.zeros((nnz, 9)), np.zeros((nb, 9)),
+    )  # fmt: skip
+
+
+class NumbaLDLSolver(_DirectSolver):
+    """Sparse ``L D L^T`` on 3x3 blocks in numba (Davis' up-looking LDL, blocked): no dependency
+    beyond SciPy.
+
+    The unknowns are taken in consecutive triples (a disk's three; a last partial block padded
+    with identity); the ordering is SuperLU's minimum degree on the block graph, once per
+    pattern (:func:`block_ldl_setup`); each step is one numerical factorisation
+    (:func:`block_ldl_numeric`), whose kernels are also those of the numba time loop.
     """
 
     name = "ldl"
+
+    def new_pattern(self, indptr, indices, n):
+        self._indptr, self._indices, self._n = indptr, indices, n
+        self.f = None
+
+    def _setup(self, data=None):
+        self.f = block_ldl_setup(self._indptr, self._indices, self._n)
+        self._work = np.empty(3 * self.f.perm.shape[0])
+
+    def factor(self, data):
+        if self.f is None:
+            self._setup()
+        f = self.f
+        k = block_ldl_numeric(
+            self._n, f.bptr, f.bidx, f.bslot, data, f.perm, f.iperm, f.lp, f.parent, f.li,
+            f.lx, f.dinv,
+        )  # fmt: skip
+        if k < f.perm.shape[0]:
+            raise SolverError(
+                f"resistance matrix is not positive definite (LDL block {k}: a pivot <= 0 or "
+                "not finite)"
+            )
+
+    def solve(self, rhs):
+        x = np.empty(self._n)
+        f = self.f
+        block_ldl_solve(self._n, f.lp, f.li, f.lx, f.dinv, f.perm, rhs, x, self._work)
+        return x
+
+
+class ScalarLDLSolver(_DirectSolver):
+    """The scalar numba ``L D L^T`` (Davis' LDL, :func:`ldl_numeric`) with SuperLU's minimum
+    degree on ``A + A^T`` of the scalar matrix: the engine's before the block one, kept for the
+    comparisons (``make_direct_solver("ldl-scalar")``, ``benchmarks/ldl_kernels.py``)."""
+
+    name = "ldl-scalar"
 
     def new_pattern(self, indptr, indices, n):
         self._indptr, self._indices, self._n = indptr, indices, n
@@ -234,7 +341,8 @@ class NumbaLDLSolver(_DirectSolver):
 
 
 def make_direct_solver(name: str = "auto") -> _DirectSolver:
-    """A direct solver by name: ``"cholmod"``, ``"superlu"``, ``"ldl"``, ``"cholespy"``, ``"auto"``.
+    """A direct solver by name: ``"cholmod"``, ``"superlu"``, ``"ldl"`` (the numba block
+    ``L D L^T``), ``"ldl-scalar"`` (its scalar predecessor), ``"cholespy"``, ``"auto"``.
 
     ``"auto"`` is CHOLMOD when scikit-sparse is installed, the numba LDL otherwise (no
     dependency; its cost against SuperLU's: ``benchmarks/README.md``).
@@ -251,4 +359,6 @@ def make_direct_solver(name: str = "auto") -> _DirectSolver:
         return CholespySolver()
     if name == "ldl":
         return NumbaLDLSolver()
+    if name == "ldl-scalar":
+        return ScalarLDLSolver()
     raise ValueError(f"unknown direct solver {name!r}")

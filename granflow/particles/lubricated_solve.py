@@ -2,9 +2,11 @@
 
 A state (:meth:`granflow.particles.resistance.LubricatedSystem.numba_state`) is a
 :class:`SolveState`: the pattern and scatter map of
-:func:`granflow.particles.assembly.build_pattern`, the ordering and the ``L D L^T`` arrays of
-:mod:`granflow.particles.sparse_linalg`, the assembled matrix and right-hand side, the last
-solution (the warm start) and a parameter record (:data:`LUB_DTYPE`).
+:func:`granflow.particles.assembly.build_pattern`, the block graph, ordering and 3x3-block
+``L D L^T`` arrays of :mod:`granflow.particles.sparse_linalg`
+(:func:`~granflow.particles.direct_solvers.block_ldl_setup`), the assembled matrix and
+right-hand side, the last solution (the warm start) and a parameter record
+(:data:`LUB_DTYPE`).
 :func:`solve_lubricated` does one solve (assembly, then :func:`solve_state`: a CG
 preconditioned by the last factorisation, warm-started, and a fresh factorisation when that
 needs more than ``refactor_iterations``); :func:`solve_again` solves the same matrix for
@@ -20,24 +22,32 @@ import numpy as np
 from numba import njit
 
 from granflow.particles.assembly import assemble_system
-from granflow.particles.sparse_linalg import csr_matvec, ldl_numeric, ldl_solve, pcg_ldl
+from granflow.particles.sparse_linalg import (
+    block_ldl_numeric,
+    block_ldl_solve,
+    csr_matvec,
+    pcg_ldl,
+)
 from granflow.particles.step_loop import record
 
 
 class SolveState(NamedTuple):
-    """A numba solve state (module docstring); a checkpoint keeps its fields by position."""
+    """A numba solve state (module docstring); a checkpoint keeps its fields by name."""
 
     indptr: np.ndarray  #: CSR pattern of the system
     indices: np.ndarray
     slots: np.ndarray  #: scatter map of the pair blocks into ``data``
     diag_slots: np.ndarray  #: the 3x3 diagonal blocks in ``data``
-    perm: np.ndarray  #: fill-reducing ordering and its inverse
+    bptr: np.ndarray  #: the 3x3 block graph of the pattern and its map into ``data``
+    bidx: np.ndarray
+    bslot: np.ndarray
+    perm: np.ndarray  #: fill-reducing block ordering and its inverse
     iperm: np.ndarray
-    lp: np.ndarray  #: ``L D L^T``: column pointers, elimination tree, rows, values, ``D``
-    parent: np.ndarray
+    lp: np.ndarray  #: block ``L D L^T``: block column pointers, elimination tree,
+    parent: np.ndarray  #: block rows, 3x3 blocks of ``L``, inverses of ``D``'s 3x3 blocks
     li: np.ndarray
     lx: np.ndarray
-    d: np.ndarray
+    dinv: np.ndarray
     data: np.ndarray  #: the assembled matrix
     rhs: np.ndarray  #: the assembled right-hand side
     x: np.ndarray  #: the last solution (the warm start)
@@ -88,7 +98,7 @@ def cold_copy(state: SolveState, continuous: bool) -> SolveState:
     return state._replace(
         li=np.zeros_like(state.li),
         lx=np.zeros_like(state.lx),
-        d=np.zeros_like(state.d),
+        dinv=np.zeros_like(state.dinv),
         data=np.zeros_like(state.data),
         rhs=np.zeros_like(state.rhs),
         x=np.zeros_like(state.x),
@@ -102,11 +112,11 @@ def solve_state(state):
 
     With factor reuse on and a factorisation held, first a CG preconditioned by it, warm-started
     from ``x``; else (or when that needs more than ``refactor_iterations``) a fresh numba
-    ``L D L^T`` factorisation. Returns 0 (solved), 1 (matrix not positive definite) or 2
+    3x3-block ``L D L^T`` factorisation. Returns 0 (solved), 1 (matrix not positive definite) or 2
     (residual above ``check_tol``); ``prm.current`` says whether the held factorisation is
     that of the present ``data``.
     """
-    (indptr, indices, _, _, perm, _, lp, _, li, lx, d, data, rhs, x, prm) = state
+    (indptr, indices, _, _, _, _, _, perm, _, lp, _, li, lx, dinv, data, rhs, x, prm) = state
     n = rhs.shape[0]
     done = False
     if prm.reuse and prm.factored:
@@ -120,7 +130,7 @@ def solve_state(state):
             lp,
             li,
             lx,
-            d,
+            dinv,
             perm,
             prm.reuse_tol,
             prm.refactor_iterations,
@@ -147,11 +157,12 @@ def solve_state(state):
 @njit(cache=True)
 def _factor(state):
     """Factorise ``state``'s matrix afresh; False if it is not positive definite."""
-    (indptr, indices, _, _, perm, iperm, lp, parent, li, lx, d, data, _, _, prm) = state
+    (_, _, _, _, bptr, bidx, bslot, perm, iperm, lp, parent, li, lx, dinv, data, _, _, prm) = state
     n = state.rhs.shape[0]
     prm.factored = False
     prm.current = False
-    if ldl_numeric(n, indptr, indices, data, perm, iperm, lp, parent, li, lx, d) < n:
+    nb = perm.shape[0]
+    if block_ldl_numeric(n, bptr, bidx, bslot, data, perm, iperm, lp, parent, li, lx, dinv) < nb:
         return False
     prm.factored = True
     prm.current = True
@@ -163,10 +174,10 @@ def _factor(state):
 def _direct_solve(state, b, x):
     """``x`` from the held factorisation for ``b``; returns the relative residual with the
     present matrix."""
-    (indptr, indices, _, _, perm, _, lp, _, li, lx, d, data, _, _, _) = state
+    (indptr, indices, _, _, _, _, _, perm, _, lp, _, li, lx, dinv, data, _, _, _) = state
     n = b.shape[0]
-    work = np.empty(n)
-    ldl_solve(n, lp, li, lx, d, perm, b, x, work)
+    work = np.empty(3 * perm.shape[0])
+    block_ldl_solve(n, lp, li, lx, dinv, perm, b, x, work)
     q = np.empty(n)
     csr_matvec(indptr, indices, data, x, q)
     rr = 0.0
@@ -186,10 +197,10 @@ def solve_again(state, b, x):
     not converge within ``refactor_iterations`` the matrix is factorised afresh. Returns the
     status of :func:`solve_state`.
     """
-    (indptr, indices, _, _, perm, _, lp, _, li, lx, d, data, _, _, prm) = state
+    (indptr, indices, _, _, _, _, _, perm, _, lp, _, li, lx, dinv, data, _, _, prm) = state
     if prm.factored and not prm.current:
         status, it, _ = pcg_ldl(
-            indptr, indices, data, b, x, lp, li, lx, d, perm, prm.reuse_tol,
+            indptr, indices, data, b, x, lp, li, lx, dinv, perm, prm.reuse_tol,
             prm.refactor_iterations,
         )  # fmt: skip
         prm.iterations += it

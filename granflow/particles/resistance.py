@@ -13,9 +13,9 @@ particle inside the time-step kernel (the fast path). With lubrication
 :class:`LubricatedSystem` assembles it (numba, sparsity pattern reused while the pair list is
 unchanged) together with the top wall's vertical velocity as one more unknown of the same SPD
 system (the Schur complement of appendix A, without forming it), and solves it with a sparse
-Cholesky (CHOLMOD through scikit-sparse, symbolic analysis reused), a numba ``L D L^T``
-(:func:`~granflow.particles.sparse_linalg.ldl_numeric`, SciPy's ordering once per pattern; the
-fallback without scikit-sparse),
+Cholesky (CHOLMOD through scikit-sparse, symbolic analysis reused), a numba ``L D L^T`` on
+3x3 blocks (:func:`~granflow.particles.sparse_linalg.block_ldl_numeric`, SciPy's ordering of
+the block graph once per pattern; the fallback without scikit-sparse),
 SciPy's SuperLU (fill-reducing permutation reused) or a block-Jacobi preconditioned conjugate
 gradient warm-started from the last solution that falls back to a direct solve when it stalls.
 By default the direct solvers also reuse their last numerical factorisation as the
@@ -46,7 +46,7 @@ from numba import njit
 
 from granflow.errors import SolverError
 from granflow.particles.assembly import assemble_system, build_pattern, lubrication_pair_forces
-from granflow.particles.direct_solvers import NumbaLDLSolver, make_direct_solver
+from granflow.particles.direct_solvers import NumbaLDLSolver, block_ldl_setup, make_direct_solver
 from granflow.particles.lubricated_solve import LUB_DTYPE, SolveState
 from granflow.particles.lubrication import DELTA, FROZEN_CONTACT, GAP_CUTOFF
 from granflow.particles.sparse_linalg import block_jacobi, csr_matvec, pcg, pcg_ldl
@@ -278,20 +278,16 @@ class LubricatedSystem:
         """The arrays :func:`~granflow.particles.lubricated_solve.solve_lubricated` needs, for
         ``pairs`` (or the current pair list).
 
-        Build it again after every pair-list rebuild (cost: the pattern, SuperLU's ordering of
-        a surrogate SPD matrix with the same pattern, and the elimination tree). Its ``prm`` is
-        the parameter record (:data:`LUB_DTYPE`), where ``solve_lubricated`` also counts
-        iterations and factorisations.
+        Build it again after every pair-list rebuild (cost: the pattern, its 3x3 block graph,
+        SuperLU's ordering of a surrogate SPD matrix with the block graph's pattern, and the
+        block elimination tree: :func:`~granflow.particles.direct_solvers.block_ldl_setup`).
+        Its ``prm`` is the parameter record (:data:`LUB_DTYPE`), where ``solve_lubricated``
+        also counts iterations and factorisations.
         """
         if pairs is not None:
             self.set_pairs(pairs)
         n = self.n
-        lengths = np.diff(self.indptr)
-        rows = np.repeat(np.arange(n), lengths)
-        surrogate = np.where(self.indices == rows, lengths[rows] + 1.0, -1.0)  # SPD, same pattern
-        ldl = NumbaLDLSolver()
-        ldl.new_pattern(self.indptr, self.indices, n)
-        ldl._setup(surrogate)
+        f = block_ldl_setup(self.indptr, self.indices, n)
         prm = record(
             LUB_DTYPE,
             delta=self.delta,
@@ -308,13 +304,7 @@ class LubricatedSystem:
             self.indices,
             self.slots,
             self.diag_slots,
-            ldl.perm,
-            ldl.iperm,
-            ldl.lp,
-            ldl.parent,
-            ldl.li,
-            ldl.lx,
-            ldl.d,
+            *f,
             np.zeros(self.indices.shape[0]),
             np.zeros(n),
             np.zeros(n),
@@ -378,7 +368,7 @@ class LubricatedSystem:
 
     def _stale_pcg_ldl(self, x0):
         """As :meth:`_stale_pcg`, all in numba (:func:`pcg_ldl`)."""
-        d = self.direct
+        f = self.direct.f
         x = np.array(x0, dtype=float)
         status, it, res = pcg_ldl(
             self.indptr,
@@ -386,11 +376,11 @@ class LubricatedSystem:
             self.data,
             self.rhs,
             x,
-            d.lp,
-            d.li,
-            d.lx,
-            d.d,
-            d.perm,
+            f.lp,
+            f.li,
+            f.lx,
+            f.dinv,
+            f.perm,
             self.reuse_tol,
             self.refactor_iterations,
         )

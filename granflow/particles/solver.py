@@ -77,11 +77,17 @@ RECORDS = {
     "out": stepper.OUT_DTYPE,
 }
 
-#: slots of :meth:`~granflow.particles.resistance.LubricatedSystem.numba_state` a checkpoint keeps:
-#: all of them (the kernels change the factorisation's row pattern ``li`` and values ``lx, d``, the
-#: matrix values, the right-hand side, the last solution and the counters; the rest is checked for
-#: its shape)
-WARM_SLOTS = tuple(range(15))
+#: fields of :meth:`~granflow.particles.resistance.LubricatedSystem.numba_state` (a
+#: :class:`~granflow.particles.lubricated_solve.SolveState`) a checkpoint keeps, by name (keys
+#: ``lub_<field>``, ``lubm_<field>``): all of them (the kernels change the block factorisation's
+#: rows ``li``, blocks ``lx`` and ``dinv``, the matrix values, the right-hand side, the last
+#: solution and the counters; the rest is checked for its shape). A checkpoint of an older
+#: granflow (keys by position, of the scalar factorisation) restores without its warm state: its
+#: run goes on from a cold factorisation.
+WARM_SLOTS = (
+    "indptr", "indices", "slots", "diag_slots", "bptr", "bidx", "bslot", "perm", "iperm", "lp",
+    "parent", "li", "lx", "dinv", "data", "rhs", "x", "prm",
+)  # fmt: skip
 
 
 class Simulation:
@@ -246,16 +252,16 @@ class Simulation:
         for tag, st in (("lub", lub.state), ("lubm", lub.state_m)):
             if st is None:
                 continue
-            for i in WARM_SLOTS:
-                field = st[i]
+            for name in WARM_SLOTS:
+                field = getattr(st, name)
                 if isinstance(field, np.record):
-                    out[f"{tag}_{i}"] = stepper.to_array(field)
+                    out[f"{tag}_{name}"] = stepper.to_array(field)
                 else:
-                    out[f"{tag}_{i}"] = np.array(field, copy=True)
+                    out[f"{tag}_{name}"] = np.array(field, copy=True)
         return out
 
     def _restore_warm(self, st) -> None:
-        if "lub_" + str(WARM_SLOTS[0]) not in st:
+        if not all(f"lub_{name}" in st for name in WARM_SLOTS):
             return
         from granflow.particles.lubricated_solve import SolveState
         from granflow.particles.stepper_lubricated import LubricatedStepper
@@ -263,21 +269,21 @@ class Simulation:
         lay = self.layout
         lub = LubricatedStepper(lay.n_mobile, lay.top_start, lay.n_total)
         for tag in ("lub", "lubm"):
-            if f"{tag}_{WARM_SLOTS[0]}" not in st:
+            if not all(f"{tag}_{name}" in st for name in WARM_SLOTS):
                 continue
-            fresh = list(lub.system.numba_state(self.pairs))
-            for i in WARM_SLOTS:
-                if isinstance(fresh[i], np.record):
-                    fresh[i] = stepper.from_array(fresh[i].dtype, st[f"{tag}_{i}"])
+            fresh = lub.system.numba_state(self.pairs)._asdict()
+            for name in WARM_SLOTS:
+                if isinstance(fresh[name], np.record):
+                    fresh[name] = stepper.from_array(fresh[name].dtype, st[f"{tag}_{name}"])
                     continue
-                saved = np.asarray(st[f"{tag}_{i}"], dtype=fresh[i].dtype)
-                if saved.shape != fresh[i].shape:
+                saved = np.asarray(st[f"{tag}_{name}"], dtype=fresh[name].dtype)
+                if saved.shape != fresh[name].shape:
                     return  # not this pair list's: start cold
-                fresh[i][...] = saved
+                fresh[name][...] = saved
             if tag == "lub":
-                lub.state = SolveState(*fresh)
+                lub.state = SolveState(**fresh)
             else:
-                lub.state_m = SolveState(*fresh)
+                lub.state_m = SolveState(**fresh)
         lub._pairs = self.pairs
         self._lubricated = lub
 

@@ -1,11 +1,13 @@
 """Sparse linear algebra of the lubricated velocity solve, in numba.
 
 The CSR product (:func:`csr_matvec`), the block-Jacobi preconditioner (:func:`block_jacobi`),
-Davis' up-looking sparse ``L D L^T`` (:func:`ldl_symbolic`, :func:`ldl_numeric`,
-:func:`ldl_solve`) and one preconditioned conjugate gradient (:func:`conjugate_gradient`, with
-the block-Jacobi :func:`pcg` of ``LubricatedSystem(method="cg")`` and the factor-reusing
-:func:`pcg_ldl` of the time loop). Matrices are symmetric with both triangles stored, so their
-CSR arrays are also their CSC arrays.
+Davis' up-looking sparse ``L D L^T``, scalar (:func:`ldl_symbolic`, :func:`ldl_numeric`,
+:func:`ldl_solve`) and on 3x3 blocks (:func:`block_pattern`, :func:`block_ldl_numeric`,
+:func:`block_ldl_solve`: the engine's, with the elimination tree of :func:`ldl_symbolic` on the
+block graph), and one preconditioned conjugate gradient (:func:`conjugate_gradient`, with the
+block-Jacobi :func:`pcg` of ``LubricatedSystem(method="cg")`` and the factor-reusing
+:func:`pcg_ldl` of the time loop, on the block factorisation). Matrices are symmetric with
+both triangles stored, so their CSR arrays are also their CSC arrays.
 """
 
 from __future__ import annotations
@@ -290,10 +292,293 @@ def pcg(indptr, indices, data, b, x, inv_blocks, inv_wall, tol, maxiter, stall_w
 
 
 @njit(cache=True)
-def pcg_ldl(indptr, indices, data, b, x, lp, li, lx, d, perm, tol, maxiter):
-    """:func:`conjugate_gradient` preconditioned by an ``L D L^T`` factorisation (of a nearby
-    matrix: the factor reuse of the time loop), without the stall test. Status 0 converged,
-    2 not within ``maxiter``, 3 broke down."""
+def pcg_ldl(indptr, indices, data, b, x, lp, li, lx, dinv, perm, tol, maxiter):
+    """:func:`conjugate_gradient` preconditioned by a 3x3-block ``L D L^T`` factorisation
+    (:func:`block_ldl_numeric`, of a nearby matrix: the factor reuse of the time loop), without
+    the stall test. Status 0 converged, 2 not within ``maxiter``, 3 broke down."""
+    work = np.empty(3 * perm.shape[0])
+    return conjugate_gradient(apply_block_ldl, (lp, li, lx, dinv, perm, work), indptr, indices,
+                              data, b, x, tol, maxiter, maxiter)  # fmt: skip
+
+
+@njit(cache=True)
+def pcg_scalar_ldl(indptr, indices, data, b, x, lp, li, lx, d, perm, tol, maxiter):
+    """:func:`pcg_ldl` with the scalar factorisation of :func:`ldl_numeric` (the engine's
+    before the block one; kept for the comparisons of ``benchmarks/ldl_kernels.py``)."""
     work = np.empty(b.shape[0])
     return conjugate_gradient(apply_ldl, (lp, li, lx, d, perm, work), indptr, indices, data, b,
                               x, tol, maxiter, maxiter)  # fmt: skip
+
+
+# --- the 3x3-block L D L^T (the engine's factorisation) --------------------------------------
+#
+# The unknowns are grouped in consecutive triples (a mobile disk's u_x, u_y, omega; the top
+# wall's v_y padded with two dummy unknowns of identity diagonal, so that every block is 3x3).
+# P A P^T = L D L^T with a block permutation P, L unit block-lower (its strictly lower 3x3
+# blocks stored by block column) and D block-diagonal with dense symmetric 3x3 blocks, held as
+# their inverses (from a 3x3 LDL whose pivots decide positive definiteness). The same up-looking
+# algorithm as the scalar ldl_numeric, on the block graph: each update is a dense 3x3 product
+# instead of a scalar one, with a ninth of the index traffic.
+
+
+@njit(cache=True)
+def block_pattern(n, indptr, indices):
+    """The 3x3 block graph of a symmetric CSR matrix (both triangles) of size ``n``.
+
+    Returns ``(bptr, bidx, bslot)``: block row ``I`` holds the blocks ``bidx[bptr[I]:bptr[I+1]]``
+    (its diagonal block always among them) and ``bslot[p, 3 r + c]`` is the position in the
+    CSR data of entry ``(3 I + r, 3 bidx[p] + c)`` (``-1``: structurally zero). There are
+    ``ceil(n / 3)`` blocks; unknowns ``>= n`` are the padding (identity on the diagonal).
+    """
+    nb = (n + 2) // 3
+    mark = np.full(nb, -1, dtype=np.int64)
+    bptr = np.zeros(nb + 1, dtype=np.int64)
+    for bi in range(nb):
+        mark[bi] = bi
+        cnt = 1
+        for r in range(3 * bi, min(3 * bi + 3, n)):
+            for p in range(indptr[r], indptr[r + 1]):
+                bj = indices[p] // 3
+                if mark[bj] != bi:
+                    mark[bj] = bi
+                    cnt += 1
+        bptr[bi + 1] = bptr[bi] + cnt
+    bidx = np.empty(bptr[nb], dtype=np.int64)
+    bslot = np.full((bptr[nb], 9), -1, dtype=np.int64)
+    where = np.empty(nb, dtype=np.int64)
+    mark[:] = -1
+    for bi in range(nb):
+        fill = bptr[bi]
+        mark[bi] = bi
+        where[bi] = fill
+        bidx[fill] = bi
+        fill += 1
+        for r in range(3 * bi, min(3 * bi + 3, n)):
+            for p in range(indptr[r], indptr[r + 1]):
+                c = indices[p]
+                bj = c // 3
+                if mark[bj] != bi:
+                    mark[bj] = bi
+                    where[bj] = fill
+                    bidx[fill] = bj
+                    fill += 1
+                bslot[where[bj], 3 * (r - 3 * bi) + c - 3 * bj] = p
+    return bptr, bidx, bslot
+
+
+@njit(cache=True)
+def block_ldl_numeric(n, bptr, bidx, bslot, data, perm, iperm, lp, parent, li, lx, dinv):
+    """Numerical 3x3-block ``L D L^T`` of ``P A P^T`` (module comment above) into ``li, lx,
+    dinv``: ``lx[p]`` the 3x3 block (row-major) of ``L`` in block row ``li[p]`` of block column
+    ``j`` for ``lp[j] <= p < lp[j+1]``, ``dinv[k]`` the inverse of ``D``'s ``k``-th block.
+
+    ``(bptr, bidx, bslot)`` from :func:`block_pattern`, ``perm[k]`` the block eliminated
+    ``k``-th, ``iperm`` its inverse, ``(lp, parent)`` from :func:`ldl_symbolic` on the block
+    graph. Returns the number of blocks on success, else the first step ``k`` whose block of
+    ``D`` is not positive definite (a scalar pivot ``<= 0``) or not finite.
+    """
+    nb = perm.shape[0]
+    y = np.zeros((nb, 9))
+    pattern = np.empty(nb, dtype=np.int64)
+    flag = np.empty(nb, dtype=np.int64)
+    lnz = np.zeros(nb, dtype=np.int64)
+    for k in range(nb):
+        top = nb
+        flag[k] = k
+        lnz[k] = 0
+        kk = perm[k]
+        for p in range(bptr[kk], bptr[kk + 1]):
+            i = iperm[bidx[p]]
+            if i <= k:
+                # y[i] = A[block i, block k] = A[block k, block i]^T
+                for r in range(3):
+                    for c in range(3):
+                        s = bslot[p, 3 * c + r]
+                        if s >= 0:
+                            y[i, 3 * r + c] += data[s]
+                length = 0
+                while flag[i] != k:
+                    pattern[length] = i
+                    length += 1
+                    flag[i] = k
+                    i = parent[i]
+                while length > 0:
+                    top -= 1
+                    length -= 1
+                    pattern[top] = pattern[length]
+        for c in range(3):
+            if 3 * kk + c >= n:  # padding
+                y[k, 4 * c] = 1.0
+        # lower triangle of D_k
+        d00 = y[k, 0]
+        d10 = y[k, 3]
+        d11 = y[k, 4]
+        d20 = y[k, 6]
+        d21 = y[k, 7]
+        d22 = y[k, 8]
+        for c in range(9):
+            y[k, c] = 0.0
+        for t in range(top, nb):
+            i = pattern[t]
+            y0 = y[i, 0]
+            y1 = y[i, 1]
+            y2 = y[i, 2]
+            y3 = y[i, 3]
+            y4 = y[i, 4]
+            y5 = y[i, 5]
+            y6 = y[i, 6]
+            y7 = y[i, 7]
+            y8 = y[i, 8]
+            for c in range(9):
+                y[i, c] = 0.0
+            p2 = lp[i] + lnz[i]
+            for p in range(lp[i], p2):
+                r = li[p]
+                a0 = lx[p, 0]
+                a1 = lx[p, 1]
+                a2 = lx[p, 2]
+                a3 = lx[p, 3]
+                a4 = lx[p, 4]
+                a5 = lx[p, 5]
+                a6 = lx[p, 6]
+                a7 = lx[p, 7]
+                a8 = lx[p, 8]
+                y[r, 0] -= a0 * y0 + a1 * y3 + a2 * y6
+                y[r, 1] -= a0 * y1 + a1 * y4 + a2 * y7
+                y[r, 2] -= a0 * y2 + a1 * y5 + a2 * y8
+                y[r, 3] -= a3 * y0 + a4 * y3 + a5 * y6
+                y[r, 4] -= a3 * y1 + a4 * y4 + a5 * y7
+                y[r, 5] -= a3 * y2 + a4 * y5 + a5 * y8
+                y[r, 6] -= a6 * y0 + a7 * y3 + a8 * y6
+                y[r, 7] -= a6 * y1 + a7 * y4 + a8 * y7
+                y[r, 8] -= a6 * y2 + a7 * y5 + a8 * y8
+            # L[k, i] = Y^T D_i^{-1}
+            e0 = dinv[i, 0]
+            e1 = dinv[i, 1]
+            e2 = dinv[i, 2]
+            e4 = dinv[i, 4]
+            e5 = dinv[i, 5]
+            e8 = dinv[i, 8]
+            l0 = y0 * e0 + y3 * e1 + y6 * e2
+            l1 = y0 * e1 + y3 * e4 + y6 * e5
+            l2 = y0 * e2 + y3 * e5 + y6 * e8
+            l3 = y1 * e0 + y4 * e1 + y7 * e2
+            l4 = y1 * e1 + y4 * e4 + y7 * e5
+            l5 = y1 * e2 + y4 * e5 + y7 * e8
+            l6 = y2 * e0 + y5 * e1 + y8 * e2
+            l7 = y2 * e1 + y5 * e4 + y8 * e5
+            l8 = y2 * e2 + y5 * e5 + y8 * e8
+            # D_k -= L[k, i] Y (its lower triangle)
+            d00 -= l0 * y0 + l1 * y3 + l2 * y6
+            d10 -= l3 * y0 + l4 * y3 + l5 * y6
+            d11 -= l3 * y1 + l4 * y4 + l5 * y7
+            d20 -= l6 * y0 + l7 * y3 + l8 * y6
+            d21 -= l6 * y1 + l7 * y4 + l8 * y7
+            d22 -= l6 * y2 + l7 * y5 + l8 * y8
+            li[p2] = k
+            lx[p2, 0] = l0
+            lx[p2, 1] = l1
+            lx[p2, 2] = l2
+            lx[p2, 3] = l3
+            lx[p2, 4] = l4
+            lx[p2, 5] = l5
+            lx[p2, 6] = l6
+            lx[p2, 7] = l7
+            lx[p2, 8] = l8
+            lnz[i] += 1
+        if not _inverse_spd3(d00, d10, d11, d20, d21, d22, dinv, k):
+            return k
+    return nb
+
+
+@njit(inline="always")
+def _inverse_spd3(d00, d10, d11, d20, d21, d22, dinv, k):
+    """``dinv[k]`` = the inverse of the symmetric 3x3 matrix of lower triangle ``d..``, from its
+    ``L D L^T``; False (and ``dinv[k]`` untouched) unless its three pivots are positive and
+    finite."""
+    p0 = d00
+    if not (p0 > 0.0 and math.isfinite(p0)):
+        return False
+    l10 = d10 / p0
+    l20 = d20 / p0
+    p1 = d11 - l10 * d10
+    if not (p1 > 0.0 and math.isfinite(p1)):
+        return False
+    t = d21 - l20 * d10
+    l21 = t / p1
+    p2 = d22 - l20 * d20 - l21 * t
+    if not (p2 > 0.0 and math.isfinite(p2)):
+        return False
+    q0 = 1.0 / p0
+    q1 = 1.0 / p1
+    q2 = 1.0 / p2
+    # L^{-1} = [[1, 0, 0], [m10, 1, 0], [m20, m21, 1]]; D^{-1} = L^{-T} diag(q) L^{-1}
+    m10 = -l10
+    m21 = -l21
+    m20 = l10 * l21 - l20
+    v00 = q0 + q1 * m10 * m10 + q2 * m20 * m20
+    v10 = q1 * m10 + q2 * m20 * m21
+    v20 = q2 * m20
+    v11 = q1 + q2 * m21 * m21
+    v21 = q2 * m21
+    dinv[k, 0] = v00
+    dinv[k, 1] = v10
+    dinv[k, 2] = v20
+    dinv[k, 3] = v10
+    dinv[k, 4] = v11
+    dinv[k, 5] = v21
+    dinv[k, 6] = v20
+    dinv[k, 7] = v21
+    dinv[k, 8] = q2
+    return True
+
+
+@njit(cache=True)
+def block_ldl_solve(n, lp, li, lx, dinv, perm, b, x, y):
+    """``x = A^{-1} b`` from the block factorisation of :func:`block_ldl_numeric` (``y``: work
+    array of size ``3 nb``, ``nb`` the number of blocks)."""
+    nb = perm.shape[0]
+    for k in range(nb):
+        base = 3 * perm[k]
+        for c in range(3):
+            y[3 * k + c] = b[base + c] if base + c < n else 0.0
+    for j in range(nb):
+        y0 = y[3 * j]
+        y1 = y[3 * j + 1]
+        y2 = y[3 * j + 2]
+        for p in range(lp[j], lp[j + 1]):
+            r = 3 * li[p]
+            y[r] -= lx[p, 0] * y0 + lx[p, 1] * y1 + lx[p, 2] * y2
+            y[r + 1] -= lx[p, 3] * y0 + lx[p, 4] * y1 + lx[p, 5] * y2
+            y[r + 2] -= lx[p, 6] * y0 + lx[p, 7] * y1 + lx[p, 8] * y2
+    for j in range(nb - 1, -1, -1):
+        y0 = y[3 * j]
+        y1 = y[3 * j + 1]
+        y2 = y[3 * j + 2]
+        z0 = dinv[j, 0] * y0 + dinv[j, 1] * y1 + dinv[j, 2] * y2
+        z1 = dinv[j, 3] * y0 + dinv[j, 4] * y1 + dinv[j, 5] * y2
+        z2 = dinv[j, 6] * y0 + dinv[j, 7] * y1 + dinv[j, 8] * y2
+        for p in range(lp[j], lp[j + 1]):
+            r = 3 * li[p]
+            w0 = y[r]
+            w1 = y[r + 1]
+            w2 = y[r + 2]
+            z0 -= lx[p, 0] * w0 + lx[p, 3] * w1 + lx[p, 6] * w2
+            z1 -= lx[p, 1] * w0 + lx[p, 4] * w1 + lx[p, 7] * w2
+            z2 -= lx[p, 2] * w0 + lx[p, 5] * w1 + lx[p, 8] * w2
+        y[3 * j] = z0
+        y[3 * j + 1] = z1
+        y[3 * j + 2] = z2
+    for k in range(nb):
+        base = 3 * perm[k]
+        for c in range(3):
+            if base + c < n:
+                x[base + c] = y[3 * k + c]
+
+
+@njit(inline="always")
+def apply_block_ldl(pre, r, z):
+    """``z = A^{-1} r`` from the block factorisation ``pre = (lp, li, lx, dinv, perm, work)``
+    (:func:`block_ldl_numeric`; ``work``: an array of size ``3 nb``)."""
+    lp, li, lx, dinv, perm, work = pre
+    block_ldl_solve(r.shape[0], lp, li, lx, dinv, perm, r, z, work)
