@@ -91,7 +91,7 @@ def kernel_row(N):
     f = block_ldl_setup(indptr, indices, n)
     nb = f.perm.shape[0]
     args_b = (n, f.bptr, f.bidx, f.bslot, data, f.perm, f.iperm, f.lp, f.parent, f.li, f.lx,
-              f.dinv)  # fmt: skip
+              f.dfac)  # fmt: skip
     args_s = (n, indptr, indices, data, sc.perm, sc.iperm, sc.lp, sc.parent, sc.li, sc.lx, sc.d)
     assert block_ldl_numeric(*args_b) == nb and ldl_numeric(*args_s) == n
     # the fill of the block ordering counted on the scalar matrix (each disk's dofs together)
@@ -102,7 +102,7 @@ def kernel_row(N):
     xs, xb = np.empty(n), np.empty(n)
     ws, wb = np.empty(n), np.empty(3 * nb)
     ldl_solve(n, sc.lp, sc.li, sc.lx, sc.d, sc.perm, b, xs, ws)
-    block_ldl_solve(n, f.lp, f.li, f.lx, f.dinv, f.perm, b, xb, wb)
+    block_ldl_solve(n, f.lp, f.li, f.lx, f.dfac, f.perm, b, xb, wb)
     a = sp.csr_matrix((data, indices, indptr), shape=(n, n))
     bn = float(np.linalg.norm(b))
     agreement = float(np.linalg.norm(xs - xb) / np.linalg.norm(xs))
@@ -116,7 +116,7 @@ def kernel_row(N):
     solve = compare(
         {
             "scalar": lambda: ldl_solve(n, sc.lp, sc.li, sc.lx, sc.d, sc.perm, b, xs, ws),
-            "block": lambda: block_ldl_solve(n, f.lp, f.li, f.lx, f.dinv, f.perm, b, xb, wb),
+            "block": lambda: block_ldl_solve(n, f.lp, f.li, f.lx, f.dfac, f.perm, b, xb, wb),
         },
         reps=max(10, 60000 // N),
     )
@@ -129,7 +129,7 @@ def kernel_row(N):
                 pcg_scalar_ldl(indptr, indices, data, b, x, sc.lp, sc.li, sc.lx, sc.d, sc.perm,
                                0.0, iters)  # fmt: skip
             else:
-                pcg_ldl(indptr, indices, data, b, x, f.lp, f.li, f.lx, f.dinv, f.perm, 0.0, iters)
+                pcg_ldl(indptr, indices, data, b, x, f.lp, f.li, f.lx, f.dfac, f.perm, 0.0, iters)
 
         return run
 

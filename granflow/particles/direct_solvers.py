@@ -213,7 +213,7 @@ def block_ordering(bptr, bidx, keep_last):
 class BlockLDL(NamedTuple):
     """The arrays of a 3x3-block ``L D L^T`` (:func:`~granflow.particles.sparse_linalg.
     block_ldl_numeric`) of a pattern: its block graph, ordering, elimination tree and the
-    numerical factor (``li, lx, dinv``: rewritten by every factorisation)."""
+    numerical factor (``li, lx, dfac``: rewritten by every factorisation)."""
 
     bptr: np.ndarray  #: block graph of ``A`` (:func:`block_pattern`)
     bidx: np.ndarray
@@ -222,9 +222,9 @@ class BlockLDL(NamedTuple):
     iperm: np.ndarray
     lp: np.ndarray  #: block column pointers and elimination tree of ``L``
     parent: np.ndarray
-    li: np.ndarray  #: block rows, 3x3 blocks of ``L``, inverses of ``D``'s blocks
+    li: np.ndarray  #: block rows, 3x3 blocks of ``L``, the 3x3 ``L D L^T`` of ``D``'s blocks
     lx: np.ndarray
-    dinv: np.ndarray
+    dfac: np.ndarray
 
 
 def block_ldl_setup(indptr, indices, n) -> BlockLDL:
@@ -239,7 +239,7 @@ def block_ldl_setup(indptr, indices, n) -> BlockLDL:
     nnz = int(lp[-1])
     return BlockLDL(
         bptr, bidx, bslot, perm, iperm, lp, parent,
-        np.zeros(nnz, dtype=np.int32), np.zeros((nnz, 9)), np.zeros((nb, 9)),
+        np.zeros(nnz, dtype=np.int32), np.zeros((nnz, 9)), np.zeros((nb, 6)),
     )  # fmt: skip
 
 
@@ -269,7 +269,7 @@ class NumbaLDLSolver(_DirectSolver):
         f = self.f
         k = block_ldl_numeric(
             self._n, f.bptr, f.bidx, f.bslot, data, f.perm, f.iperm, f.lp, f.parent, f.li,
-            f.lx, f.dinv,
+            f.lx, f.dfac,
         )  # fmt: skip
         if k < f.perm.shape[0]:
             raise SolverError(
@@ -280,7 +280,7 @@ class NumbaLDLSolver(_DirectSolver):
     def solve(self, rhs):
         x = np.empty(self._n)
         f = self.f
-        block_ldl_solve(self._n, f.lp, f.li, f.lx, f.dinv, f.perm, rhs, x, self._work)
+        block_ldl_solve(self._n, f.lp, f.li, f.lx, f.dfac, f.perm, rhs, x, self._work)
         return x
 
 

@@ -44,10 +44,10 @@ class SolveState(NamedTuple):
     perm: np.ndarray  #: fill-reducing block ordering and its inverse
     iperm: np.ndarray
     lp: np.ndarray  #: block ``L D L^T``: block column pointers, elimination tree,
-    parent: np.ndarray  #: block rows, 3x3 blocks of ``L``, inverses of ``D``'s 3x3 blocks
+    parent: np.ndarray  #: block rows, 3x3 blocks of ``L``, the 3x3 ``L D L^T`` of ``D``'s blocks
     li: np.ndarray
     lx: np.ndarray
-    dinv: np.ndarray
+    dfac: np.ndarray
     data: np.ndarray  #: the assembled matrix
     rhs: np.ndarray  #: the assembled right-hand side
     x: np.ndarray  #: the last solution (the warm start)
@@ -98,7 +98,7 @@ def cold_copy(state: SolveState, continuous: bool) -> SolveState:
     return state._replace(
         li=np.zeros_like(state.li),
         lx=np.zeros_like(state.lx),
-        dinv=np.zeros_like(state.dinv),
+        dfac=np.zeros_like(state.dfac),
         data=np.zeros_like(state.data),
         rhs=np.zeros_like(state.rhs),
         x=np.zeros_like(state.x),
@@ -116,7 +116,7 @@ def solve_state(state):
     (residual above ``check_tol``); ``prm.current`` says whether the held factorisation is
     that of the present ``data``.
     """
-    (indptr, indices, _, _, _, _, _, perm, _, lp, _, li, lx, dinv, data, rhs, x, prm) = state
+    (indptr, indices, _, _, _, _, _, perm, _, lp, _, li, lx, dfac, data, rhs, x, prm) = state
     n = rhs.shape[0]
     done = False
     if prm.reuse and prm.factored:
@@ -130,7 +130,7 @@ def solve_state(state):
             lp,
             li,
             lx,
-            dinv,
+            dfac,
             perm,
             prm.reuse_tol,
             prm.refactor_iterations,
@@ -157,12 +157,12 @@ def solve_state(state):
 @njit(cache=True)
 def _factor(state):
     """Factorise ``state``'s matrix afresh; False if it is not positive definite."""
-    (_, _, _, _, bptr, bidx, bslot, perm, iperm, lp, parent, li, lx, dinv, data, _, _, prm) = state
+    (_, _, _, _, bptr, bidx, bslot, perm, iperm, lp, parent, li, lx, dfac, data, _, _, prm) = state
     n = state.rhs.shape[0]
     prm.factored = False
     prm.current = False
     nb = perm.shape[0]
-    if block_ldl_numeric(n, bptr, bidx, bslot, data, perm, iperm, lp, parent, li, lx, dinv) < nb:
+    if block_ldl_numeric(n, bptr, bidx, bslot, data, perm, iperm, lp, parent, li, lx, dfac) < nb:
         return False
     prm.factored = True
     prm.current = True
@@ -174,10 +174,10 @@ def _factor(state):
 def _direct_solve(state, b, x):
     """``x`` from the held factorisation for ``b``; returns the relative residual with the
     present matrix."""
-    (indptr, indices, _, _, _, _, _, perm, _, lp, _, li, lx, dinv, data, _, _, _) = state
+    (indptr, indices, _, _, _, _, _, perm, _, lp, _, li, lx, dfac, data, _, _, _) = state
     n = b.shape[0]
     work = np.empty(3 * perm.shape[0])
-    block_ldl_solve(n, lp, li, lx, dinv, perm, b, x, work)
+    block_ldl_solve(n, lp, li, lx, dfac, perm, b, x, work)
     q = np.empty(n)
     csr_matvec(indptr, indices, data, x, q)
     rr = 0.0
@@ -197,10 +197,10 @@ def solve_again(state, b, x):
     not converge within ``refactor_iterations`` the matrix is factorised afresh. Returns the
     status of :func:`solve_state`.
     """
-    (indptr, indices, _, _, _, _, _, perm, _, lp, _, li, lx, dinv, data, _, _, prm) = state
+    (indptr, indices, _, _, _, _, _, perm, _, lp, _, li, lx, dfac, data, _, _, prm) = state
     if prm.factored and not prm.current:
         status, it, _ = pcg_ldl(
-            indptr, indices, data, b, x, lp, li, lx, dinv, perm, prm.reuse_tol,
+            indptr, indices, data, b, x, lp, li, lx, dfac, perm, prm.reuse_tol,
             prm.refactor_iterations,
         )  # fmt: skip
         prm.iterations += it

@@ -379,7 +379,7 @@ class LubricatedSystem:
             f.lp,
             f.li,
             f.lx,
-            f.dinv,
+            f.dfac,
             f.perm,
             self.reuse_tol,
             self.refactor_iterations,

@@ -80,13 +80,13 @@ RECORDS = {
 #: fields of :meth:`~granflow.particles.resistance.LubricatedSystem.numba_state` (a
 #: :class:`~granflow.particles.lubricated_solve.SolveState`) a checkpoint keeps, by name (keys
 #: ``lub_<field>``, ``lubm_<field>``): all of them (the kernels change the block factorisation's
-#: rows ``li``, blocks ``lx`` and ``dinv``, the matrix values, the right-hand side, the last
+#: rows ``li``, blocks ``lx`` and ``dfac``, the matrix values, the right-hand side, the last
 #: solution and the counters; the rest is checked for its shape). A checkpoint of an older
 #: granflow (keys by position, of the scalar factorisation) restores without its warm state: its
 #: run goes on from a cold factorisation.
 WARM_SLOTS = (
     "indptr", "indices", "slots", "diag_slots", "bptr", "bidx", "bslot", "perm", "iperm", "lp",
-    "parent", "li", "lx", "dinv", "data", "rhs", "x", "prm",
+    "parent", "li", "lx", "dfac", "data", "rhs", "x", "prm",
 )  # fmt: skip
 
 

@@ -292,12 +292,12 @@ def pcg(indptr, indices, data, b, x, inv_blocks, inv_wall, tol, maxiter, stall_w
 
 
 @njit(cache=True)
-def pcg_ldl(indptr, indices, data, b, x, lp, li, lx, dinv, perm, tol, maxiter):
+def pcg_ldl(indptr, indices, data, b, x, lp, li, lx, dfac, perm, tol, maxiter):
     """:func:`conjugate_gradient` preconditioned by a 3x3-block ``L D L^T`` factorisation
     (:func:`block_ldl_numeric`, of a nearby matrix: the factor reuse of the time loop), without
     the stall test. Status 0 converged, 2 not within ``maxiter``, 3 broke down."""
     work = np.empty(3 * perm.shape[0])
-    return conjugate_gradient(apply_block_ldl, (lp, li, lx, dinv, perm, work), indptr, indices,
+    return conjugate_gradient(apply_block_ldl, (lp, li, lx, dfac, perm, work), indptr, indices,
                               data, b, x, tol, maxiter, maxiter)  # fmt: skip
 
 
@@ -316,7 +316,7 @@ def pcg_scalar_ldl(indptr, indices, data, b, x, lp, li, lx, d, perm, tol, maxite
 # wall's v_y padded with two dummy unknowns of identity diagonal, so that every block is 3x3).
 # P A P^T = L D L^T with a block permutation P, L unit block-lower (its strictly lower 3x3
 # blocks stored by block column) and D block-diagonal with dense symmetric 3x3 blocks, held as
-# their inverses (from a 3x3 LDL whose pivots decide positive definiteness). The same up-looking
+# their own 3x3 L D L^T (whose pivots decide positive definiteness). The same up-looking
 # algorithm as the scalar ldl_numeric, on the block graph: each update is a dense 3x3 product
 # instead of a scalar one, with a ninth of the index traffic.
 
@@ -367,10 +367,11 @@ def block_pattern(n, indptr, indices):
 
 
 @njit(cache=True)
-def block_ldl_numeric(n, bptr, bidx, bslot, data, perm, iperm, lp, parent, li, lx, dinv):
+def block_ldl_numeric(n, bptr, bidx, bslot, data, perm, iperm, lp, parent, li, lx, dfac):
     """Numerical 3x3-block ``L D L^T`` of ``P A P^T`` (module comment above) into ``li, lx,
-    dinv``: ``lx[p]`` the 3x3 block (row-major) of ``L`` in block row ``li[p]`` of block column
-    ``j`` for ``lp[j] <= p < lp[j+1]``, ``dinv[k]`` the inverse of ``D``'s ``k``-th block.
+    dfac``: ``lx[p]`` the 3x3 block (row-major) of ``L`` in block row ``li[p]`` of block column
+    ``j`` for ``lp[j] <= p < lp[j+1]``, ``dfac[k]`` the 3x3 ``L D L^T`` of ``D``'s ``k``-th
+    block (:func:`_factor_d3`).
 
     ``(bptr, bidx, bslot)`` from :func:`block_pattern`, ``perm[k]`` the block eliminated
     ``k``-th, ``iperm`` its inverse, ``(lp, parent)`` from :func:`ldl_symbolic` on the block
@@ -452,22 +453,10 @@ def block_ldl_numeric(n, bptr, bidx, bslot, data, perm, iperm, lp, parent, li, l
                 y[r, 6] -= a6 * y0 + a7 * y3 + a8 * y6
                 y[r, 7] -= a6 * y1 + a7 * y4 + a8 * y7
                 y[r, 8] -= a6 * y2 + a7 * y5 + a8 * y8
-            # L[k, i] = Y^T D_i^{-1}
-            e0 = dinv[i, 0]
-            e1 = dinv[i, 1]
-            e2 = dinv[i, 2]
-            e4 = dinv[i, 4]
-            e5 = dinv[i, 5]
-            e8 = dinv[i, 8]
-            l0 = y0 * e0 + y3 * e1 + y6 * e2
-            l1 = y0 * e1 + y3 * e4 + y6 * e5
-            l2 = y0 * e2 + y3 * e5 + y6 * e8
-            l3 = y1 * e0 + y4 * e1 + y7 * e2
-            l4 = y1 * e1 + y4 * e4 + y7 * e5
-            l5 = y1 * e2 + y4 * e5 + y7 * e8
-            l6 = y2 * e0 + y5 * e1 + y8 * e2
-            l7 = y2 * e1 + y5 * e4 + y8 * e5
-            l8 = y2 * e2 + y5 * e5 + y8 * e8
+            # L[k, i] = Y^T D_i^{-1}: row c of it solves D_i u = column c of Y
+            l0, l1, l2 = _solve_d3(dfac, i, y0, y3, y6)
+            l3, l4, l5 = _solve_d3(dfac, i, y1, y4, y7)
+            l6, l7, l8 = _solve_d3(dfac, i, y2, y5, y8)
             # D_k -= L[k, i] Y (its lower triangle)
             d00 -= l0 * y0 + l1 * y3 + l2 * y6
             d10 -= l3 * y0 + l4 * y3 + l5 * y6
@@ -486,16 +475,16 @@ def block_ldl_numeric(n, bptr, bidx, bslot, data, perm, iperm, lp, parent, li, l
             lx[p2, 7] = l7
             lx[p2, 8] = l8
             lnz[i] += 1
-        if not _inverse_spd3(d00, d10, d11, d20, d21, d22, dinv, k):
+        if not _factor_d3(d00, d10, d11, d20, d21, d22, dfac, k):
             return k
     return nb
 
 
 @njit(inline="always")
-def _inverse_spd3(d00, d10, d11, d20, d21, d22, dinv, k):
-    """``dinv[k]`` = the inverse of the symmetric 3x3 matrix of lower triangle ``d..``, from its
-    ``L D L^T``; False (and ``dinv[k]`` untouched) unless its three pivots are positive and
-    finite."""
+def _factor_d3(d00, d10, d11, d20, d21, d22, dfac, k):
+    """``dfac[k] = (l10, l20, l21, 1/p0, 1/p1, 1/p2)``: the ``L D L^T`` of the symmetric 3x3
+    matrix of lower triangle ``d..`` (``L`` unit lower, pivots ``p``); False (``dfac[k]`` not
+    all written) unless the three pivots are positive and finite."""
     p0 = d00
     if not (p0 > 0.0 and math.isfinite(p0)):
         return False
@@ -509,32 +498,33 @@ def _inverse_spd3(d00, d10, d11, d20, d21, d22, dinv, k):
     p2 = d22 - l20 * d20 - l21 * t
     if not (p2 > 0.0 and math.isfinite(p2)):
         return False
-    q0 = 1.0 / p0
-    q1 = 1.0 / p1
-    q2 = 1.0 / p2
-    # L^{-1} = [[1, 0, 0], [m10, 1, 0], [m20, m21, 1]]; D^{-1} = L^{-T} diag(q) L^{-1}
-    m10 = -l10
-    m21 = -l21
-    m20 = l10 * l21 - l20
-    v00 = q0 + q1 * m10 * m10 + q2 * m20 * m20
-    v10 = q1 * m10 + q2 * m20 * m21
-    v20 = q2 * m20
-    v11 = q1 + q2 * m21 * m21
-    v21 = q2 * m21
-    dinv[k, 0] = v00
-    dinv[k, 1] = v10
-    dinv[k, 2] = v20
-    dinv[k, 3] = v10
-    dinv[k, 4] = v11
-    dinv[k, 5] = v21
-    dinv[k, 6] = v20
-    dinv[k, 7] = v21
-    dinv[k, 8] = q2
+    dfac[k, 0] = l10
+    dfac[k, 1] = l20
+    dfac[k, 2] = l21
+    dfac[k, 3] = 1.0 / p0
+    dfac[k, 4] = 1.0 / p1
+    dfac[k, 5] = 1.0 / p2
     return True
 
 
+@njit(inline="always")
+def _solve_d3(dfac, k, v0, v1, v2):
+    """``D_k^{-1} v`` from the 3x3 ``L D L^T`` ``dfac[k]`` of :func:`_factor_d3` (triangular
+    solves, as the scalar factorisation would do, rather than an explicit inverse: the blocks
+    of near-contact pairs are ill-conditioned)."""
+    l10 = dfac[k, 0]
+    l20 = dfac[k, 1]
+    l21 = dfac[k, 2]
+    w0 = v0
+    w1 = v1 - l10 * w0
+    w2 = (v2 - l20 * w0 - l21 * w1) * dfac[k, 5]
+    w1 = w1 * dfac[k, 4] - l21 * w2
+    w0 = w0 * dfac[k, 3] - l10 * w1 - l20 * w2
+    return w0, w1, w2
+
+
 @njit(cache=True)
-def block_ldl_solve(n, lp, li, lx, dinv, perm, b, x, y):
+def block_ldl_solve(n, lp, li, lx, dfac, perm, b, x, y):
     """``x = A^{-1} b`` from the block factorisation of :func:`block_ldl_numeric` (``y``: work
     array of size ``3 nb``, ``nb`` the number of blocks)."""
     nb = perm.shape[0]
@@ -552,12 +542,7 @@ def block_ldl_solve(n, lp, li, lx, dinv, perm, b, x, y):
             y[r + 1] -= lx[p, 3] * y0 + lx[p, 4] * y1 + lx[p, 5] * y2
             y[r + 2] -= lx[p, 6] * y0 + lx[p, 7] * y1 + lx[p, 8] * y2
     for j in range(nb - 1, -1, -1):
-        y0 = y[3 * j]
-        y1 = y[3 * j + 1]
-        y2 = y[3 * j + 2]
-        z0 = dinv[j, 0] * y0 + dinv[j, 1] * y1 + dinv[j, 2] * y2
-        z1 = dinv[j, 3] * y0 + dinv[j, 4] * y1 + dinv[j, 5] * y2
-        z2 = dinv[j, 6] * y0 + dinv[j, 7] * y1 + dinv[j, 8] * y2
+        z0, z1, z2 = _solve_d3(dfac, j, y[3 * j], y[3 * j + 1], y[3 * j + 2])
         for p in range(lp[j], lp[j + 1]):
             r = 3 * li[p]
             w0 = y[r]
@@ -578,7 +563,7 @@ def block_ldl_solve(n, lp, li, lx, dinv, perm, b, x, y):
 
 @njit(inline="always")
 def apply_block_ldl(pre, r, z):
-    """``z = A^{-1} r`` from the block factorisation ``pre = (lp, li, lx, dinv, perm, work)``
+    """``z = A^{-1} r`` from the block factorisation ``pre = (lp, li, lx, dfac, perm, work)``
     (:func:`block_ldl_numeric`; ``work``: an array of size ``3 nb``)."""
-    lp, li, lx, dinv, perm, work = pre
-    block_ldl_solve(r.shape[0], lp, li, lx, dinv, perm, r, z, work)
+    lp, li, lx, dfac, perm, work = pre
+    block_ldl_solve(r.shape[0], lp, li, lx, dfac, perm, r, z, work)

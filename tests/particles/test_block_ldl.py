@@ -25,7 +25,7 @@ from granflow.particles.sparse_linalg import (
 )
 
 sys.path.insert(0, str(Path(__file__).parent))
-from lubrication_packings import dense_packing, pair_list, set_extreme_gaps
+from test_resistance import packing_problem
 
 
 def random_block_spd(rng, nb, density, wall):
@@ -82,7 +82,7 @@ def test_block_ldl_solves_random_sparse_spd_block_systems_like_a_dense_solve(
     f = d.f
     y = np.zeros(n)
     status, it, res = pcg_ldl(
-        indptr, indices, data, rhs, y, f.lp, f.li, f.lx, f.dinv, f.perm, 1e-10, 5
+        indptr, indices, data, rhs, y, f.lp, f.li, f.lx, f.dfac, f.perm, 1e-10, 5
     )
     assert status == 0 and it <= 1 and res <= 1e-9
     if wall:  # the padded wall block is eliminated last
@@ -124,18 +124,16 @@ def test_block_ldl_reports_a_matrix_that_is_not_positive_definite(seed, where):
     data[0] = np.nan  # nor a non-finite one
     f = block_ldl_setup(indptr, indices, n)
     nb = f.perm.shape[0]
-    args = (f.bptr, f.bidx, f.bslot, data, f.perm, f.iperm, f.lp, f.parent, f.li, f.lx, f.dinv)
+    args = (f.bptr, f.bidx, f.bslot, data, f.perm, f.iperm, f.lp, f.parent, f.li, f.lx, f.dfac)
     assert block_ldl_numeric(n, *args) < nb
 
 
 def engine_system(seed):
-    rng = np.random.default_rng(seed)
-    pos, rad, nm, ts, width, _ = dense_packing(600, 0.78, rng)
-    pairs = pair_list(pos, rad, nm, width)
-    set_extreme_gaps(pos, rad, pairs, nm, width, rng, n_tiny=5)
+    """test_resistance's dense600 matrix (gaps down to 1e-8, overlaps of 2 % of the diameter)."""
+    pos, rad, nm, ts, width, pairs, kw = packing_problem(600, 0.78, seed, tiny_gaps=5,
+                                                         big_overlap=True)  # fmt: skip
     s = LubricatedSystem(nm, ts, len(rad), method="superlu")
-    force = rng.normal(size=(nm, 2))
-    s.assemble(pos, rad, pairs, width, force=force, u_top=0.3, wall_force_y=-2.0, kappa_lx=0.5)
+    s.assemble(pos, rad, pairs, width, **kw)
     return s
 
 
@@ -149,7 +147,9 @@ def test_block_ldl_agrees_with_the_scalar_one_on_an_engine_matrix(seed):
         d.new_pattern(s.indptr, s.indices, n)
         out[name] = d.factor_solve(s.data, s.rhs)
     xb, xs = out["ldl"], out["ldl-scalar"]
-    assert np.linalg.norm(xb - xs) <= 1e-12 * np.linalg.norm(xs)
+    assert np.linalg.norm(xb - xs) <= 1e-13 * np.linalg.norm(xs)
+    # largest component 1.3e-14, 1.5e-14 (D's blocks held as explicit inverses: 1.2e-13, 7e-14)
+    assert np.abs(xb - xs).max() <= 5e-14 * np.abs(xs).max()
     a = s.matrix()
     assert np.linalg.norm(s.rhs - a @ xb) <= 1e-14 * np.linalg.norm(s.rhs)
     # the block ordering (a disk's three unknowns together, the wall last) fills as the scalar
@@ -169,7 +169,7 @@ def test_block_ldl_agrees_with_the_scalar_one_on_an_engine_matrix(seed):
     state.data[:] = s.data
     nb = state.perm.shape[0]
     assert block_ldl_numeric(n, *state[4:7], state.data, *state[7:14]) == nb
-    block_ldl_solve(n, state.lp, state.li, state.lx, state.dinv, state.perm, s.rhs, x,
+    block_ldl_solve(n, state.lp, state.li, state.lx, state.dfac, state.perm, s.rhs, x,
                     np.empty(3 * nb))  # fmt: skip
     np.testing.assert_array_equal(x, xb)
 
