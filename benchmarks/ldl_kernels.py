@@ -8,8 +8,8 @@ old path (scalar :func:`ldl_numeric` / :func:`ldl_solve` / :func:`pcg_scalar_ldl
 minimum degree on the scalar matrix) and the new one (:func:`block_ldl_numeric` /
 :func:`block_ldl_solve` / :func:`pcg_ldl` with the minimum degree of the block graph, the wall
 last): the numerical factorisation, one solve, and one iteration of the factor-reusing CG (the
-cost of ``maxiter = 6`` less that of ``maxiter = 1``, over 5, at tolerance 0), each the median
-of interleaved batches; the fill of both orderings; the agreement of the two solutions and
+cost of ``maxiter = 6`` less that of ``maxiter = 1``, over 5, at tolerance 0), each the best
+of 15 interleaved batches; the fill of both orderings; the agreement of the two solutions and
 their residuals.
 
     python benchmarks/ldl_kernels.py [--quick] [--step [--step-out FILE]] [--merge-step OLD NEW]
@@ -51,22 +51,24 @@ def engine_state(N):
     return sim._lubricated.state
 
 
-def _median_time(fn, reps):
+def _batch_time(fn, reps):
     t0 = time.perf_counter()
     for _ in range(reps):
         fn()
     return (time.perf_counter() - t0) / reps
 
 
-def compare(fns, reps, batches=9):
-    """Median seconds per call of each of ``fns`` (a dict), the batches interleaved."""
+def compare(fns, reps, batches=15):
+    """Seconds per call of each of ``fns`` (a dict): the best of ``batches`` batches of
+    ``reps`` calls, the batches of the different ``fns`` interleaved (the machine is shared:
+    the best batch is the least disturbed one)."""
     for fn in fns.values():
         fn()
     times = {k: [] for k in fns}
     for _ in range(batches):
         for k, fn in fns.items():
-            times[k].append(_median_time(fn, reps))
-    return {k: float(np.median(v)) for k, v in times.items()}
+            times[k].append(_batch_time(fn, reps))
+    return {k: float(np.min(v)) for k, v in times.items()}
 
 
 def kernel_row(N):
@@ -230,7 +232,7 @@ def main():
             "machine": platform.machine(),
             "numpy": np.__version__,
             "J": J,
-            "what": "median of interleaved batches, one process; engine matrices of a "
+            "what": "best of 15 interleaved batches, one process; engine matrices of a "
             "sheared lubricated layer (module docstring)",
         },
         "kernels": rows,
