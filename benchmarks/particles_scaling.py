@@ -17,12 +17,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import time
 from pathlib import Path
 
-import attrs
+import sheared_layer
 
 import granflow
 from granflow.particles.solver import Simulation
@@ -45,34 +43,7 @@ def scene(N, springs):
 
 
 def prepared(N, prep, settle):
-    sim = Simulation(scene(N, "explicit"))
-    sim.compress()
-    part = sim.part
-    sim.part = attrs.evolve(part, lubrication=False)
-    sim.advance_to(prep, J)
-    sim.part = part
-    sim.control.contact_time()
-    sim.advance_to(prep + settle, J)
-    return sim.state_dict()
-
-
-def factorisations(sim):
-    lub = sim._lubricated
-    held = {}
-    original = lub.advance
-
-    def note():
-        for st in (lub.state, lub.state_m):
-            if st is not None and id(st) not in held:
-                held[id(st)] = st
-
-    def advance(*args):
-        note()
-        original(*args)
-        note()
-
-    lub.advance = advance
-    return lambda: sum(int(st.prm.factorisations) for st in held.values())
+    return sheared_layer.prepared_state(scene(N, "explicit"), J, prep, settle)
 
 
 def timed(N, state, springs, strain):
@@ -80,7 +51,7 @@ def timed(N, state, springs, strain):
     sim.control.auto = False
     sim.control.contact_time()
     sim.advance_to(sim.strain + 1e-3, J)  # compile, settle the step
-    count = factorisations(sim)
+    count = sheared_layer.factorisation_counter(sim)
     s0, n0 = sim.strain, sim.out.steps
     c0 = time.process_time()
     sim.advance_to(s0 + strain, J)
@@ -122,23 +93,16 @@ def main(argv=None):
     for springs in ("explicit", "implicit"):
         sel = [r for r in rows if r["springs"] == springs]
         base = sel[0]["us_per_particle_step"]
-        print(f"{springs}: cost per particle-step relative to N = {sel[0]['N']}: "
-              + ", ".join(f"N {r['N']} {r['us_per_particle_step'] / base:.2f}" for r in sel))
+        print(
+            f"{springs}: cost per particle-step relative to N = {sel[0]['N']}: "
+            + ", ".join(f"N {r['N']} {r['us_per_particle_step'] / base:.2f}" for r in sel)
+        )
         for r in sel:
             r["relative_to_smallest"] = r["us_per_particle_step"] / base
     out = {
         "J": J,
         "rows": rows,
-        "meta": {
-            "machine": platform.platform(),
-            "cpus": os.cpu_count(),
-            "load_average_end": list(os.getloadavg()),
-            "prep": args.prep,
-            "settle": args.settle,
-            "strain": args.strain,
-            "wall_seconds": time.perf_counter() - t0,
-            "date": time.strftime("%F %T"),
-        },
+        "meta": sheared_layer.run_meta(t0, prep=args.prep, settle=args.settle, strain=args.strain),
     }
     RESULTS.mkdir(exist_ok=True)
     name = "particles_scaling_quick.json" if args.quick else "particles_scaling.json"

@@ -32,14 +32,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-import attrs
+import sheared_layer
 
 import granflow
 from granflow.particles.solver import Simulation
@@ -106,15 +105,7 @@ def scene(N, J, springs):
 
 
 def prepared(N, J, prep, settle):
-    sim = Simulation(scene(N, J, "auto"))
-    sim.compress()
-    part = sim.part
-    sim.part = attrs.evolve(part, lubrication=False)
-    sim.advance_to(prep, J)
-    sim.part = part
-    sim.control.contact_time()
-    sim.advance_to(prep + settle, J)
-    return sim.state_dict()
+    return sheared_layer.prepared_state(scene(N, J, "auto"), J, prep, settle)
 
 
 def timed(N, J, springs, state, strain):
@@ -187,16 +178,7 @@ def main(argv=None):
     out = {
         "calibration": cal,
         "rows": rows,
-        "meta": {
-            "machine": platform.platform(),
-            "cpus": os.cpu_count(),
-            "load_average_end": list(os.getloadavg()),
-            "prep": args.prep,
-            "settle": args.settle,
-            "strain": args.strain,
-            "wall_seconds": time.perf_counter() - t0,
-            "date": time.strftime("%F %T"),
-        },
+        "meta": sheared_layer.run_meta(t0, prep=args.prep, settle=args.settle, strain=args.strain),
     }
     RESULTS.mkdir(exist_ok=True)
     path = RESULTS / ("peer_ratio_quick.json" if args.quick else "peer_ratio.json")

@@ -33,13 +33,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import time
 from pathlib import Path
 
-import attrs
 import numpy as np
+import sheared_layer
 
 import granflow
 from granflow.particles.solver import Simulation
@@ -68,14 +66,7 @@ def scene(N, springs, dmax, frac="auto"):
 
 
 def prepared_state(N):
-    sim = Simulation(scene(N, "explicit", 1e-3))
-    sim.compress()
-    part = sim.part
-    sim.part = attrs.evolve(part, lubrication=False)  # a drag-only preparation
-    sim.advance_to(1.0, J)
-    sim.part = part
-    sim.advance_to(1.005, J)
-    return sim.state_dict()
+    return sheared_layer.prepared_state(scene(N, "explicit", 1e-3), J, 1.0, 0.005)
 
 
 def run(N, state, springs, strain, tol, iters, dmax=None, frac="auto"):
@@ -88,7 +79,7 @@ def run(N, state, springs, strain, tol, iters, dmax=None, frac="auto"):
     sim.control.auto = False  # the stiffness of the state, frozen
     sim.control.contact_time()
     s0, n0 = sim.strain, sim.out.steps
-    fact = _factorisation_counter(sim)
+    fact = sheared_layer.factorisation_counter(sim)
     c0 = time.process_time()
     sim.advance_to(s0 + strain, J)
     cpu = time.process_time() - c0
@@ -110,27 +101,6 @@ def run(N, state, springs, strain, tol, iters, dmax=None, frac="auto"):
     }
 
 
-def _factorisation_counter(sim):
-    """Factorisations of the lubricated solve states from now on (states are rebuilt with the
-    pair list: each is counted from its own start)."""
-    lub = sim._lubricated
-    held = {}
-    original = lub.advance
-
-    def note():
-        for st in (lub.state, lub.state_m):
-            if st is not None and id(st) not in held:
-                held[id(st)] = (st, 0)
-
-    def advance(*args):
-        note()
-        original(*args)
-        note()
-
-    lub.advance = advance
-    return lambda: sum(int(st.prm.factorisations) - c for st, c in held.values())
-
-
 def error(a, b):
     d = a["_pos"] - b["_pos"]
     w = a["_width"]
@@ -146,6 +116,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     Ns = [150] if args.quick else [int(v) for v in args.N.split(",")]
     strain = 0.005 if args.quick else args.strain
+    t0 = time.perf_counter()
     rows = []
     print(f"{'N':>5} {'springs':>9} {'dmax':>7} {'frac':>5} {'tol':>7} {'it':>3} "
           f"{'steps/strain':>12} {'CPU/1e-9':>8} {'fact/step':>9} {'pos err':>9} "
@@ -179,8 +150,7 @@ def main(argv=None):
         "J": J,
         "strain": strain,
         "rows": [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows],
-        "machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
-        "load_average": list(os.getloadavg()),
+        "meta": sheared_layer.run_meta(t0),
     }
     RESULTS.mkdir(exist_ok=True)
     name = "solver_tolerance_quick.json" if args.quick else "solver_tolerance.json"

@@ -24,14 +24,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-import attrs
 import numpy as np
+import sheared_layer
 
 import granflow
 from granflow.particles.solver import Simulation
@@ -57,15 +55,7 @@ def scene(N, springs="auto", frac="auto", dmax=1e-3):
 
 
 def prepared_state(N):
-    sim = Simulation(scene(N, "explicit"))
-    sim.compress()
-    part = sim.part
-    sim.part = attrs.evolve(part, lubrication=False)
-    sim.advance_to(1.0, J)
-    sim.part = part
-    sim.control.contact_time()
-    sim.advance_to(1.3, J)
-    return sim.state_dict()
+    return sheared_layer.prepared_state(scene(N, "explicit"), J, 1.0, 0.3)
 
 
 def start(N, state, f, springs="auto", frac="auto", dmax=1e-3):
@@ -221,14 +211,7 @@ def main(argv=None):
     if "accuracy" in tables:
         traj, settle, window = (0.005, 0.02, 0.1) if args.quick else (0.01, 0.2, args.window)
         out["accuracy"] = accuracy_table(150, 8, traj, settle, window, args.workers)
-    out["meta"] = {
-        "J": J,
-        "machine": platform.platform(),
-        "cpus": os.cpu_count(),
-        "load_average_end": list(os.getloadavg()),
-        "wall_seconds": time.perf_counter() - t0,
-        "date": time.strftime("%F %T"),
-    }
+    out["meta"] = sheared_layer.run_meta(t0, J=J)
     RESULTS.mkdir(exist_ok=True)
     path.write_text(json.dumps(out, indent=1))
     print(f"wrote {path}")

@@ -79,7 +79,11 @@ def remove_node(group, name: str) -> None:
     directory whose own ``zarr.json`` may already be gone. ``name in group`` does not see
     that remnant, and a new node of the same name would collide with its arrays
     (``ContainsArrayError``); so the whole prefix is removed every time (nothing there: a
-    no-op)."""
+    no-op). ``name`` is one node's name below ``group``: empty, absolute or dotted names are
+    refused (``ValueError``), so that nothing above or beside it can be removed."""
+    parts = str(name).split("/")
+    if not name or str(name).startswith("/") or any(v in ("", ".", "..") for v in parts):
+        raise ValueError(f"remove_node: a node name below the group, got {name!r}")
     with contextlib.suppress(Exception):  # (what zarr cannot read is removed below)
         if name in group:
             del group[name]  # (zarr's way: the parent's consolidated metadata follows)

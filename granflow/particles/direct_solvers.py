@@ -1,11 +1,11 @@
 """Direct sparse solvers of the object layer's lubricated solve (:class:`granflow.particles.
 resistance.LubricatedSystem`, ``method = "cholmod" | "ldl" | "superlu" | "cholespy"``).
 
-The time loop uses none of them but :class:`NumbaLDLSolver`'s ordering and symbolic analysis
-(:func:`block_ldl_setup`, in :meth:`~granflow.particles.resistance.LubricatedSystem.
-numba_state`); the others serve the object layer's ``method`` choice, its tests
-(``tests/particles/test_resistance.py``) and the solver comparison of
-``benchmarks/lubrication_solver.py``.
+The time loop uses none of these objects, only the block ``L D L^T``'s symbolic analysis
+(:func:`block_ldl_setup`, called by :meth:`~granflow.particles.resistance.LubricatedSystem.
+numba_state`) and the numba kernels behind :class:`NumbaLDLSolver`; the others serve the
+object layer's ``method`` choice, its tests (``tests/particles/test_resistance.py``) and the
+solver comparison of ``benchmarks/lubrication_solver.py``.
 """
 
 from __future__ import annotations
@@ -231,7 +231,14 @@ def block_ldl_setup(indptr, indices, n) -> BlockLDL:
     """The symbolic analysis of the block ``L D L^T`` of a symmetric CSR pattern (both
     triangles) of size ``n``: block graph, :func:`block_ordering` (a last partial block, the
     padded top wall, kept last), elimination tree and column counts; the numerical arrays
-    allocated."""
+    allocated. Each entry must be stored once (the block scatter keeps one position per
+    entry; a duplicate would be dropped, not summed): a pattern with a repeated column in a row
+    is refused with ``ValueError``."""
+    indptr, indices = np.asarray(indptr), np.asarray(indices)
+    rows = np.repeat(np.arange(n), np.diff(indptr))
+    keys = rows.astype(np.int64) * max(n, 1) + indices
+    if np.unique(keys).size != keys.size:
+        raise ValueError("block L D L^T: the CSR pattern repeats an entry (sum duplicates first)")
     bptr, bidx, bslot = block_pattern(n, indptr, indices)
     nb = bptr.shape[0] - 1
     perm, iperm = block_ordering(bptr, bidx, keep_last=n % 3 != 0)

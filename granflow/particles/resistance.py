@@ -22,7 +22,8 @@ By default the direct solvers also reuse their last numerical factorisation as t
 preconditioner of a warm-started CG (the matrix changes little from one step to the next, so
 a few iterations on the old factor cost less than a new factorisation) and refactorise only
 when that CG needs more than ``refactor_iterations`` (default 6) iterations to a relative
-residual of ``reuse_tol`` (default 1e-6: the trajectories then differ from those of a 1e-12
+residual of ``reuse_tol`` (its recurrence's; the true residual is accepted up to 10 times
+that) (default 1e-6: the trajectories then differ from those of a 1e-12
 solve by 1-2e-8 a after 0.02 strain, a few % of the difference between two step sizes, at
 0.70-0.76 times the cost of 1e-9); a direct solve is accepted at a relative residual of
 ``check_tol`` (default 1e-8). The costs of these choices: ``benchmarks/README.md``
@@ -99,13 +100,15 @@ class LubricatedSystem:
     n_mobile, top_start, n_total : int
         The engine's layout (module docstring). ``top_start == n_total``: no top wall unknown.
     method : str
-        ``"auto"`` (CHOLMOD if installed, else the numba LDL), ``"cholmod"``, ``"ldl"``,
+        ``"auto"`` (CHOLMOD if installed, else the numba LDL), ``"cholmod"``, ``"ldl"`` (the
+        numba block ``L D L^T``), ``"ldl-scalar"`` (its scalar form, for comparisons),
         ``"superlu"``, ``"cholespy"``, or ``"cg"`` (block-Jacobi PCG, warm-started, with a
         direct fallback).
     reuse_factor, refactor_iterations, reuse_tol :
         Direct methods only: with ``reuse_factor`` a step first tries a conjugate gradient
         preconditioned by the last factorisation (of a slightly different matrix), warm-started
-        from the last solution, to the relative residual ``reuse_tol``; when that needs more than
+        from the last solution, to the relative residual ``reuse_tol`` (the true residual
+        accepted up to ``10 reuse_tol``); when that needs more than
         ``refactor_iterations`` iterations (or fails) the matrix is factorised afresh.
     delta, gap_cutoff, continuous :
         Lubrication regularisation, cut-off reduced gap and cut-off continuity

@@ -178,3 +178,11 @@ def test_a_checkpoint_keeps_every_field_of_the_solve_state():
     from granflow.particles.solver import WARM_SLOTS
 
     assert WARM_SLOTS == SolveState._fields
+
+
+def test_a_pattern_with_a_repeated_entry_is_refused_not_silently_dropped():
+    # 2 I with its (0, 0) entry stored as 1 + 1: the block scatter would keep one of the two
+    indptr = np.array([0, 2, 3, 4])
+    indices = np.array([0, 0, 1, 2])
+    with pytest.raises(ValueError, match="repeats an entry"):
+        block_ldl_setup(indptr, indices, 3)

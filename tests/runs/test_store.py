@@ -452,3 +452,17 @@ def test_a_snapshot_or_kept_state_left_half_deleted_by_a_kill_is_written_again(t
     states.write_state(g, 0.0, {"pos": np.ones(3), "phase": 2})
     assert np.array_equal(snapshots.read_snapshot(g, 0.5)["position"], np.ones((3, 2)))
     assert np.array_equal(states.read_state(f"{path}:0")[0]["pos"], np.ones(3))
+
+
+@pytest.mark.parametrize("name", ["", "/a", "..", "a/../b", "./a", "a//b"])
+def test_remove_node_refuses_a_name_that_could_reach_beyond_its_node(tmp_path, name):
+    from granflow import states
+
+    g = zarr.open_group(str(tmp_path / "g.zarr"), mode="w", zarr_format=3)
+    g.create_group("a").create_group("b")
+    with pytest.raises(ValueError, match="node name below the group"):
+        states.remove_node(g, name)
+    assert "a" in g and "b" in g["a"]
+    states.remove_node(g["a"], "b")  # a plain name: that node only
+    states.remove_node(g, "ab")  # nothing there: a no-op
+    assert "a" in g and "b" not in g["a"]
