@@ -266,7 +266,7 @@ class NumbaLDLSolver(_DirectSolver):
         self._indptr, self._indices, self._n = indptr, indices, n
         self.f = None
 
-    def _setup(self, data=None):
+    def _setup(self):
         self.f = block_ldl_setup(self._indptr, self._indices, self._n)
         self._work = np.empty(3 * self.f.perm.shape[0])
 

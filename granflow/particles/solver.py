@@ -24,6 +24,7 @@ from granflow.errors import SceneError, SolverError
 from granflow.hooks import SERIES, Hooks, ProfileRecord, RunInfo
 from granflow.particles import cells, forces, measure, stepper, wall_stress
 from granflow.particles.config import LUBRICATED_CONTACT_FRACTION, ParticleOptions, ParticleSection
+from granflow.particles.lubricated_solve import SolveState
 from granflow.particles.packing import Layout, initial_state
 from granflow.particles.snapshots import particle_snapshot
 from granflow.solvers import Solver
@@ -84,10 +85,7 @@ RECORDS = {
 #: solution and the counters; the rest is checked for its shape). A checkpoint of an older
 #: granflow (keys by position, of the scalar factorisation) restores without its warm state: its
 #: run goes on from a cold factorisation.
-WARM_SLOTS = (
-    "indptr", "indices", "slots", "diag_slots", "bptr", "bidx", "bslot", "perm", "iperm", "lp",
-    "parent", "li", "lx", "dfac", "data", "rhs", "x", "prm",
-)  # fmt: skip
+WARM_SLOTS = SolveState._fields
 
 
 class Simulation:
@@ -263,7 +261,6 @@ class Simulation:
     def _restore_warm(self, st) -> None:
         if not all(f"lub_{name}" in st for name in WARM_SLOTS):
             return
-        from granflow.particles.lubricated_solve import SolveState
         from granflow.particles.stepper_lubricated import LubricatedStepper
 
         lay = self.layout

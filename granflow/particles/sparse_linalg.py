@@ -132,6 +132,25 @@ def ldl_symbolic(n, indptr, indices, perm, iperm):
     return lp, parent
 
 
+@njit(inline="always")
+def _etree_reach(i, k, flag, parent, pattern, top):
+    """Row ``k``'s pattern in ``L`` from an entry in column ``i < k`` (up-looking LDL): the path
+    from ``i`` up the elimination tree ``parent`` to the first node already flagged for ``k``,
+    pushed onto ``pattern[top:]`` in topological order (``pattern[:length]`` is the scratch
+    stack); returns the new ``top``."""
+    length = 0
+    while flag[i] != k:
+        pattern[length] = i
+        length += 1
+        flag[i] = k
+        i = parent[i]
+    while length > 0:
+        top -= 1
+        length -= 1
+        pattern[top] = pattern[length]
+    return top
+
+
 @njit(cache=True)
 def ldl_numeric(n, indptr, indices, data, perm, iperm, lp, parent, li, lx, d):
     """Numerical ``L D L^T`` of ``P A P^T`` (up-looking, Davis' LDL) into ``li, lx, d``.
@@ -152,16 +171,7 @@ def ldl_numeric(n, indptr, indices, data, perm, iperm, lp, parent, li, lx, d):
             i = iperm[indices[p]]
             if i <= k:
                 y[i] += data[p]
-                length = 0
-                while flag[i] != k:
-                    pattern[length] = i
-                    length += 1
-                    flag[i] = k
-                    i = parent[i]
-                while length > 0:
-                    top -= 1
-                    length -= 1
-                    pattern[top] = pattern[length]
+                top = _etree_reach(i, k, flag, parent, pattern, top)
         dk = y[k]
         y[k] = 0.0
         for t in range(top, n):
@@ -397,16 +407,7 @@ def block_ldl_numeric(n, bptr, bidx, bslot, data, perm, iperm, lp, parent, li, l
                         s = bslot[p, 3 * c + r]
                         if s >= 0:
                             y[i, 3 * r + c] += data[s]
-                length = 0
-                while flag[i] != k:
-                    pattern[length] = i
-                    length += 1
-                    flag[i] = k
-                    i = parent[i]
-                while length > 0:
-                    top -= 1
-                    length -= 1
-                    pattern[top] = pattern[length]
+                top = _etree_reach(i, k, flag, parent, pattern, top)
         for c in range(3):
             if 3 * kk + c >= n:  # padding
                 y[k, 4 * c] = 1.0
