@@ -46,6 +46,7 @@ from pathlib import Path
 
 import attrs
 import numpy as np
+from sheared_layer import block_stats, rms_distance
 
 import granflow
 from granflow.particles.solver import Simulation
@@ -89,26 +90,6 @@ def prepared_state(J, lubricated_strain=0.3):
 
 def mobile_positions(sim):
     return sim.pos[: sim.layout.n_mobile].copy()
-
-
-def rms_distance(width, p, q):
-    d = p - q
-    d[:, 0] -= width * np.rint(d[:, 0] / width)
-    return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
-
-
-def block_stats(x, blocks=10):
-    """Mean, block standard error (``blocks`` blocks) and the integrated autocorrelation time
-    in samples (summed to the first negative autocorrelation)."""
-    x = np.asarray(x, float)
-    blocks = min(blocks, len(x))
-    m = len(x) // blocks * blocks
-    b = x[:m].reshape(blocks, -1).mean(axis=1)
-    y = x - x.mean()
-    c = np.correlate(y, y, "full")[len(y) - 1 :] / (y @ y)
-    cut = int(np.argmax(c < 0)) if np.any(c < 0) else len(c)
-    tau = 0.5 + float(c[1:cut].sum())
-    return float(x.mean()), float(b.std(ddof=1) / np.sqrt(blocks)), tau
 
 
 def run_setting(task):

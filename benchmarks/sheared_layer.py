@@ -3,7 +3,9 @@
 ``prepared_state``: one sheared state to continue every setting from (grown, ``prep`` strain
 drag-only at J, then ``settle`` strain lubricated with the scene's settings);
 ``factorisation_counter``: the numba factorisations of the lubricated solve states from now
-on; ``run_meta``: the machine and run description every results file carries.
+on; ``rms_distance``: how far two sets of positions lie apart; ``block_stats``: a time
+series' mean, block standard error and correlation time; ``run_meta``: the machine and run
+description every results file carries.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import platform
 import time
 
 import attrs
+import numpy as np
 
 from granflow.particles.solver import Simulation
 
@@ -51,6 +54,28 @@ def factorisation_counter(sim):
     note(True)
     lub.advance = advance
     return lambda: sum(int(st.prm.factorisations) - c for st, c in start.values())
+
+
+def rms_distance(width: float, p, q) -> float:
+    """RMS over the disks of the distance between positions ``p`` and ``q`` (periodic in x
+    over ``width``)."""
+    d = np.array(p, float) - np.array(q, float)
+    d[:, 0] -= width * np.rint(d[:, 0] / width)
+    return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
+
+
+def block_stats(x, blocks: int = 10) -> tuple[float, float, float]:
+    """Mean, block standard error (``blocks`` blocks) and the integrated autocorrelation time
+    in samples (summed to the first negative autocorrelation)."""
+    x = np.asarray(x, float)
+    blocks = min(blocks, len(x))
+    m = len(x) // blocks * blocks
+    b = x[:m].reshape(blocks, -1).mean(axis=1)
+    y = x - x.mean()
+    c = np.correlate(y, y, "full")[len(y) - 1 :] / (y @ y)
+    cut = int(np.argmax(c < 0)) if np.any(c < 0) else len(c)
+    tau = 0.5 + float(c[1:cut].sum())
+    return float(x.mean()), float(b.std(ddof=1) / np.sqrt(blocks)), tau
 
 
 def run_meta(t0: float, **more) -> dict:

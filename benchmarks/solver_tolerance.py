@@ -36,7 +36,6 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
 import sheared_layer
 
 import granflow
@@ -102,10 +101,7 @@ def run(N, state, springs, strain, tol, iters, dmax=None, frac="auto"):
 
 
 def error(a, b):
-    d = a["_pos"] - b["_pos"]
-    w = a["_width"]
-    d[:, 0] -= w * np.round(d[:, 0] / w)
-    return float(np.sqrt(np.mean(np.sum(d * d, axis=1)))), a["_H"] - b["_H"]
+    return sheared_layer.rms_distance(a["_width"], a["_pos"], b["_pos"]), a["_H"] - b["_H"]
 
 
 def main(argv=None):

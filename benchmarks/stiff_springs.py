@@ -105,14 +105,6 @@ def cost_table(N, strain, workers):
     return rows
 
 
-def block_stats(x, blocks=10):
-    x = np.asarray(x, float)
-    blocks = min(blocks, len(x))
-    m = len(x) // blocks * blocks
-    b = x[:m].reshape(blocks, -1).mean(axis=1)
-    return float(x.mean()), float(b.std(ddof=1) / np.sqrt(blocks))
-
-
 def accuracy_row(task):
     N, state, f, springs, frac, dmax, traj, settle, window = task
     sim = start(N, state, f, springs, frac, dmax)
@@ -147,7 +139,7 @@ def accuracy_row(task):
         for k in KEYS:
             samples[k].append(rec[k])
     for k in KEYS:
-        row[k + "_mean"], row[k + "_stderr"] = block_stats(samples[k])
+        row[k + "_mean"], row[k + "_stderr"], _ = sheared_layer.block_stats(samples[k])
     row["max_overlap_window"] = overlap
     return row
 
@@ -167,10 +159,7 @@ def accuracy_table(N, f, traj, settle, window, workers):
           f"explicit at fraction 0.2; steady means over {window} strain against explicit at "
           "0.8 (sigma)")  # fmt: skip
     for r in rows:
-        p, q = np.array(r["pos"]), np.array(ref["pos"])
-        d = p - q
-        d[:, 0] -= r["width"] * np.rint(d[:, 0] / r["width"])
-        r["position_error"] = float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
+        r["position_error"] = sheared_layer.rms_distance(r["width"], r["pos"], ref["pos"])
         r["H_error"] = r["H_over_a"] - ref["H_over_a"]
         r["Pp_rel_error"] = r["Pp_bottom_over_Pext"] / ref["Pp_bottom_over_Pext"] - 1.0
         sig = []
